@@ -1,0 +1,3 @@
+//! UniCorrn kernel (work in progress).
+#![no_std]
+#![forbid(unsafe_code)]

@@ -1,0 +1,43 @@
+//! Shaped matrix views and the dense operations shared by every UniCorrn network.
+//!
+//! Use this crate when you need the numerical building blocks of the model with exactly the
+//! conventions of the official PyTorch code: `Linear` as `y = x Wᵀ + b` with the weight stored
+//! `(out, in)`, LayerNorm with biased variance and an explicit epsilon, exact-erf GELU, and
+//! `grid_sample(bilinear, border, align_corners=False)`.
+//!
+//! * [`MatRef`] / [`MatMut`] / [`Mat`]: row-major matrices whose shape is checked once, when
+//!   the view is made. A view may have a row stride larger than its width, so the query,
+//!   key and value column blocks of a fused `qkv` projection are views, not copies.
+//! * [`linear`], [`matmul`], [`layer_norm`], [`gelu_inplace`], [`softmax_inplace`]: dense ops.
+//! * [`grid_sample_bilinear_border`]: bilinear sampling of a feature map.
+//! * [`math`]: the one place transcendental functions come from (`libm`, or `std` where faster).
+//! * [`Par`]: how many threads an op may use.
+//!
+//! # Features
+//! * `std` (default): `linear` runs on faer's matmul (AVX-512 kernels chosen at run time) and
+//!   may use threads. Without it a portable loop is used; results agree to rounding.
+#![no_std]
+#![forbid(unsafe_code)]
+
+extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
+
+mod activation;
+mod error;
+mod linear;
+pub mod math;
+mod norm;
+mod par;
+mod sample;
+mod softmax;
+mod view;
+
+pub use activation::{gelu, gelu_inplace};
+pub use error::TensorError;
+pub use linear::{linear, linear_add, matmul, matmul_add};
+pub use norm::{layer_norm, layer_norm_inplace};
+pub use par::Par;
+pub use sample::{FeatureMapRef, grid_sample_bilinear_border};
+pub use softmax::softmax_inplace;
+pub use view::{Mat, MatMut, MatRef};

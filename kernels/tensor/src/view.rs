@@ -1,0 +1,567 @@
+use alloc::vec;
+use alloc::vec::Vec;
+
+use crate::TensorError;
+
+/// Elements a row-major `rows × cols` view with `row_stride` needs in its buffer.
+fn needed_len(rows: usize, cols: usize, row_stride: usize) -> Result<usize, TensorError> {
+    if rows == 0 || cols == 0 {
+        return Ok(0);
+    }
+    (rows - 1)
+        .checked_mul(row_stride)
+        .and_then(|n| n.checked_add(cols))
+        .ok_or(TensorError::Overflow { tensor: "matrix" })
+}
+
+fn check_strided(
+    len: usize,
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+) -> Result<(), TensorError> {
+    if rows > 1 && row_stride < cols {
+        return Err(TensorError::Invalid {
+            param: "row_stride",
+            requirement: "at least the number of columns",
+        });
+    }
+    let expected = needed_len(rows, cols, row_stride)?;
+    if len < expected {
+        return Err(TensorError::Length {
+            tensor: "matrix",
+            expected,
+            actual: len,
+        });
+    }
+    Ok(())
+}
+
+fn check_contiguous(len: usize, rows: usize, cols: usize) -> Result<(), TensorError> {
+    let expected = rows
+        .checked_mul(cols)
+        .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+    if len != expected {
+        return Err(TensorError::Length {
+            tensor: "matrix",
+            expected,
+            actual: len,
+        });
+    }
+    Ok(())
+}
+
+/// A borrowed row-major `rows × cols` matrix of `f32`.
+///
+/// Row `i` starts at `i * row_stride`; `row_stride ≥ cols`, so a block of columns of a wider
+/// matrix (one head of a fused projection) is a view too. The shape is checked when the view
+/// is made; afterwards every row access is in bounds.
+#[derive(Clone, Copy, Debug)]
+pub struct MatRef<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+}
+
+impl<'a> MatRef<'a> {
+    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
+    ///
+    /// # Errors
+    /// [`TensorError::Length`] (named `"matrix"`; rename it with [`TensorError::named`]).
+    pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
+        check_contiguous(data.len(), rows, cols)?;
+        Ok(Self {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+        })
+    }
+
+    /// A view whose rows are `row_stride` elements apart.
+    ///
+    /// # Errors
+    /// [`TensorError::Length`] when `data` is too short, [`TensorError::Invalid`] when
+    /// `row_stride < cols` with more than one row.
+    pub fn with_row_stride(
+        data: &'a [f32],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+    ) -> Result<Self, TensorError> {
+        check_strided(data.len(), rows, cols, row_stride)?;
+        Ok(Self {
+            data,
+            rows,
+            cols,
+            row_stride,
+        })
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Number of columns.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Distance between the starts of two consecutive rows.
+    pub fn row_stride(&self) -> usize {
+        self.row_stride
+    }
+
+    /// Row `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.rows()`.
+    #[track_caller]
+    pub fn row(&self, i: usize) -> &'a [f32] {
+        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        let start = i * self.row_stride;
+        &self.data[start..start + self.cols]
+    }
+
+    /// All rows, in order.
+    pub fn iter_rows(&self) -> impl ExactSizeIterator<Item = &'a [f32]> + 'a {
+        let this = *self;
+        (0..this.rows).map(move |i| this.row(i))
+    }
+
+    /// The columns `start .. start + width` of every row.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when the block does not fit.
+    pub fn columns(&self, start: usize, width: usize) -> Result<MatRef<'a>, TensorError> {
+        let end = start
+            .checked_add(width)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        if end > self.cols {
+            return Err(TensorError::Dim {
+                tensor: "matrix",
+                dim: "cols",
+                expected: end,
+                actual: self.cols,
+            });
+        }
+        let data = if self.rows == 0 || width == 0 {
+            &self.data[..0]
+        } else {
+            &self.data[start..]
+        };
+        Ok(MatRef {
+            data,
+            rows: self.rows,
+            cols: width,
+            row_stride: self.row_stride,
+        })
+    }
+
+    /// The rows `start .. start + count`.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when the block does not fit.
+    pub fn row_block(&self, start: usize, count: usize) -> Result<MatRef<'a>, TensorError> {
+        let end = start
+            .checked_add(count)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        if end > self.rows {
+            return Err(TensorError::Dim {
+                tensor: "matrix",
+                dim: "rows",
+                expected: end,
+                actual: self.rows,
+            });
+        }
+        let data = if count == 0 || self.cols == 0 {
+            &self.data[..0]
+        } else {
+            &self.data[start * self.row_stride..]
+        };
+        Ok(MatRef {
+            data,
+            rows: count,
+            cols: self.cols,
+            row_stride: self.row_stride,
+        })
+    }
+
+    /// The elements as one slice, when the rows are packed without gaps.
+    pub fn as_contiguous(&self) -> Option<&'a [f32]> {
+        if self.row_stride == self.cols || self.rows <= 1 {
+            Some(&self.data[..self.rows * self.cols])
+        } else {
+            None
+        }
+    }
+
+    /// The underlying buffer, trimmed to the last element the view can reach (for handing
+    /// the view to a matmul that takes a slice and a stride).
+    pub fn raw_parts(&self) -> (&'a [f32], usize) {
+        let len = needed_len(self.rows, self.cols, self.row_stride).unwrap_or(0);
+        (&self.data[..len], self.row_stride)
+    }
+
+    /// An owned, contiguous copy.
+    pub fn to_mat(&self) -> Mat {
+        let mut data = Vec::with_capacity(self.rows * self.cols);
+        for row in self.iter_rows() {
+            data.extend_from_slice(row);
+        }
+        Mat {
+            data,
+            rows: self.rows,
+            cols: self.cols,
+        }
+    }
+}
+
+/// A mutably borrowed row-major `rows × cols` matrix of `f32`; see [`MatRef`].
+#[derive(Debug)]
+pub struct MatMut<'a> {
+    data: &'a mut [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+}
+
+impl<'a> MatMut<'a> {
+    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
+    ///
+    /// # Errors
+    /// [`TensorError::Length`].
+    pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
+        check_contiguous(data.len(), rows, cols)?;
+        Ok(Self {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+        })
+    }
+
+    /// A view whose rows are `row_stride` elements apart.
+    ///
+    /// # Errors
+    /// As [`MatRef::with_row_stride`].
+    pub fn with_row_stride(
+        data: &'a mut [f32],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+    ) -> Result<Self, TensorError> {
+        check_strided(data.len(), rows, cols, row_stride)?;
+        Ok(Self {
+            data,
+            rows,
+            cols,
+            row_stride,
+        })
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Number of columns.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Distance between the starts of two consecutive rows.
+    pub fn row_stride(&self) -> usize {
+        self.row_stride
+    }
+
+    /// A shorter-lived mutable view of the same matrix.
+    pub fn reborrow(&mut self) -> MatMut<'_> {
+        MatMut {
+            data: self.data,
+            rows: self.rows,
+            cols: self.cols,
+            row_stride: self.row_stride,
+        }
+    }
+
+    /// A read-only view of the same matrix.
+    pub fn as_ref(&self) -> MatRef<'_> {
+        MatRef {
+            data: self.data,
+            rows: self.rows,
+            cols: self.cols,
+            row_stride: self.row_stride,
+        }
+    }
+
+    /// Row `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.rows()`.
+    #[track_caller]
+    pub fn row(&self, i: usize) -> &[f32] {
+        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        let start = i * self.row_stride;
+        &self.data[start..start + self.cols]
+    }
+
+    /// Row `i`, mutably.
+    ///
+    /// # Panics
+    /// If `i >= self.rows()`.
+    #[track_caller]
+    pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
+        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        let start = i * self.row_stride;
+        &mut self.data[start..start + self.cols]
+    }
+
+    /// The columns `start .. start + width` of every row, mutably.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when the block does not fit.
+    pub fn columns_mut(&mut self, start: usize, width: usize) -> Result<MatMut<'_>, TensorError> {
+        let end = start
+            .checked_add(width)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        if end > self.cols {
+            return Err(TensorError::Dim {
+                tensor: "matrix",
+                dim: "cols",
+                expected: end,
+                actual: self.cols,
+            });
+        }
+        let data = if self.rows == 0 || width == 0 {
+            &mut self.data[..0]
+        } else {
+            &mut self.data[start..]
+        };
+        Ok(MatMut {
+            data,
+            rows: self.rows,
+            cols: width,
+            row_stride: self.row_stride,
+        })
+    }
+
+    /// The rows `start .. start + count`, mutably.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when the block does not fit.
+    pub fn row_block_mut(&mut self, start: usize, count: usize) -> Result<MatMut<'_>, TensorError> {
+        let end = start
+            .checked_add(count)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        if end > self.rows {
+            return Err(TensorError::Dim {
+                tensor: "matrix",
+                dim: "rows",
+                expected: end,
+                actual: self.rows,
+            });
+        }
+        let stride = self.row_stride;
+        let data = if count == 0 || self.cols == 0 {
+            &mut self.data[..0]
+        } else {
+            &mut self.data[start * stride..]
+        };
+        Ok(MatMut {
+            data,
+            rows: count,
+            cols: self.cols,
+            row_stride: stride,
+        })
+    }
+
+    /// Splits the rows into `[0, mid)` and `[mid, rows)`, for handing to two threads.
+    ///
+    /// # Panics
+    /// If `mid > self.rows()`.
+    #[track_caller]
+    pub fn split_rows_at(self, mid: usize) -> (MatMut<'a>, MatMut<'a>) {
+        assert!(
+            mid <= self.rows,
+            "split at row {mid} of a matrix with {} rows",
+            self.rows
+        );
+        let cut = (mid * self.row_stride).min(self.data.len());
+        let (top, bottom) = self.data.split_at_mut(cut);
+        (
+            MatMut {
+                data: top,
+                rows: mid,
+                cols: self.cols,
+                row_stride: self.row_stride,
+            },
+            MatMut {
+                data: bottom,
+                rows: self.rows - mid,
+                cols: self.cols,
+                row_stride: self.row_stride,
+            },
+        )
+    }
+
+    /// Sets every element of the view to `value`.
+    pub fn fill(&mut self, value: f32) {
+        for i in 0..self.rows {
+            self.row_mut(i).fill(value);
+        }
+    }
+
+    /// Copies `src` (same shape) into the view.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when the shapes differ.
+    pub fn copy_from(&mut self, src: MatRef<'_>) -> Result<(), TensorError> {
+        TensorError::check_dim("source", "rows", self.rows, src.rows())?;
+        TensorError::check_dim("source", "cols", self.cols, src.cols())?;
+        for i in 0..self.rows {
+            self.row_mut(i).copy_from_slice(src.row(i));
+        }
+        Ok(())
+    }
+
+    /// The underlying buffer trimmed to what the view can reach, and the row stride.
+    pub fn raw_parts_mut(&mut self) -> (&mut [f32], usize) {
+        let len = needed_len(self.rows, self.cols, self.row_stride).unwrap_or(0);
+        (&mut self.data[..len], self.row_stride)
+    }
+}
+
+/// An owned, contiguous row-major matrix.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mat {
+    data: Vec<f32>,
+    rows: usize,
+    cols: usize,
+}
+
+impl Mat {
+    /// A `rows × cols` matrix of zeros.
+    ///
+    /// # Panics
+    /// If `rows * cols` overflows `usize`.
+    #[track_caller]
+    pub fn zeros(rows: usize, cols: usize) -> Self {
+        let len = rows
+            .checked_mul(cols)
+            .expect("matrix element count overflows usize");
+        Self {
+            data: vec![0.0; len],
+            rows,
+            cols,
+        }
+    }
+
+    /// Takes ownership of a row-major buffer.
+    ///
+    /// # Errors
+    /// [`TensorError::Length`] when `data.len() != rows * cols`.
+    pub fn from_vec(data: Vec<f32>, rows: usize, cols: usize) -> Result<Self, TensorError> {
+        check_contiguous(data.len(), rows, cols)?;
+        Ok(Self { data, rows, cols })
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Number of columns.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// The elements, row-major.
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// The elements, row-major, mutably.
+    pub fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
+    /// The buffer.
+    pub fn into_vec(self) -> Vec<f32> {
+        self.data
+    }
+
+    /// Row `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.rows()`.
+    #[track_caller]
+    pub fn row(&self, i: usize) -> &[f32] {
+        self.as_ref().row(i)
+    }
+
+    /// Row `i`, mutably.
+    ///
+    /// # Panics
+    /// If `i >= self.rows()`.
+    #[track_caller]
+    pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
+        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        &mut self.data[i * self.cols..(i + 1) * self.cols]
+    }
+
+    /// A read-only view.
+    pub fn as_ref(&self) -> MatRef<'_> {
+        MatRef {
+            data: &self.data,
+            rows: self.rows,
+            cols: self.cols,
+            row_stride: self.cols,
+        }
+    }
+
+    /// A mutable view.
+    pub fn as_mut(&mut self) -> MatMut<'_> {
+        MatMut {
+            data: &mut self.data,
+            rows: self.rows,
+            cols: self.cols,
+            row_stride: self.cols,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn column_block_views_the_right_elements() {
+        let data: Vec<f32> = (0..12).map(|i| i as f32).collect();
+        let m = MatRef::new(&data, 3, 4).unwrap();
+        let c = m.columns(1, 2).unwrap();
+        assert_eq!(c.row(0), &[1.0, 2.0]);
+        assert_eq!(c.row(2), &[9.0, 10.0]);
+        assert!(c.as_contiguous().is_none());
+        assert!(m.columns(3, 2).is_err());
+        assert_eq!(m.row_block(1, 2).unwrap().row(1), &[8.0, 9.0, 10.0, 11.0]);
+    }
+
+    #[test]
+    fn shapes_are_checked_at_construction() {
+        let data = [0.0f32; 5];
+        assert_eq!(
+            MatRef::new(&data, 2, 3).unwrap_err(),
+            TensorError::Length {
+                tensor: "matrix",
+                expected: 6,
+                actual: 5
+            }
+        );
+        assert!(MatRef::with_row_stride(&data, 2, 2, 3).is_ok());
+        assert!(MatRef::with_row_stride(&data, 2, 3, 2).is_err());
+        assert!(MatRef::new(&data, usize::MAX, 2).is_err());
+    }
+}

@@ -1,0 +1,2 @@
+//! Support code for the workspace's integration tests.
+#![forbid(unsafe_code)]
