@@ -1,1 +1,3 @@
-//! The one integration-test binary of the workspace.
+//! The one integration-test binary of the workspace (one binary keeps link time down).
+
+mod architecture;

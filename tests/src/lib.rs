@@ -1,2 +1,12 @@
-//! Support code for the workspace's integration tests.
+//! Support code for the workspace's integration tests (`integration/`).
+//!
+//! * [`repo_root`]: where the workspace lives, so tests can find files by path.
 #![forbid(unsafe_code)]
+
+use std::path::PathBuf;
+
+/// The workspace root (the directory holding the root `Cargo.toml`).
+pub fn repo_root() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    here.parent().map(PathBuf::from).unwrap_or(here)
+}
