@@ -25,7 +25,10 @@ fn normalize_row(x: &[f32], weight: &[f32], bias: &[f32], eps: f32, out: &mut [f
     let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
     let var = x
         .iter()
-        .map(|&v| (f64::from(v) - mean).powi(2))
+        .map(|&v| {
+            let d = f64::from(v) - mean;
+            d * d
+        })
         .sum::<f64>()
         / n;
     let inv = 1.0 / math::sqrt_f64(var + f64::from(eps));
