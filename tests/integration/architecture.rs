@@ -200,11 +200,36 @@ fn crates_follow_the_house_rules() {
             );
         }
         assert!(
-            src.contains("#![forbid(unsafe_code)]")
-                || src.contains("// SAFETY:")
-                || src.contains("unsafe_code, reason"),
-            "`{}` must forbid unsafe code or document why it needs it",
+            src.contains("#![forbid(unsafe_code)]") || src.contains("#![deny(unsafe_code)]"),
+            "`{}` must forbid unsafe code (or deny it and allow it where documented)",
             m.name
         );
+        for file in rust_files(&m.dir.join("src")) {
+            let text = std::fs::read_to_string(&file).expect("read source");
+            let unsafe_blocks =
+                text.matches("unsafe {").count() + text.matches("unsafe impl").count();
+            let safety_notes = text.matches("// SAFETY:").count();
+            assert!(
+                safety_notes >= unsafe_blocks,
+                "{}: {unsafe_blocks} unsafe block(s) but {safety_notes} `// SAFETY:` comment(s)",
+                file.display()
+            );
+        }
     }
+}
+
+fn rust_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(rust_files(&p));
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+    out
 }

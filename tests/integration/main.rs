@@ -1,3 +1,4 @@
 //! The one integration-test binary of the workspace (one binary keeps link time down).
 
 mod architecture;
+mod load;

@@ -1,7 +1,10 @@
 //! Support code for the workspace's integration tests (`integration/`).
 //!
 //! * [`repo_root`]: where the workspace lives, so tests can find files by path.
+//! * [`parity`]: the official fixtures, read by tensor name, and the parity table.
 #![forbid(unsafe_code)]
+
+pub mod parity;
 
 use std::path::PathBuf;
 

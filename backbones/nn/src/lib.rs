@@ -1,0 +1,30 @@
+//! The layers every UniCorrn network shares, and weights by their official names.
+//!
+//! * Weights: [`WeightSource`] (a checkpoint), [`Loader`] and [`WeightPath`] (scoped paths that
+//!   mirror the official state-dict keys, with a shape check per tensor), [`LoadReport`]
+//!   (missing, unused, mis-shaped, mistyped keys — all errors), [`Param`] (an immutable tensor,
+//!   zero-copy from a memory map where possible), [`MemoryWeights`] (tensors in memory, and
+//!   random weights with any shapes for benchmarks).
+//! * Layers: [`Linear`], [`LayerNorm`], [`Mlp`].
+//!
+//! Modules are immutable after loading and `Sync`: `forward(&self, …)` takes inputs and
+//! scratch, never `&mut self`, so one loaded model serves many requests at once.
+#![no_std]
+#![forbid(unsafe_code)]
+
+extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
+
+mod layers;
+mod memory;
+mod param;
+mod weights;
+
+pub use layers::{LayerNorm, Linear, Mlp, scratch_mat};
+pub use memory::MemoryWeights;
+pub use param::{Param, Storage};
+pub use weights::{
+    DType, LoadError, LoadKind, LoadReport, Loaded, Loader, Problem, SourceError, WeightPath,
+    WeightSource,
+};

@@ -1,0 +1,107 @@
+//! Tensors held in memory: tests, converted checkpoints, and random weights with the LARGE
+//! shapes for benchmarking without a download.
+
+use alloc::collections::BTreeMap;
+use alloc::string::String;
+use alloc::vec::Vec;
+
+use crate::{LoadKind, Loaded, Param, SourceError, WeightSource};
+
+/// A checkpoint in memory: key → f32 tensor.
+#[derive(Clone, Debug, Default)]
+pub struct MemoryWeights {
+    tensors: BTreeMap<String, Param>,
+}
+
+impl MemoryWeights {
+    /// An empty checkpoint.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds (or replaces) a tensor.
+    pub fn insert(&mut self, key: impl Into<String>, param: Param) {
+        self.tensors.insert(key.into(), param);
+    }
+
+    /// Removes a tensor, returning it.
+    pub fn remove(&mut self, key: &str) -> Option<Param> {
+        self.tensors.remove(key)
+    }
+
+    /// The tensor stored under `key`.
+    pub fn get(&self, key: &str) -> Option<&Param> {
+        self.tensors.get(key)
+    }
+
+    /// Number of tensors.
+    pub fn len(&self) -> usize {
+        self.tensors.len()
+    }
+
+    /// Whether there is no tensor.
+    pub fn is_empty(&self) -> bool {
+        self.tensors.is_empty()
+    }
+
+    /// Random weights with the given keys and shapes, reproducible from `seed`.
+    ///
+    /// Values are uniform in `±1/√fan_in` (fan_in = product of all but the first dimension),
+    /// like PyTorch's default Linear initialisation, so activations keep a realistic scale
+    /// through deep stacks; keys ending in `norm…weight` (LayerNorm scales) are 1, biases
+    /// small. Meant for benchmarks at the LARGE size, not for accuracy.
+    pub fn random(shapes: &[(String, Vec<usize>)], seed: u64) -> Self {
+        let mut rng = SplitMix64(seed);
+        let mut tensors = BTreeMap::new();
+        for (key, shape) in shapes {
+            let n: usize = shape.iter().product();
+            let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
+            let bound = 1.0 / unicorrn_tensor::math::sqrt(fan_in as f32);
+            let is_norm_scale = key.ends_with(".weight") && shape.len() == 1;
+            let data: Vec<f32> = (0..n)
+                .map(|_| {
+                    if is_norm_scale {
+                        1.0
+                    } else {
+                        bound * (2.0 * rng.next_f32() - 1.0)
+                    }
+                })
+                .collect();
+            if let Ok(p) = Param::owned(shape.clone(), data) {
+                tensors.insert(key.clone(), p);
+            }
+        }
+        Self { tensors }
+    }
+}
+
+impl WeightSource for MemoryWeights {
+    fn keys(&self) -> Vec<String> {
+        self.tensors.keys().cloned().collect()
+    }
+
+    fn load(&self, key: &str) -> Result<Loaded, SourceError> {
+        let param = self.tensors.get(key).cloned().ok_or(SourceError::Missing)?;
+        Ok(Loaded {
+            param,
+            kind: LoadKind::Borrowed,
+        })
+    }
+}
+
+/// A tiny, fast, reproducible generator (SplitMix64) for random weights.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}

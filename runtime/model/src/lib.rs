@@ -1,0 +1,10 @@
+//! The full UniCorrn model, assembled from a config and a checkpoint.
+//!
+//! * [`SafetensorsFile`]: a memory-mapped `.safetensors` checkpoint. Aligned f32 tensors are
+//!   borrowed straight from the map; misaligned ones are copied and f16/bf16 converted, and
+//!   the load report says which.
+#![deny(unsafe_code)]
+
+mod safetensors_file;
+
+pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
