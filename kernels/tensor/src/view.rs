@@ -121,6 +121,9 @@ impl<'a> MatRef<'a> {
     #[track_caller]
     pub fn row(&self, i: usize) -> &'a [f32] {
         assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        if self.cols == 0 {
+            return &[];
+        }
         let start = i * self.row_stride;
         &self.data[start..start + self.cols]
     }
@@ -304,6 +307,9 @@ impl<'a> MatMut<'a> {
     #[track_caller]
     pub fn row(&self, i: usize) -> &[f32] {
         assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        if self.cols == 0 {
+            return &[];
+        }
         let start = i * self.row_stride;
         &self.data[start..start + self.cols]
     }
@@ -315,6 +321,9 @@ impl<'a> MatMut<'a> {
     #[track_caller]
     pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
         assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        if self.cols == 0 {
+            return &mut [];
+        }
         let start = i * self.row_stride;
         &mut self.data[start..start + self.cols]
     }
@@ -563,5 +572,18 @@ mod tests {
         assert!(MatRef::with_row_stride(&data, 2, 2, 3).is_ok());
         assert!(MatRef::with_row_stride(&data, 2, 3, 2).is_err());
         assert!(MatRef::new(&data, usize::MAX, 2).is_err());
+    }
+
+    #[test]
+    fn zero_width_blocks_have_empty_rows() {
+        let mut data = [1.0f32; 6];
+        let m = MatRef::new(&data, 3, 2).unwrap();
+        let empty = m.columns(2, 0).unwrap();
+        assert!(empty.iter_rows().all(<[f32]>::is_empty));
+        let mut mm = MatMut::new(&mut data, 3, 2).unwrap();
+        let mut e = mm.columns_mut(1, 0).unwrap();
+        e.fill(5.0);
+        assert!(e.row_mut(2).is_empty());
+        assert_eq!(data, [1.0; 6]);
     }
 }

@@ -1,0 +1,150 @@
+//! Argument validation shared by every entry point: shapes first, then one cheap pass over
+//! the inputs that rules out NaN/Inf and overflow before any logit is formed.
+
+use unicorrn_tensor::{MatMut, MatRef};
+
+use crate::rows::iter_rows;
+use crate::{AttentionError, Operand};
+
+/// Largest squared Euclidean norm a query or key row may have (over all its heads).
+///
+/// With `‖q‖², ‖k‖² ≤ f32::MAX / 4`, both `q·k` and `2q·k − ‖k‖²` (and the reference's
+/// `‖q − k‖²`) stay finite, so a logit can only overflow through the scale or divisor, and
+/// that case is clamped. Rows above the bound (elements beyond ~9e18) are refused.
+pub const MAX_ROW_SQUARED_NORM: f32 = f32::MAX / 4.0;
+
+/// The sizes of one validated call.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Plan {
+    pub(crate) queries: usize,
+    pub(crate) keys: usize,
+    pub(crate) heads: usize,
+    /// Columns of one head of `q` and `k`.
+    pub(crate) head_dim: usize,
+}
+
+/// Checks every shape and scans every input; see the crate docs for the rules.
+pub(crate) fn check(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    outputs: &[MatMut<'_>],
+    heads: usize,
+) -> Result<Plan, AttentionError> {
+    let plan = check_shapes(q, k, values, outputs, heads)?;
+    check_rows(q, Operand::Query)?;
+    check_rows(k, Operand::Key)?;
+    // Weighted sums of up to `keys` values, each weight ≤ 1, must not overflow.
+    let limit = f32::MAX / (2.0 * plan.keys as f32);
+    for (s, v) in values.iter().enumerate() {
+        check_values(*v, Operand::Value(s), limit)?;
+    }
+    Ok(plan)
+}
+
+fn check_shapes(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    outputs: &[MatMut<'_>],
+    heads: usize,
+) -> Result<Plan, AttentionError> {
+    if heads == 0 {
+        return Err(AttentionError::NoHeads);
+    }
+    dim(Operand::Key, "cols", q.cols(), k.cols())?;
+    if q.cols() == 0 {
+        return Err(AttentionError::ZeroHeadDim);
+    }
+    divisible(Operand::Query, q.cols(), heads)?;
+    if k.rows() == 0 {
+        return Err(AttentionError::NoKeys);
+    }
+    if values.len() != outputs.len() {
+        return Err(AttentionError::StreamCount {
+            values: values.len(),
+            outputs: outputs.len(),
+        });
+    }
+    for (s, (v, out)) in values.iter().zip(outputs).enumerate() {
+        dim(Operand::Value(s), "rows", k.rows(), v.rows())?;
+        divisible(Operand::Value(s), v.cols(), heads)?;
+        dim(Operand::Output(s), "rows", q.rows(), out.rows())?;
+        dim(Operand::Output(s), "cols", v.cols(), out.cols())?;
+    }
+    Ok(Plan {
+        queries: q.rows(),
+        keys: k.rows(),
+        heads,
+        head_dim: q.cols() / heads,
+    })
+}
+
+fn dim(
+    operand: Operand,
+    dim: &'static str,
+    expected: usize,
+    actual: usize,
+) -> Result<(), AttentionError> {
+    if expected == actual {
+        Ok(())
+    } else {
+        Err(AttentionError::Dim {
+            operand,
+            dim,
+            expected,
+            actual,
+        })
+    }
+}
+
+fn divisible(operand: Operand, cols: usize, heads: usize) -> Result<(), AttentionError> {
+    if cols.is_multiple_of(heads) {
+        Ok(())
+    } else {
+        Err(AttentionError::NotDivisible {
+            operand,
+            cols,
+            heads,
+        })
+    }
+}
+
+/// Every row of `m` has a finite squared norm of at most [`MAX_ROW_SQUARED_NORM`].
+fn check_rows(m: MatRef<'_>, operand: Operand) -> Result<(), AttentionError> {
+    for (row, x) in iter_rows(m).enumerate() {
+        let squared: f32 = x.iter().map(|v| v * v).sum();
+        // NaN or Inf anywhere makes the sum NaN or Inf, so one comparison covers both.
+        if squared.is_nan() || squared > MAX_ROW_SQUARED_NORM {
+            return Err(match x.iter().position(|v| !v.is_finite()) {
+                Some(col) => AttentionError::NonFinite { operand, row, col },
+                None => AttentionError::TooLarge {
+                    operand,
+                    row,
+                    what: "squared norm",
+                    limit: MAX_ROW_SQUARED_NORM,
+                },
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Every element of `m` is finite with magnitude at most `limit`.
+fn check_values(m: MatRef<'_>, operand: Operand, limit: f32) -> Result<(), AttentionError> {
+    for (row, x) in iter_rows(m).enumerate() {
+        if let Some(col) = x.iter().position(|v| v.is_nan() || v.abs() > limit) {
+            return Err(if x[col].is_finite() {
+                AttentionError::TooLarge {
+                    operand,
+                    row,
+                    what: "element magnitude",
+                    limit,
+                }
+            } else {
+                AttentionError::NonFinite { operand, row, col }
+            });
+        }
+    }
+    Ok(())
+}

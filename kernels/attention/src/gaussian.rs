@@ -1,0 +1,383 @@
+//! Gaussian-kernel attention of the query decoder: logits `−‖q − k‖² / D`, one softmax per
+//! (query, head) shared by several value streams.
+
+use unicorrn_tensor::{MatMut, MatRef, Par};
+
+use crate::logits::Logits;
+use crate::stream::{self, Problem};
+use crate::{AttentionError, AttentionScratch, check, reference};
+
+/// The parameters of Gaussian attention.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaussianParams {
+    /// Number of heads `H`; `q` and `k` are split into `H` column blocks, and so is each value
+    /// stream.
+    pub heads: usize,
+    /// The divisor `D` in `−‖q − k‖² / D`. The reference uses the head dim itself (not its
+    /// square root): 256 in the decoder.
+    pub divisor: f32,
+}
+
+impl GaussianParams {
+    /// The model's choice: `D` = the head dim.
+    pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
+        Self {
+            heads,
+            divisor: head_dim as f32,
+        }
+    }
+}
+
+/// Gaussian attention, streaming: for every query `i` and head `h`,
+/// `w_ij = softmax_j(−‖q_ih − k_jh‖² / D)` and, for every value stream `s`,
+/// `outputs[s]_ih = Σ_j w_ij · values[s]_jh`.
+///
+/// * `q (Nq × H·dh)`, `k (Nk × H·dh)`: head `h` is the columns `h·dh .. (h+1)·dh`. Either
+///   may be a column block of a wider matrix (row stride > cols).
+/// * `values[s] (Nk × W_s)`, `outputs[s] (Nq × W_s)`: each stream is split into `H` blocks of
+///   `W_s / H` columns the same way, and head `h`'s result goes to the same columns of the
+///   output. The decoder passes three streams (appearance 256, position 256, raw
+///   coordinates 4) with one head.
+///
+/// Keys are visited in blocks with an online softmax (see [`AttentionScratch`] for the
+/// blocks and the memory); the logits come from the GEMM form
+/// `2 q·k − ‖k‖² (− ‖q‖²)`, in which the per-query `−‖q‖²` is dropped because the softmax
+/// cancels it. `‖k‖²` is computed once per key and head per call. With `Par::Threads(n)` (and
+/// the `std` feature) the query blocks are split over up to `n` scoped threads, each with its
+/// own part of `scratch`.
+///
+/// Results equal [`gaussian_attention_reference`] up to rounding; the GEMM form loses
+/// relative precision to cancellation when `‖q‖², ‖k‖² ≫ ‖q − k‖²` (as the reference
+/// implementation's augmented-vector form does).
+///
+/// # Errors
+/// See [`AttentionError`]: no heads, widths not divisible by `heads`, mismatched dims (named
+/// `query`, `key`, `value stream s`, `output stream s`), no keys, a divisor that is not
+/// positive and finite, NaN/Inf in any input, or inputs above the overflow bounds
+/// ([`MAX_ROW_SQUARED_NORM`](crate::MAX_ROW_SQUARED_NORM)). On error the outputs are
+/// untouched. On success every output element is finite.
+pub fn gaussian_attention(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    outputs: &mut [MatMut<'_>],
+    params: GaussianParams,
+    scratch: &mut AttentionScratch,
+    par: Par,
+) -> Result<(), AttentionError> {
+    let problem = problem(q, k, values, outputs, params)?;
+    stream::attend(&problem, outputs, scratch, par)
+}
+
+/// The reference twin of [`gaussian_attention`]: every logit `−‖q − k‖² / D` from the
+/// differences, a full softmax over all keys per (query, head), then the weighted sums.
+/// Allocates one `Nk` vector; `O(Nq · Nk · (dh + Σ W_s / H))` operations on one thread.
+///
+/// # Errors
+/// As [`gaussian_attention`].
+pub fn gaussian_attention_reference(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    outputs: &mut [MatMut<'_>],
+    params: GaussianParams,
+) -> Result<(), AttentionError> {
+    let problem = problem(q, k, values, outputs, params)?;
+    reference::attend(&problem, outputs);
+    Ok(())
+}
+
+fn problem<'a>(
+    q: MatRef<'a>,
+    k: MatRef<'a>,
+    values: &'a [MatRef<'a>],
+    outputs: &[MatMut<'_>],
+    params: GaussianParams,
+) -> Result<Problem<'a>, AttentionError> {
+    let logits = Logits::gaussian(params.divisor)?;
+    let plan = check::check(q, k, values, outputs, params.heads)?;
+    Ok(Problem {
+        q,
+        k,
+        values,
+        plan,
+        logits,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use alloc::string::ToString;
+
+    use unicorrn_tensor::{Mat, math};
+
+    use super::*;
+    use crate::Operand;
+
+    fn mat(rows: usize, cols: usize, data: &[f32]) -> Mat {
+        Mat::from_vec(data.to_vec(), rows, cols).unwrap()
+    }
+
+    /// Runs both implementations on one value stream and returns (streaming, reference).
+    fn both(q: &Mat, k: &Mat, v: &Mat, params: GaussianParams) -> (Mat, Mat) {
+        let mut fast = Mat::zeros(q.rows(), v.cols());
+        let mut slow = Mat::zeros(q.rows(), v.cols());
+        let mut scratch = AttentionScratch::with_block_sizes(2, 2).unwrap();
+        gaussian_attention(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [fast.as_mut()],
+            params,
+            &mut scratch,
+            Par::Seq,
+        )
+        .unwrap();
+        gaussian_attention_reference(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [slow.as_mut()],
+            params,
+        )
+        .unwrap();
+        (fast, slow)
+    }
+
+    #[test]
+    fn two_keys_by_hand() {
+        // q = (0, 0); k0 = (1, 0), k1 = (0, 2); D = 2: logits −1/2 and −2, so
+        // w0 = 1 / (1 + e^{−3/2}).
+        let q = mat(1, 2, &[0.0, 0.0]);
+        let k = mat(2, 2, &[1.0, 0.0, 0.0, 2.0]);
+        let v = mat(2, 1, &[10.0, 20.0]);
+        let w0 = 1.0 / (1.0 + math::exp(-1.5));
+        let expected = 10.0 * w0 + 20.0 * (1.0 - w0);
+        let params = GaussianParams {
+            heads: 1,
+            divisor: 2.0,
+        };
+        let (fast, slow) = both(&q, &k, &v, params);
+        assert!((fast.data()[0] - expected).abs() < 1e-5, "{fast:?}");
+        assert!((slow.data()[0] - expected).abs() < 1e-5, "{slow:?}");
+    }
+
+    #[test]
+    fn narrow_kernel_picks_the_coinciding_key() {
+        // Five keys on a line, the query sits on key 3; with a tiny divisor every other
+        // key's weight underflows to zero.
+        let k = mat(5, 1, &[0.0, 1.0, 2.0, 3.0, 4.0]);
+        let q = mat(1, 1, &[3.0]);
+        let v = mat(5, 2, &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+        let params = GaussianParams {
+            heads: 1,
+            divisor: 1e-3,
+        };
+        let (fast, slow) = both(&q, &k, &v, params);
+        assert_eq!(fast.data(), &[6.0, 7.0]);
+        assert_eq!(slow.data(), &[6.0, 7.0]);
+    }
+
+    #[test]
+    fn heads_use_their_own_columns() {
+        // Head 0 sees key 0 as the match, head 1 sees key 1; the value stream (width 2) is
+        // split into one column per head.
+        let q = mat(1, 2, &[0.0, 5.0]);
+        let k = mat(2, 2, &[0.0, 0.0, 9.0, 5.0]);
+        let v = mat(2, 2, &[1.0, 2.0, 3.0, 4.0]);
+        let params = GaussianParams {
+            heads: 2,
+            divisor: 0.01,
+        };
+        let (fast, slow) = both(&q, &k, &v, params);
+        assert_eq!(fast.data(), &[1.0, 4.0]);
+        assert_eq!(slow.data(), &[1.0, 4.0]);
+    }
+
+    #[test]
+    fn errors_name_the_argument() {
+        let q = Mat::zeros(3, 4);
+        let k = Mat::zeros(5, 4);
+        let v = Mat::zeros(5, 6);
+        let gm = Mat::zeros(5, 3);
+        let mut o = Mat::zeros(3, 6);
+        let mut o_gm = Mat::zeros(3, 3);
+        let mut scratch = AttentionScratch::new();
+        let params = GaussianParams::for_head_dim(2, 2);
+        let mut run = |q: &Mat, k: &Mat, vs: &[MatRef<'_>], os: &mut [MatMut<'_>], p| {
+            gaussian_attention(q.as_ref(), k.as_ref(), vs, os, p, &mut scratch, Par::Seq)
+        };
+        // A 3-wide stream cannot be split over 2 heads.
+        let err = run(
+            &q,
+            &k,
+            &[v.as_ref(), gm.as_ref()],
+            &mut [o.as_mut(), o_gm.as_mut()],
+            params,
+        )
+        .unwrap_err();
+        assert_eq!(
+            err,
+            AttentionError::NotDivisible {
+                operand: Operand::Value(1),
+                cols: 3,
+                heads: 2
+            }
+        );
+        assert!(err.to_string().contains("value stream 1"), "{err}");
+        let err = run(&q, &k, &[v.as_ref()], &mut [o_gm.as_mut()], params).unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::Dim {
+                operand: Operand::Output(0),
+                dim: "cols",
+                ..
+            }
+        ));
+        let err = run(&q, &k, &[v.as_ref()], &mut [], params).unwrap_err();
+        assert!(matches!(err, AttentionError::StreamCount { .. }));
+        let no_heads = GaussianParams {
+            heads: 0,
+            divisor: 1.0,
+        };
+        let err = run(&q, &k, &[v.as_ref()], &mut [o.as_mut()], no_heads).unwrap_err();
+        assert_eq!(err, AttentionError::NoHeads);
+        for divisor in [0.0, -1.0, f32::NAN, f32::INFINITY, 1e-40] {
+            let bad = GaussianParams { heads: 2, divisor };
+            let err = run(&q, &k, &[v.as_ref()], &mut [o.as_mut()], bad).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    AttentionError::Parameter {
+                        name: "divisor",
+                        ..
+                    }
+                ),
+                "{divisor}: {err}"
+            );
+        }
+        let no_keys = Mat::zeros(0, 4);
+        let v0 = Mat::zeros(0, 6);
+        let err = run(&q, &no_keys, &[v0.as_ref()], &mut [o.as_mut()], params).unwrap_err();
+        assert_eq!(err, AttentionError::NoKeys);
+        let narrow_k = Mat::zeros(5, 2);
+        let err = run(&q, &narrow_k, &[v.as_ref()], &mut [o.as_mut()], params).unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::Dim {
+                operand: Operand::Key,
+                ..
+            }
+        ));
+        let short_v = Mat::zeros(4, 6);
+        let err = run(&q, &k, &[short_v.as_ref()], &mut [o.as_mut()], params).unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::Dim {
+                operand: Operand::Value(0),
+                dim: "rows",
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn bad_numbers_are_refused_and_outputs_untouched() {
+        let q = Mat::zeros(2, 2);
+        let v = Mat::zeros(3, 1);
+        let mut scratch = AttentionScratch::new();
+        let params = GaussianParams::for_head_dim(1, 2);
+        let mut k = Mat::zeros(3, 2);
+        k.row_mut(2)[1] = f32::NAN;
+        let mut o = Mat::from_vec(alloc::vec![7.0; 2], 2, 1).unwrap();
+        let err = gaussian_attention(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            params,
+            &mut scratch,
+            Par::Seq,
+        )
+        .unwrap_err();
+        assert_eq!(
+            err,
+            AttentionError::NonFinite {
+                operand: Operand::Key,
+                row: 2,
+                col: 1
+            }
+        );
+        assert_eq!(o.data(), &[7.0, 7.0]);
+        k.row_mut(2)[1] = 1e30;
+        let err = gaussian_attention_reference(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            params,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::TooLarge {
+                operand: Operand::Key,
+                row: 2,
+                ..
+            }
+        ));
+        let k = Mat::zeros(3, 2);
+        let mut v = Mat::zeros(3, 1);
+        v.row_mut(1)[0] = f32::NEG_INFINITY;
+        let err = gaussian_attention_reference(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            params,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::NonFinite {
+                operand: Operand::Value(0),
+                row: 1,
+                col: 0
+            }
+        ));
+    }
+
+    #[test]
+    fn zero_queries_and_zero_width_streams_are_fine_zero_head_dim_is_not() {
+        let q = Mat::zeros(0, 4);
+        let k = Mat::zeros(3, 4);
+        let v = Mat::zeros(3, 0);
+        let mut o = Mat::zeros(0, 0);
+        let mut scratch = AttentionScratch::new();
+        let params = GaussianParams::for_head_dim(2, 2);
+        gaussian_attention(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            params,
+            &mut scratch,
+            Par::threads(2),
+        )
+        .unwrap();
+        // Zero-width query and key rows are refused: a head needs a dimension.
+        let q = Mat::zeros(2, 0);
+        let k = Mat::zeros(4, 0);
+        let v = Mat::zeros(4, 1);
+        let mut o = Mat::zeros(2, 1);
+        let err = gaussian_attention_reference(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            GaussianParams::for_head_dim(1, 1),
+        )
+        .unwrap_err();
+        assert_eq!(err, AttentionError::ZeroHeadDim);
+    }
+}

@@ -1,0 +1,216 @@
+//! The caller-owned working memory of the streaming kernels.
+
+use alloc::vec::Vec;
+
+use unicorrn_tensor::TensorError;
+
+use crate::AttentionError;
+
+/// Reusable working memory for [`gaussian_attention`](crate::gaussian_attention) and
+/// [`sdpa`](crate::sdpa).
+///
+/// The caller owns it and passes it by `&mut`; it grows on first use and is then reused, so
+/// repeated sequential calls of the same size allocate nothing. It holds, per thread, one
+/// `block_q × block_k` tile of logits and one `block_q × Σ(stream width / heads)` tile of
+/// accumulators (plus two `block_q` vectors for the running maximum and sum), and, for the
+/// Gaussian kernel, `‖k‖²` for every key and head (`keys × heads` floats, computed once per
+/// call). For the decoder (128 × 256 tiles, value streams 256 + 256 + 4, 12288 keys) that is
+/// about 0.4 MB per thread plus 48 kB.
+///
+/// The blocks are 128 queries × 256 keys by default: a query block streams all keys and
+/// values once, so larger query blocks cut memory traffic, and a 128 × 256 logit tile, a
+/// 256-key slice of `k` and `V` (`d = 256`, values 516 wide) and the accumulators stay
+/// within a 2 MB L2 cache.
+#[derive(Clone)]
+pub struct AttentionScratch {
+    query_block: usize,
+    key_block: usize,
+    pub(crate) key_norms: Vec<f32>,
+    pub(crate) workers: Vec<Worker>,
+}
+
+/// One thread's tiles.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Worker {
+    /// `rows × keys` logits, then (in place) unnormalised softmax weights.
+    pub(crate) logits: Vec<f32>,
+    /// `rows × Σ widths`: `Σ_j exp(s_j − max) v_j`, one column block per stream.
+    pub(crate) acc: Vec<f32>,
+    /// Running maximum logit per query.
+    pub(crate) max: Vec<f32>,
+    /// Running `Σ_j exp(s_j − max)` per query.
+    pub(crate) sum: Vec<f32>,
+}
+
+/// Tile sizes of one call: the scratch's blocks clipped to the problem.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tiles {
+    pub(crate) rows: usize,
+    pub(crate) keys: usize,
+    /// Σ over value streams of `width / heads`.
+    pub(crate) acc_width: usize,
+}
+
+impl AttentionScratch {
+    /// Default number of queries per block.
+    pub const DEFAULT_QUERY_BLOCK: usize = 128;
+    /// Default number of keys per block.
+    pub const DEFAULT_KEY_BLOCK: usize = 256;
+
+    /// An empty scratch with the default blocks (128 queries × 256 keys).
+    pub fn new() -> Self {
+        Self {
+            query_block: Self::DEFAULT_QUERY_BLOCK,
+            key_block: Self::DEFAULT_KEY_BLOCK,
+            key_norms: Vec::new(),
+            workers: Vec::new(),
+        }
+    }
+
+    /// An empty scratch with other block sizes (for tuning, and for tests that need many
+    /// blocks on small inputs). Results do not depend on the blocks beyond rounding.
+    ///
+    /// # Errors
+    /// [`AttentionError::ZeroBlock`] when either size is zero.
+    pub fn with_block_sizes(query_block: usize, key_block: usize) -> Result<Self, AttentionError> {
+        if query_block == 0 {
+            return Err(AttentionError::ZeroBlock {
+                which: "query_block",
+            });
+        }
+        if key_block == 0 {
+            return Err(AttentionError::ZeroBlock { which: "key_block" });
+        }
+        Ok(Self {
+            query_block,
+            key_block,
+            ..Self::new()
+        })
+    }
+
+    /// Queries per block.
+    pub fn query_block(&self) -> usize {
+        self.query_block
+    }
+
+    /// Keys per block.
+    pub fn key_block(&self) -> usize {
+        self.key_block
+    }
+
+    /// Bytes currently held.
+    pub fn allocated_bytes(&self) -> usize {
+        let floats = self.key_norms.capacity()
+            + self
+                .workers
+                .iter()
+                .map(|w| {
+                    w.logits.capacity() + w.acc.capacity() + w.max.capacity() + w.sum.capacity()
+                })
+                .sum::<usize>();
+        floats * core::mem::size_of::<f32>()
+    }
+
+    /// Grows the buffers to `threads` workers with `tiles`, and `key_norms` floats, and
+    /// hands them out.
+    pub(crate) fn prepare(
+        &mut self,
+        threads: usize,
+        tiles: Tiles,
+        key_norms: usize,
+    ) -> Result<(&mut [f32], &mut [Worker]), AttentionError> {
+        let overflow = TensorError::Overflow {
+            tensor: "attention scratch",
+        };
+        let logits = tiles.rows.checked_mul(tiles.keys).ok_or(overflow.clone())?;
+        let acc = tiles.rows.checked_mul(tiles.acc_width).ok_or(overflow)?;
+        grow(&mut self.key_norms, key_norms);
+        if self.workers.len() < threads {
+            self.workers.resize_with(threads, Worker::default);
+        }
+        for w in &mut self.workers[..threads] {
+            grow(&mut w.logits, logits);
+            grow(&mut w.acc, acc);
+            grow(&mut w.max, tiles.rows);
+            grow(&mut w.sum, tiles.rows);
+        }
+        Ok((
+            &mut self.key_norms[..key_norms],
+            &mut self.workers[..threads],
+        ))
+    }
+}
+
+impl core::fmt::Debug for AttentionScratch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        // The buffers' contents are stale working values; their sizes are what matters.
+        f.debug_struct("AttentionScratch")
+            .field("query_block", &self.query_block)
+            .field("key_block", &self.key_block)
+            .field("workers", &self.workers.len())
+            .field("allocated_bytes", &self.allocated_bytes())
+            .finish()
+    }
+}
+
+impl Default for AttentionScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn grow(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use unicorrn_tensor::{Mat, MatRef, Par};
+
+    use super::*;
+    use crate::{GaussianParams, gaussian_attention};
+
+    #[test]
+    fn zero_blocks_are_refused() {
+        assert_eq!(
+            AttentionScratch::with_block_sizes(0, 4).unwrap_err(),
+            AttentionError::ZeroBlock {
+                which: "query_block"
+            }
+        );
+        assert_eq!(
+            AttentionScratch::with_block_sizes(4, 0).unwrap_err(),
+            AttentionError::ZeroBlock { which: "key_block" }
+        );
+    }
+
+    #[test]
+    fn grows_once_then_stays() {
+        let q = Mat::zeros(10, 4);
+        let k = Mat::zeros(9, 4);
+        let v = Mat::zeros(9, 6);
+        let mut o = Mat::zeros(10, 6);
+        let mut scratch = AttentionScratch::with_block_sizes(4, 5).unwrap();
+        assert_eq!(scratch.allocated_bytes(), 0);
+        let mut run = |scratch: &mut AttentionScratch, par| {
+            gaussian_attention(
+                q.as_ref(),
+                k.as_ref(),
+                &[v.as_ref()] as &[MatRef<'_>],
+                &mut [o.as_mut()],
+                GaussianParams::for_head_dim(2, 2),
+                scratch,
+                par,
+            )
+            .unwrap();
+        };
+        run(&mut scratch, Par::Seq);
+        // One worker: 4 × 5 logits, 4 × 3 accumulators, 4 + 4 running stats; 9 × 2 norms.
+        let floats = 20 + 12 + 8 + 18;
+        assert_eq!(scratch.allocated_bytes(), floats * 4);
+        run(&mut scratch, Par::Seq);
+        assert_eq!(scratch.allocated_bytes(), floats * 4);
+    }
+}

@@ -1,0 +1,191 @@
+//! Standard scaled-dot-product attention `softmax(q kᵀ · scale) v`, multi-head.
+
+use unicorrn_tensor::{MatMut, MatRef, Par, math};
+
+use crate::logits::Logits;
+use crate::stream::{self, Problem};
+use crate::{AttentionError, AttentionScratch, check, reference};
+
+/// The parameters of scaled-dot-product attention.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SdpaParams {
+    /// Number of heads `H`.
+    pub heads: usize,
+    /// The factor applied to `q·k` before the softmax.
+    pub scale: f32,
+}
+
+impl SdpaParams {
+    /// The model's choice (and xFormers' default): `scale = head_dim^-1/2`.
+    pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
+        Self {
+            heads,
+            scale: 1.0 / math::sqrt(head_dim as f32),
+        }
+    }
+}
+
+/// Multi-head SDPA, streaming: `out_ih = Σ_j softmax_j(q_ih · k_jh · scale) v_jh`.
+///
+/// `q (Nq × H·dh)`, `k (Nk × H·dh)`, `v (Nk × H·dv)`, `out (Nq × H·dv)`; head `h` is the
+/// column block `h·dh .. (h+1)·dh` of `q` and `k` and `h·dv .. (h+1)·dv` of `v` and `out`,
+/// i.e. heads concatenated in head order, as the ViT (16 × 64), PTv3 (head 16) and fusion
+/// (head 48) blocks use. `q`, `k` and `v` may be column blocks of one fused `qkv` matrix.
+/// The same streaming kernel as [`gaussian_attention`](crate::gaussian_attention), with
+/// the logit block `q_block · k_blockᵀ · scale`.
+///
+/// # Errors
+/// As [`gaussian_attention`](crate::gaussian_attention), with `v` named `value stream 0`,
+/// `out` named `output stream 0`, and a non-finite `scale` refused.
+pub fn sdpa(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    v: MatRef<'_>,
+    out: MatMut<'_>,
+    params: SdpaParams,
+    scratch: &mut AttentionScratch,
+    par: Par,
+) -> Result<(), AttentionError> {
+    let values = [v];
+    let mut outputs = [out];
+    let problem = problem(q, k, &values, &outputs, params)?;
+    stream::attend(&problem, &mut outputs, scratch, par)
+}
+
+/// The reference twin of [`sdpa`]: a full softmax over all keys per (query, head).
+///
+/// # Errors
+/// As [`sdpa`].
+pub fn sdpa_reference(
+    q: MatRef<'_>,
+    k: MatRef<'_>,
+    v: MatRef<'_>,
+    out: MatMut<'_>,
+    params: SdpaParams,
+) -> Result<(), AttentionError> {
+    let values = [v];
+    let mut outputs = [out];
+    let problem = problem(q, k, &values, &outputs, params)?;
+    reference::attend(&problem, &mut outputs);
+    Ok(())
+}
+
+fn problem<'a>(
+    q: MatRef<'a>,
+    k: MatRef<'a>,
+    values: &'a [MatRef<'a>],
+    outputs: &[MatMut<'_>],
+    params: SdpaParams,
+) -> Result<Problem<'a>, AttentionError> {
+    let logits = Logits::scaled_dot(params.scale)?;
+    let plan = check::check(q, k, values, outputs, params.heads)?;
+    Ok(Problem {
+        q,
+        k,
+        values,
+        plan,
+        logits,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use unicorrn_tensor::{Mat, math};
+
+    use super::*;
+    use crate::Operand;
+
+    #[test]
+    fn weights_by_hand() {
+        // Logits q·k·scale = 0 and ln 3, so the weights are 1/4 and 3/4.
+        let ln3 = math::ln(3.0);
+        let q = Mat::from_vec(alloc::vec![1.0, 0.0], 1, 2).unwrap();
+        let k = Mat::from_vec(alloc::vec![0.0, 1.0, 2.0 * ln3, 0.0], 2, 2).unwrap();
+        let v = Mat::from_vec(alloc::vec![4.0, -8.0, 8.0, 4.0], 2, 2).unwrap();
+        let params = SdpaParams {
+            heads: 1,
+            scale: 0.5,
+        };
+        let expected = [4.0 * 0.25 + 8.0 * 0.75, -8.0 * 0.25 + 4.0 * 0.75];
+        let mut fast = Mat::zeros(1, 2);
+        let mut slow = Mat::zeros(1, 2);
+        let mut scratch = AttentionScratch::with_block_sizes(1, 1).unwrap();
+        sdpa(
+            q.as_ref(),
+            k.as_ref(),
+            v.as_ref(),
+            fast.as_mut(),
+            params,
+            &mut scratch,
+            Par::Seq,
+        )
+        .unwrap();
+        sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), slow.as_mut(), params).unwrap();
+        for (got, want) in fast.data().iter().zip(&expected) {
+            assert!((got - want).abs() < 1e-5, "{fast:?}");
+        }
+        for (got, want) in slow.data().iter().zip(&expected) {
+            assert!((got - want).abs() < 1e-5, "{slow:?}");
+        }
+    }
+
+    #[test]
+    fn default_scale_is_inverse_sqrt_head_dim() {
+        assert_eq!(SdpaParams::for_head_dim(16, 64).scale, 0.125);
+        assert_eq!(SdpaParams::for_head_dim(2, 16).scale, 0.25);
+    }
+
+    #[test]
+    fn errors_name_the_argument() {
+        let q = Mat::zeros(2, 6);
+        let k = Mat::zeros(3, 6);
+        let v = Mat::zeros(3, 4);
+        let mut out = Mat::zeros(3, 4);
+        let err = sdpa_reference(
+            q.as_ref(),
+            k.as_ref(),
+            v.as_ref(),
+            out.as_mut(),
+            SdpaParams::for_head_dim(2, 3),
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::Dim {
+                operand: Operand::Output(0),
+                dim: "rows",
+                expected: 2,
+                actual: 3
+            }
+        ));
+        let mut out = Mat::zeros(2, 4);
+        let err = sdpa(
+            q.as_ref(),
+            k.as_ref(),
+            v.as_ref(),
+            out.as_mut(),
+            SdpaParams::for_head_dim(4, 3),
+            &mut AttentionScratch::new(),
+            Par::Seq,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::NotDivisible {
+                operand: Operand::Query,
+                cols: 6,
+                heads: 4
+            }
+        ));
+        let bad = SdpaParams {
+            heads: 2,
+            scale: f32::INFINITY,
+        };
+        let err =
+            sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), out.as_mut(), bad).unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::Parameter { name: "scale", .. }
+        ));
+    }
+}

@@ -1,0 +1,256 @@
+//! The streaming kernel shared by both kinds of attention.
+//!
+//! For each block of queries and each head, the keys are visited in blocks. A block of
+//! logits comes from one GEMM (`q_block · k_blockᵀ`), is finished by the [`Logits`] formula,
+//! and enters an online softmax: a running maximum `m` and sum `l` per query, with the
+//! accumulators rescaled by `exp(m_old − m_new)` whenever the maximum grows. The weights
+//! then go through one GEMM per value stream (`P · V_block`) into that stream's columns of
+//! the accumulator tile. At the end each accumulator row is divided by its `l`. Nothing of
+//! size `queries × keys` is ever allocated.
+
+#[cfg(feature = "std")]
+use alloc::vec::Vec;
+
+use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add};
+
+use crate::check::Plan;
+use crate::logits::Logits;
+use crate::rows::{iter_rows, row_mut};
+use crate::scratch::{Tiles, Worker};
+use crate::{AttentionError, AttentionScratch};
+
+/// One validated attention call.
+pub(crate) struct Problem<'a> {
+    pub(crate) q: MatRef<'a>,
+    pub(crate) k: MatRef<'a>,
+    pub(crate) values: &'a [MatRef<'a>],
+    pub(crate) plan: Plan,
+    pub(crate) logits: Logits,
+}
+
+/// Runs `problem` into `outputs` (one per value stream, shapes validated).
+pub(crate) fn attend(
+    problem: &Problem<'_>,
+    outputs: &mut [MatMut<'_>],
+    scratch: &mut AttentionScratch,
+    par: Par,
+) -> Result<(), AttentionError> {
+    let Plan {
+        queries,
+        keys,
+        heads,
+        ..
+    } = problem.plan;
+    if queries == 0 || outputs.is_empty() {
+        return Ok(());
+    }
+    // Threads take whole query blocks; shrink the blocks so that every thread gets one.
+    let threads = thread_budget(par).min(queries);
+    let rows = scratch.query_block().min(queries.div_ceil(threads));
+    let rows_per_thread = queries.div_ceil(rows).div_ceil(threads) * rows;
+    let threads = queries.div_ceil(rows_per_thread);
+    let tiles = Tiles {
+        rows,
+        keys: scratch.key_block().min(keys),
+        acc_width: problem.values.iter().map(|v| v.cols() / heads).sum(),
+    };
+    let norms_len = if problem.logits.uses_key_norms() {
+        keys * heads
+    } else {
+        0
+    };
+    let (key_norms, workers) = scratch.prepare(threads, tiles, norms_len)?;
+    if problem.logits.uses_key_norms() {
+        fill_key_norms(problem, key_norms);
+    }
+    let key_norms: &[f32] = key_norms;
+    match workers {
+        #[cfg(feature = "std")]
+        [_, _, ..] => attend_threaded(problem, outputs, workers, key_norms, tiles, rows_per_thread),
+        // One thread (always so without `std`).
+        [worker, ..] => attend_rows(problem, 0, queries, outputs, worker, key_norms, tiles),
+        [] => Ok(()),
+    }
+}
+
+/// How many threads `par` allows here: one without `std`.
+fn thread_budget(par: Par) -> usize {
+    #[cfg(feature = "std")]
+    {
+        par.degree()
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        let _ = par;
+        1
+    }
+}
+
+/// `key_norms[h · keys + j] = ‖k_j‖²` restricted to head `h`: once per key, not per block.
+fn fill_key_norms(problem: &Problem<'_>, key_norms: &mut [f32]) {
+    let Plan { keys, head_dim, .. } = problem.plan;
+    for (j, row) in iter_rows(problem.k).enumerate() {
+        // `row` has exactly `heads · head_dim` entries (validated).
+        for (h, head) in row.chunks_exact(head_dim).enumerate() {
+            key_norms[h * keys + j] = head.iter().map(|x| x * x).sum();
+        }
+    }
+}
+
+/// Splits the query rows into `rows_per_thread` chunks, one per worker, and runs them on
+/// scoped threads (the first on the caller's).
+#[cfg(feature = "std")]
+fn attend_threaded(
+    problem: &Problem<'_>,
+    outputs: &mut [MatMut<'_>],
+    workers: &mut [Worker],
+    key_norms: &[f32],
+    tiles: Tiles,
+    rows_per_thread: usize,
+) -> Result<(), AttentionError> {
+    let queries = problem.plan.queries;
+    let mut parts: Vec<Vec<MatMut<'_>>> = workers
+        .iter()
+        .map(|_| Vec::with_capacity(outputs.len()))
+        .collect();
+    for out in outputs.iter_mut() {
+        let mut rest = out.reborrow();
+        for part in &mut parts {
+            let take = rows_per_thread.min(rest.rows());
+            let (mine, others) = rest.split_rows_at(take);
+            part.push(mine);
+            rest = others;
+        }
+    }
+    std::thread::scope(|scope| {
+        let mut jobs =
+            parts
+                .into_iter()
+                .zip(workers.iter_mut())
+                .enumerate()
+                .map(|(t, (outs, worker))| {
+                    let row0 = t * rows_per_thread;
+                    let rows = rows_per_thread.min(queries - row0);
+                    move || {
+                        let mut outs = outs;
+                        attend_rows(problem, row0, rows, &mut outs, worker, key_norms, tiles)
+                    }
+                });
+        let here = jobs.next();
+        let handles: Vec<_> = jobs.map(|job| scope.spawn(job)).collect();
+        let mut result = here.map_or(Ok(()), |job| job());
+        for handle in handles {
+            let theirs = handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            result = result.and(theirs);
+        }
+        result
+    })
+}
+
+/// Attention for queries `row0 .. row0 + rows`; `outputs[s]` holds exactly those rows.
+fn attend_rows(
+    problem: &Problem<'_>,
+    row0: usize,
+    rows: usize,
+    outputs: &mut [MatMut<'_>],
+    worker: &mut Worker,
+    key_norms: &[f32],
+    tiles: Tiles,
+) -> Result<(), AttentionError> {
+    let Plan {
+        keys,
+        heads,
+        head_dim,
+        ..
+    } = problem.plan;
+    let Worker {
+        logits: logit_buf,
+        acc: acc_buf,
+        max: max_buf,
+        sum: sum_buf,
+    } = worker;
+    let mut i0 = 0;
+    while i0 < rows {
+        let n = tiles.rows.min(rows - i0);
+        for h in 0..heads {
+            let q = problem
+                .q
+                .row_block(row0 + i0, n)?
+                .columns(h * head_dim, head_dim)?;
+            let mut acc = MatMut::new(&mut acc_buf[..n * tiles.acc_width], n, tiles.acc_width)?;
+            acc.fill(0.0);
+            let (max, sum) = (&mut max_buf[..n], &mut sum_buf[..n]);
+            max.fill(f32::NEG_INFINITY);
+            sum.fill(0.0);
+            let mut j0 = 0;
+            while j0 < keys {
+                let m = tiles.keys.min(keys - j0);
+                let k = problem
+                    .k
+                    .row_block(j0, m)?
+                    .columns(h * head_dim, head_dim)?;
+                let mut weights = MatMut::new(&mut logit_buf[..n * m], n, m)?;
+                linear(q, k, None, weights.reborrow(), Par::Seq)?;
+                let norms: &[f32] = if key_norms.is_empty() {
+                    &[]
+                } else {
+                    &key_norms[h * keys + j0..h * keys + j0 + m]
+                };
+                for i in 0..n {
+                    let row = weights.row_mut(i);
+                    problem.logits.finish_row(row, norms);
+                    let rescale = softmax_step(row, &mut max[i], &mut sum[i]);
+                    if rescale < 1.0 {
+                        acc.row_mut(i).iter_mut().for_each(|a| *a *= rescale);
+                    }
+                }
+                let mut offset = 0;
+                for v in problem.values {
+                    let width = v.cols() / heads;
+                    if width > 0 {
+                        let v = v.row_block(j0, m)?.columns(h * width, width)?;
+                        let dst = acc.columns_mut(offset, width)?;
+                        matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
+                    }
+                    offset += width;
+                }
+                j0 += m;
+            }
+            let mut offset = 0;
+            for (v, out) in problem.values.iter().zip(outputs.iter_mut()) {
+                let width = v.cols() / heads;
+                for (i, l) in sum.iter().enumerate() {
+                    // `l ≥ 1`: the largest logit so far contributes `exp(0)`.
+                    let inv = 1.0 / l;
+                    let src = &acc.row(i)[offset..offset + width];
+                    let dst = &mut row_mut(out, i0 + i)[h * width..(h + 1) * width];
+                    for (d, a) in dst.iter_mut().zip(src) {
+                        *d = a * inv;
+                    }
+                }
+                offset += width;
+            }
+        }
+        i0 += n;
+    }
+    Ok(())
+}
+
+/// One online-softmax step for one query: turns `logits` (finite) into `exp(s − m_new)`,
+/// updates the running `max` and `sum`, and returns the factor `exp(m_old − m_new) ≤ 1`
+/// by which the accumulators must be rescaled (0 on the first block, where they are 0).
+fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
+    let block_max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let new_max = max.max(block_max);
+    let rescale = math::exp(*max - new_max);
+    let mut block_sum = 0.0;
+    for s in logits.iter_mut() {
+        *s = math::exp(*s - new_max);
+        block_sum += *s;
+    }
+    *sum = *sum * rescale + block_sum;
+    *max = new_max;
+    rescale
+}
