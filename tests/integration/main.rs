@@ -2,3 +2,4 @@
 
 mod architecture;
 mod load;
+mod parity_vit;

@@ -29,6 +29,12 @@ impl Linear {
         }
     }
 
+    /// A layer from already-loaded parameters; a weight of more than two dimensions (a
+    /// convolution's `(out, in, kh, kw)`) acts on its flattened trailing dimensions.
+    pub fn from_params(weight: Param, bias: Option<Param>) -> Self {
+        Self { weight, bias }
+    }
+
     /// Input width.
     pub fn in_features(&self) -> usize {
         self.weight.mat().cols()

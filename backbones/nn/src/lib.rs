@@ -5,7 +5,10 @@
 //!   (missing, unused, mis-shaped, mistyped keys — all errors), [`Param`] (an immutable tensor,
 //!   zero-copy from a memory map where possible), [`MemoryWeights`] (tensors in memory, and
 //!   random weights with any shapes for benchmarks).
-//! * Layers: [`Linear`], [`LayerNorm`], [`Mlp`].
+//! * Layers: [`Linear`], [`LayerNorm`], [`Mlp`], [`SelfAttention`], [`CrossAttention`]
+//!   (with caller-owned [`AttentionBuffers`]); errors of a forward pass: [`ForwardError`].
+//! * [`Probe`]: receives named intermediates during a forward pass (parity tests record
+//!   them; production passes [`NoProbe`]).
 //!
 //! Modules are immutable after loading and `Sync`: `forward(&self, …)` takes inputs and
 //! scratch, never `&mut self`, so one loaded model serves many requests at once.
@@ -16,14 +19,20 @@ extern crate alloc;
 #[cfg(feature = "std")]
 extern crate std;
 
+mod attention;
+mod error;
 mod layers;
 mod memory;
 mod param;
+mod probe;
 mod weights;
 
+pub use attention::{AttentionBuffers, CrossAttention, SelfAttention};
+pub use error::ForwardError;
 pub use layers::{LayerNorm, Linear, Mlp, scratch_mat};
 pub use memory::MemoryWeights;
 pub use param::{Param, Storage};
+pub use probe::{NoProbe, Probe};
 pub use weights::{
     DType, LoadError, LoadKind, LoadReport, Loaded, Loader, Problem, SourceError, WeightPath,
     WeightSource,

@@ -3,8 +3,11 @@
 //! * [`SafetensorsFile`]: a memory-mapped `.safetensors` checkpoint. Aligned f32 tensors are
 //!   borrowed straight from the map; misaligned ones are copied and f16/bf16 converted, and
 //!   the load report says which.
+//! * [`ModelConfig`]: the official `config.json`, read field by field.
 #![deny(unsafe_code)]
 
+mod config;
 mod safetensors_file;
 
+pub use config::{ConfigError, ModelConfig};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};

@@ -1,0 +1,203 @@
+//! Multi-head self- and cross-attention blocks on the kernels' streaming SDPA, with optional
+//! rotary position tables on the queries and keys.
+
+use alloc::vec::Vec;
+
+use unicorrn_attention::{AttentionScratch, SdpaParams, sdpa};
+use unicorrn_rope::RopeTable;
+use unicorrn_tensor::{MatMut, MatRef, Par, TensorError};
+
+use crate::{ForwardError, Linear, WeightPath, scratch_mat};
+
+/// Working memory of the attention blocks, owned by the caller and reused across calls
+/// (it only grows).
+#[derive(Debug, Default)]
+pub struct AttentionBuffers {
+    projected: Vec<f32>,
+    keys: Vec<f32>,
+    values: Vec<f32>,
+    attended: Vec<f32>,
+    kernel: AttentionScratch,
+}
+
+impl AttentionBuffers {
+    /// Empty buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+/// Self-attention with a fused projection: `qkv (3·dim, dim)` — q, k and v are its column
+/// thirds, each head-major — then SDPA with scale `head_dim^-½`, then `proj (dim, dim)`.
+#[derive(Clone, Debug)]
+pub struct SelfAttention {
+    qkv: Linear,
+    proj: Linear,
+    heads: usize,
+}
+
+impl SelfAttention {
+    /// Loads `path.qkv` and `path.proj` (both with bias unless `qkv_bias` is false for qkv).
+    pub fn load(path: &WeightPath<'_>, dim: usize, heads: usize, qkv_bias: bool) -> Self {
+        Self {
+            qkv: Linear::load(&path.at("qkv"), dim, 3 * dim, qkv_bias),
+            proj: Linear::load(&path.at("proj"), dim, dim, true),
+            heads,
+        }
+    }
+
+    /// Model width.
+    pub fn dim(&self) -> usize {
+        self.proj.out_features()
+    }
+
+    /// Number of heads.
+    pub fn heads(&self) -> usize {
+        self.heads
+    }
+
+    /// The fused q/k/v projection (PTv3's patch attention gathers its rows itself).
+    pub fn qkv(&self) -> &Linear {
+        &self.qkv
+    }
+
+    /// The output projection.
+    pub fn proj(&self) -> &Linear {
+        &self.proj
+    }
+
+    /// `out += proj(SDPA(R q, R k, v))` for the (already normalised) tokens `x`, where `R` is
+    /// the rotary table `rope` (one row per token) when given.
+    ///
+    /// # Errors
+    /// [`ForwardError`] naming the tensor whose shape disagrees.
+    pub fn forward_add(
+        &self,
+        x: MatRef<'_>,
+        rope: Option<&RopeTable>,
+        out: MatMut<'_>,
+        buffers: &mut AttentionBuffers,
+        par: Par,
+    ) -> Result<(), ForwardError> {
+        let dim = self.dim();
+        let n = x.rows();
+        let AttentionBuffers {
+            projected,
+            attended,
+            kernel,
+            ..
+        } = buffers;
+        let mut qkv = scratch_mat(projected, n, 3 * dim)?;
+        self.qkv.forward(x, qkv.reborrow(), par)?;
+        if let Some(table) = rope {
+            table.apply(qkv.columns_mut(0, dim)?, self.heads, par)?;
+            table.apply(qkv.columns_mut(dim, dim)?, self.heads, par)?;
+        }
+        let qkv = qkv.as_ref();
+        let mut o = scratch_mat(attended, n, dim)?;
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        sdpa(
+            qkv.columns(0, dim)?,
+            qkv.columns(dim, dim)?,
+            qkv.columns(2 * dim, dim)?,
+            o.reborrow(),
+            params,
+            kernel,
+            par,
+        )?;
+        self.proj.forward_add(o.as_ref(), out, par)?;
+        Ok(())
+    }
+}
+
+/// Cross-attention with separate projections `projq`, `projk`, `projv` and `proj`, all
+/// `(dim, dim)` with bias: queries from one token set, keys and values from another.
+#[derive(Clone, Debug)]
+pub struct CrossAttention {
+    projq: Linear,
+    projk: Linear,
+    projv: Linear,
+    proj: Linear,
+    heads: usize,
+}
+
+impl CrossAttention {
+    /// Loads `path.{projq, projk, projv, proj}`.
+    pub fn load(path: &WeightPath<'_>, dim: usize, heads: usize) -> Self {
+        let l = |name: &str| Linear::load(&path.at(name), dim, dim, true);
+        Self {
+            projq: l("projq"),
+            projk: l("projk"),
+            projv: l("projv"),
+            proj: l("proj"),
+            heads,
+        }
+    }
+
+    /// Model width.
+    pub fn dim(&self) -> usize {
+        self.proj.out_features()
+    }
+
+    /// `out += proj(SDPA(Rq projq(x), Rk projk(memory), projv(memory)))`, with the rotary
+    /// tables `rope_q` (one row per query token) and `rope_k` (one per memory token).
+    ///
+    /// # Errors
+    /// [`ForwardError`] naming the tensor whose shape disagrees.
+    pub fn forward_add(
+        &self,
+        x: MatRef<'_>,
+        memory: MatRef<'_>,
+        rope_q: Option<&RopeTable>,
+        rope_k: Option<&RopeTable>,
+        out: MatMut<'_>,
+        buffers: &mut AttentionBuffers,
+        par: Par,
+    ) -> Result<(), ForwardError> {
+        let dim = self.dim();
+        let AttentionBuffers {
+            projected,
+            keys,
+            values,
+            attended,
+            kernel,
+        } = buffers;
+        let mut q = scratch_mat(projected, x.rows(), dim)?;
+        self.projq.forward(x, q.reborrow(), par)?;
+        let mut k = scratch_mat(keys, memory.rows(), dim)?;
+        self.projk.forward(memory, k.reborrow(), par)?;
+        let mut v = scratch_mat(values, memory.rows(), dim)?;
+        self.projv.forward(memory, v.reborrow(), par)?;
+        if let Some(t) = rope_q {
+            t.apply(q.reborrow(), self.heads, par)?;
+        }
+        if let Some(t) = rope_k {
+            t.apply(k.reborrow(), self.heads, par)?;
+        }
+        let mut o = scratch_mat(attended, x.rows(), dim)?;
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        sdpa(
+            q.as_ref(),
+            k.as_ref(),
+            v.as_ref(),
+            o.reborrow(),
+            params,
+            kernel,
+            par,
+        )?;
+        self.proj.forward_add(o.as_ref(), out, par)?;
+        Ok(())
+    }
+}
+
+fn head_dim(dim: usize, heads: usize) -> Result<usize, TensorError> {
+    if heads == 0 || dim % heads != 0 {
+        return Err(TensorError::NotMultiple {
+            tensor: "attention width",
+            dim: "cols",
+            of: heads.max(1),
+            actual: dim,
+        });
+    }
+    Ok(dim / heads)
+}
