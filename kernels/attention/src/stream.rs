@@ -98,7 +98,7 @@ fn fill_key_norms(problem: &Problem<'_>, key_norms: &mut [f32]) {
 }
 
 /// Splits the query rows into `rows_per_thread` chunks, one per worker, and runs them on
-/// scoped threads (the first on the caller's).
+/// rayon's thread pool.
 #[cfg(feature = "std")]
 fn attend_threaded(
     problem: &Problem<'_>,
@@ -122,31 +122,25 @@ fn attend_threaded(
             rest = others;
         }
     }
-    std::thread::scope(|scope| {
-        let mut jobs =
-            parts
-                .into_iter()
-                .zip(workers.iter_mut())
-                .enumerate()
-                .map(|(t, (outs, worker))| {
-                    let row0 = t * rows_per_thread;
-                    let rows = rows_per_thread.min(queries - row0);
-                    move || {
-                        let mut outs = outs;
-                        attend_rows(problem, row0, rows, &mut outs, worker, key_norms, tiles)
-                    }
-                });
-        let here = jobs.next();
-        let handles: Vec<_> = jobs.map(|job| scope.spawn(job)).collect();
-        let mut result = here.map_or(Ok(()), |job| job());
-        for handle in handles {
-            let theirs = handle
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            result = result.and(theirs);
+    // Rayon's pool, not fresh threads: its workers live for the process, so faer's per-thread
+    // packing buffers are allocated once, not once per call.
+    let mut results: Vec<Result<(), AttentionError>> = parts.iter().map(|_| Ok(())).collect();
+    rayon::scope(|scope| {
+        for (t, ((outs, worker), slot)) in parts
+            .into_iter()
+            .zip(workers.iter_mut())
+            .zip(results.iter_mut())
+            .enumerate()
+        {
+            let row0 = t * rows_per_thread;
+            let rows = rows_per_thread.min(queries - row0);
+            scope.spawn(move |_| {
+                let mut outs = outs;
+                *slot = attend_rows(problem, row0, rows, &mut outs, worker, key_norms, tiles);
+            });
         }
-        result
-    })
+    });
+    results.into_iter().collect()
 }
 
 /// Attention for queries `row0 .. row0 + rows`; `outputs[s]` holds exactly those rows.
@@ -241,15 +235,24 @@ fn attend_rows(
 /// One online-softmax step for one query: turns `logits` (finite) into `exp(s − m_new)`,
 /// updates the running `max` and `sum`, and returns the factor `exp(m_old − m_new) ≤ 1`
 /// by which the accumulators must be rescaled (0 on the first block, where they are 0).
+const FLUSH_BELOW: f32 = -64.0;
+
 fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
     let block_max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let new_max = max.max(block_max);
     let rescale = math::exp(*max - new_max);
-    let mut block_sum = 0.0;
     for s in logits.iter_mut() {
-        *s = math::exp(*s - new_max);
-        block_sum += *s;
+        // Weights below e^-64 (1.6e-28 of the largest) are dropped: they cannot change an f32
+        // result, and as subnormal numbers they would slow every later multiply.
+        let d = *s - new_max;
+        *s = if d < FLUSH_BELOW {
+            f32::NEG_INFINITY
+        } else {
+            d
+        };
     }
+    math::exp_inplace(logits);
+    let block_sum: f32 = logits.iter().sum();
     *sum = *sum * rescale + block_sum;
     *max = new_max;
     rescale

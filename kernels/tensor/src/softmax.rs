@@ -15,11 +15,11 @@ pub fn softmax_inplace(row: &mut [f32]) {
         row.fill(u);
         return;
     }
-    let mut sum = 0.0f32;
     for v in row.iter_mut() {
-        *v = math::exp(*v - max);
-        sum += *v;
+        *v -= max;
     }
+    math::exp_inplace(row);
+    let sum: f32 = row.iter().sum();
     let inv = 1.0 / sum;
     for v in row.iter_mut() {
         *v *= inv;

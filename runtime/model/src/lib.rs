@@ -3,11 +3,15 @@
 //! * [`SafetensorsFile`]: a memory-mapped `.safetensors` checkpoint. Aligned f32 tensors are
 //!   borrowed straight from the map; misaligned ones are copied and f16/bf16 converted, and
 //!   the load report says which.
-//! * [`ModelConfig`]: the official `config.json`, read field by field.
+//! * [`ModelConfig`]: the official `config.json`, read field by field; [`Preset`]: the shipped
+//!   LARGE stage-2 and tiny configs; [`large_stage2_shapes`]: the LARGE state dict's keys and
+//!   shapes, for random weights (benchmarks without the download).
 #![deny(unsafe_code)]
 
 mod config;
+mod presets;
 mod safetensors_file;
 
 pub use config::{ConfigError, ModelConfig};
+pub use presets::{Preset, large_stage2_shapes};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
