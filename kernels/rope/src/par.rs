@@ -27,11 +27,13 @@ pub(crate) fn for_each<T: Send>(
     #[cfg(feature = "std")]
     if threads > 1 {
         let f = &f;
-        std::thread::scope(|scope| {
-            let mut items = items.peekable();
+        // Rayon's persistent pool: spawning fresh threads per table cost more than it saved.
+        let items: alloc::vec::Vec<T> = items.collect();
+        rayon::scope(|scope| {
+            let mut items = items.into_iter().peekable();
             while let Some(item) = items.next() {
                 if items.peek().is_some() {
-                    scope.spawn(move || f(item));
+                    scope.spawn(move |_| f(item));
                 } else {
                     f(item);
                 }
