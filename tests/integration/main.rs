@@ -1,5 +1,11 @@
 //! The one integration-test binary of the workspace (one binary keeps link time down).
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "integration tests read files and spawn cargo"
+)]
 
 mod architecture;
 mod load;
+mod parity_ptv3;
 mod parity_vit;

@@ -3,6 +3,11 @@
 //! * [`repo_root`]: where the workspace lives, so tests can find files by path.
 //! * [`parity`]: the official fixtures, read by tensor name, and the parity table.
 #![forbid(unsafe_code)]
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "test support reads files; std is what it is for"
+)]
 
 pub mod parity;
 

@@ -110,6 +110,16 @@ impl SelfAttention {
     }
 }
 
+/// The rotary tables of a cross-attention: queries and keys live in different spaces (an
+/// image query may meet point-cloud keys), so each side has its own table, or none.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CrossRope<'a> {
+    /// One row per query token.
+    pub query: Option<&'a RopeTable>,
+    /// One row per memory token.
+    pub key: Option<&'a RopeTable>,
+}
+
 /// Cross-attention with separate projections `projq`, `projk`, `projv` and `proj`, all
 /// `(dim, dim)` with bias: queries from one token set, keys and values from another.
 #[derive(Clone, Debug)]
@@ -140,7 +150,7 @@ impl CrossAttention {
     }
 
     /// `out += proj(SDPA(Rq projq(x), Rk projk(memory), projv(memory)))`, with the rotary
-    /// tables `rope_q` (one row per query token) and `rope_k` (one per memory token).
+    /// tables of `rope` (one row per query token, one per memory token).
     ///
     /// # Errors
     /// [`ForwardError`] naming the tensor whose shape disagrees.
@@ -148,8 +158,7 @@ impl CrossAttention {
         &self,
         x: MatRef<'_>,
         memory: MatRef<'_>,
-        rope_q: Option<&RopeTable>,
-        rope_k: Option<&RopeTable>,
+        rope: CrossRope<'_>,
         out: MatMut<'_>,
         buffers: &mut AttentionBuffers,
         par: Par,
@@ -168,10 +177,10 @@ impl CrossAttention {
         self.projk.forward(memory, k.reborrow(), par)?;
         let mut v = scratch_mat(values, memory.rows(), dim)?;
         self.projv.forward(memory, v.reborrow(), par)?;
-        if let Some(t) = rope_q {
+        if let Some(t) = rope.query {
             t.apply(q.reborrow(), self.heads, par)?;
         }
-        if let Some(t) = rope_k {
+        if let Some(t) = rope.key {
             t.apply(k.reborrow(), self.heads, par)?;
         }
         let mut o = scratch_mat(attended, x.rows(), dim)?;
@@ -191,7 +200,7 @@ impl CrossAttention {
 }
 
 fn head_dim(dim: usize, heads: usize) -> Result<usize, TensorError> {
-    if heads == 0 || dim % heads != 0 {
+    if heads == 0 || !dim.is_multiple_of(heads) {
         return Err(TensorError::NotMultiple {
             tensor: "attention width",
             dim: "cols",

@@ -27,7 +27,7 @@ mod param;
 mod probe;
 mod weights;
 
-pub use attention::{AttentionBuffers, CrossAttention, SelfAttention};
+pub use attention::{AttentionBuffers, CrossAttention, CrossRope, SelfAttention};
 pub use error::ForwardError;
 pub use layers::{LayerNorm, Linear, Mlp, scratch_mat};
 pub use memory::MemoryWeights;

@@ -115,7 +115,7 @@ impl Param {
             0 | 1 => 1,
             _ => self.shape[0],
         };
-        let cols = if rows == 0 { 0 } else { data.len() / rows };
+        let cols = data.len().checked_div(rows).unwrap_or(0);
         MatRef::new(data, rows, cols).expect("element count is the product of the shape")
     }
 }

@@ -67,7 +67,7 @@ impl ImageEncoder {
                 "image encoder sizes must be positive: {config:?}"
             )));
         }
-        if config.dim % config.heads != 0 {
+        if !config.dim.is_multiple_of(config.heads) {
             return Err(bad(format!(
                 "EMBED_DIM {} is not a multiple of NUM_HEADS {}",
                 config.dim, config.heads

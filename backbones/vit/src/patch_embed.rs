@@ -39,7 +39,7 @@ impl PatchEmbed {
     /// [`ForwardError::Input`] (`"image"`) otherwise.
     pub fn grid(&self, image: &Image) -> Result<(usize, usize), ForwardError> {
         let (h, w, p) = (image.height(), image.width(), self.patch);
-        if h % p != 0 || w % p != 0 {
+        if !h.is_multiple_of(p) || !w.is_multiple_of(p) {
             return Err(ForwardError::Input {
                 input: "image",
                 problem: format!("{h} x {w} is not a multiple of the {p}-pixel patch"),

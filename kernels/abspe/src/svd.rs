@@ -299,17 +299,18 @@ fn rotate(x: &mut [f64], len: usize, p: usize, q: usize, c: f64, s: f64) {
 }
 
 /// Fills the columns of `u` (row-major `m × n`) that belong to a zero singular value with unit
-/// vectors orthogonal to every other column (Gram–Schmidt of the standard basis, done twice).
+/// vectors orthogonal to every other column: of the standard basis vectors, the one with the
+/// largest part outside the span of the other columns (Gram–Schmidt, done twice). Such a
+/// vector always has a part of length ≥ 1/√m, so the choice is well conditioned.
 fn complete_orthonormal(u: &mut [f64], m: usize, n: usize, norms: &[f64], order: &[usize]) {
-    let mut basis = 0;
     for dst in 0..n {
         if norms[order[dst]] > 0.0 {
             continue;
         }
-        while basis < m {
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        for basis in 0..m {
             let mut e = vec![0.0f64; m];
             e[basis] = 1.0;
-            basis += 1;
             for _ in 0..2 {
                 for j in (0..n).filter(|&j| j != dst) {
                     let dot: f64 = (0..m).map(|i| u[i * n + j] * e[i]).sum();
@@ -319,12 +320,13 @@ fn complete_orthonormal(u: &mut [f64], m: usize, n: usize, norms: &[f64], order:
                 }
             }
             let len = norm(&e);
-            // A basis vector mostly inside the span of the other columns is a poor direction.
-            if len > 0.5 {
-                for (i, ei) in e.iter().enumerate() {
-                    u[i * n + dst] = ei / len;
-                }
-                break;
+            if best.as_ref().is_none_or(|(l, _)| len > *l) {
+                best = Some((len, e));
+            }
+        }
+        if let Some((len, e)) = best.filter(|(len, _)| *len > 0.0) {
+            for (i, ei) in e.iter().enumerate() {
+                u[i * n + dst] = ei / len;
             }
         }
     }

@@ -4,6 +4,7 @@
 use std::fmt;
 
 use serde_json::Value;
+use unicorrn_ptv3::PtConfig;
 use unicorrn_vit::VitConfig;
 
 /// A config field is missing or has the wrong type or value.
@@ -88,6 +89,43 @@ impl ModelConfig {
         v.as_str().ok_or_else(|| ConfigError {
             field: path.into(),
             problem: format!("expected a string, found {v}"),
+        })
+    }
+
+    fn usize_list(&self, path: &str) -> Result<Vec<usize>, ConfigError> {
+        let v = self.get(path)?;
+        let bad = || ConfigError {
+            field: path.into(),
+            problem: format!("expected a list of non-negative integers, found {v}"),
+        };
+        v.as_array()
+            .ok_or_else(bad)?
+            .iter()
+            .map(|n| {
+                n.as_u64()
+                    .and_then(|n| usize::try_from(n).ok())
+                    .ok_or_else(bad)
+            })
+            .collect()
+    }
+
+    /// The point encoder's hyper-parameters (`BACKBONE.POINT_CLOUD.*`). The list lengths
+    /// and sizes are checked when the encoder is built (`PtConfig::check`).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the first missing or malformed field.
+    pub fn ptv3(&self) -> Result<PtConfig, ConfigError> {
+        let p = |field: &str| format!("BACKBONE.POINT_CLOUD.{field}");
+        Ok(PtConfig {
+            in_channels: self.usize(&p("IN_CHANNELS"))?,
+            depths: self.usize_list(&p("ENC_DEPTHS"))?,
+            channels: self.usize_list(&p("ENC_CHANNELS"))?,
+            heads: self.usize_list(&p("ENC_NUM_HEADS"))?,
+            patch_sizes: self.usize_list(&p("ENC_PATCH_SIZE"))?,
+            mlp_ratio: self.f64(&p("MLP_RATIO"))?,
+            qkv_bias: self.bool(&p("QKV_BIAS"))?,
+            shuffle_orders: self.bool(&p("SHUFFLE_ORDERS"))?,
+            strides: self.usize_list(&p("STRIDE"))?,
         })
     }
 

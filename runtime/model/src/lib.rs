@@ -7,6 +7,11 @@
 //!   LARGE stage-2 and tiny configs; [`large_stage2_shapes`]: the LARGE state dict's keys and
 //!   shapes, for random weights (benchmarks without the download).
 #![deny(unsafe_code)]
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "a runtime crate: files, maps and threads are what it is for"
+)]
 
 mod config;
 mod presets;

@@ -98,5 +98,21 @@ mod tests {
         let tiny = Preset::Tiny.config().unwrap().vit().unwrap();
         assert_eq!((tiny.depth, tiny.dim, tiny.heads), (2, 64, 4));
         assert_eq!(Preset::from_name("large-stage2"), Some(Preset::LargeStage2));
+        let pt = Preset::LargeStage2.config().unwrap().ptv3().unwrap();
+        assert_eq!(pt.depths, [3, 6, 6]);
+        assert_eq!(pt.channels, [32, 128, 512]);
+        assert_eq!(pt.heads, [2, 8, 32]);
+        assert_eq!(pt.patch_sizes, [1024; 3]);
+        assert_eq!(
+            (pt.in_channels, pt.mlp_hidden(2), pt.strides.len()),
+            (3, 2048, 2)
+        );
+        assert!(pt.qkv_bias && pt.shuffle_orders);
+        pt.check().unwrap();
+        let tiny = Preset::Tiny.config().unwrap().ptv3().unwrap();
+        assert_eq!(
+            (tiny.depths.clone(), tiny.channels.clone()),
+            (vec![1, 2, 1], vec![16, 16, 32])
+        );
     }
 }

@@ -99,14 +99,14 @@ impl SafetensorsFile {
             source,
         };
         let file = std::fs::File::open(path).map_err(io)?;
-        // SAFETY: the map is read-only and private to this process. Another process truncating
-        // or rewriting the checkpoint while it is mapped would be undefined behaviour; like every
-        // loader that maps model files (safetensors' own docs, candle), we accept that risk for
-        // zero-copy loading and document it.
         #[allow(
             unsafe_code,
             reason = "memory-mapping the checkpoint is the point of zero-copy loading"
         )]
+        // SAFETY: the map is read-only and private to this process. Another process truncating
+        // or rewriting the checkpoint while it is mapped would be undefined behaviour; like every
+        // loader that maps model files (safetensors' own docs, candle), we accept that risk for
+        // zero-copy loading and document it.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
         Self::from_storage(Arc::new(Mapped(map)), path)
     }

@@ -1,0 +1,114 @@
+//! The LARGE stage-2 PTv3 encoder (3 stages, 32/128/512 channels, 1024-point patches) on one
+//! 20 000-point cloud (about 9 800 occupied 2 cm voxels) with random weights of the official
+//! shapes: seconds per forward.
+//!
+//! `cargo bench -p unicorrn-ptv3 --bench large_point_encoder` (prints figures; no criterion:
+//! one pass takes seconds). `UNICORRN_BENCH_THREADS` sets the threads (default 2),
+//! `UNICORRN_BENCH_REPS` the timed repetitions (default 3).
+
+use std::time::Instant;
+
+use unicorrn_model::{Preset, large_stage2_shapes};
+use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
+use unicorrn_ptv3::{OrderSchedule, PointBatch, PtEncoder, PtScratch};
+use unicorrn_tensor::Par;
+
+fn env(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// `n` points on a sphere of radius 0.59 (a closed surface, like a scan), grid-sampled at
+/// 2 cm with the official truncation toward zero, shifted to start at 0.
+fn cloud(n: usize) -> PointBatch {
+    let mut state = 0x1234_5678_9abc_def0u64;
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let coord: Vec<[f32; 3]> = (0..n)
+        .map(|_| {
+            // Uniform on the sphere: z uniform in [-1, 1], longitude uniform.
+            let z = 2.0 * uniform() - 1.0;
+            let phi = 2.0 * core::f64::consts::PI * uniform();
+            let rho = (1.0 - z * z).sqrt();
+            [rho * phi.cos(), rho * phi.sin(), z].map(|v| (0.59 * v) as f32)
+        })
+        .collect();
+    let cells: Vec<[i32; 3]> = coord
+        .iter()
+        .map(|p| p.map(|v| (f64::from(v) / 0.02).trunc() as i32))
+        .collect();
+    let min = cells.iter().fold([i32::MAX; 3], |m, c| {
+        [m[0].min(c[0]), m[1].min(c[1]), m[2].min(c[2])]
+    });
+    let grid = cells
+        .iter()
+        .map(|c| [c[0] - min[0], c[1] - min[1], c[2] - min[2]])
+        .collect();
+    PointBatch::from_points(coord, grid, vec![n]).expect("a valid cloud")
+}
+
+fn main() {
+    let threads = env("UNICORRN_BENCH_THREADS", 2);
+    let reps = env("UNICORRN_BENCH_REPS", 3).max(1);
+    let config = Preset::LargeStage2
+        .config()
+        .expect("preset parses")
+        .ptv3()
+        .expect("preset has a point encoder");
+    let shapes: Vec<_> = large_stage2_shapes()
+        .into_iter()
+        .filter(|(k, _)| k.starts_with("pcd_encoder."))
+        .collect();
+    let t = Instant::now();
+    let weights = MemoryWeights::random(&shapes, 7);
+    let loader = Loader::new(&weights);
+    let encoder = PtEncoder::load(&loader.root().at("pcd_encoder"), &config)
+        .expect("LARGE config is consistent");
+    let report = loader
+        .finish(&["pcd_encoder"])
+        .expect("random weights have the official shapes");
+    println!(
+        "built LARGE point encoder ({} tensors) with random weights in {:.1} s",
+        report.loaded(),
+        t.elapsed().as_secs_f64()
+    );
+
+    let batch = cloud(20_000);
+    let mut voxels = batch.grid().to_vec();
+    voxels.sort_unstable();
+    voxels.dedup();
+    let par = Par::threads(threads);
+    let schedule = OrderSchedule::Seeded(0);
+    let mut scratch = PtScratch::new();
+    // Warm-up (grows the scratch, faults in the weights).
+    let out = encoder
+        .forward(&batch, &schedule, &mut scratch, par, &mut NoProbe)
+        .expect("forward");
+    let sizes: Vec<usize> = out.levels.iter().map(|l| l.grid.len()).collect();
+    let mut times = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        encoder
+            .forward(&batch, &schedule, &mut scratch, par, &mut NoProbe)
+            .expect("forward");
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    println!(
+        "LARGE point encoder, {} points ({} occupied voxels; levels {sizes:?}), {threads} \
+         thread(s): median {median:.2} s over {reps} runs (min {:.2}, max {:.2})",
+        batch.len(),
+        voxels.len(),
+        times[0],
+        times[times.len() - 1],
+    );
+    println!("reference PyTorch (f32, this machine class): about 2.5 s for this step");
+}

@@ -1,0 +1,98 @@
+//! The encoder's hyper-parameters.
+
+use alloc::format;
+use alloc::vec::Vec;
+
+use unicorrn_nn::ForwardError;
+
+/// The PTv3 encoder's hyper-parameters (official config `BACKBONE.POINT_CLOUD.{IN_CHANNELS,
+/// ENC_DEPTHS, ENC_CHANNELS, ENC_NUM_HEADS, ENC_PATCH_SIZE, MLP_RATIO, QKV_BIAS,
+/// SHUFFLE_ORDERS, STRIDE}`). One entry per stage in the per-stage lists.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PtConfig {
+    /// Input feature width (3: the coordinates).
+    pub in_channels: usize,
+    /// Blocks per stage (LARGE `[3, 6, 6]`).
+    pub depths: Vec<usize>,
+    /// Width per stage (LARGE `[32, 128, 512]`).
+    pub channels: Vec<usize>,
+    /// Attention heads per stage (LARGE `[2, 8, 32]`, head width 16).
+    pub heads: Vec<usize>,
+    /// Maximum patch size per stage (LARGE `[1024; 3]`).
+    pub patch_sizes: Vec<usize>,
+    /// MLP hidden width = channels · `mlp_ratio`.
+    pub mlp_ratio: f64,
+    /// Whether the fused qkv projection has a bias.
+    pub qkv_bias: bool,
+    /// Whether level 0's serialization rows are shuffled (pooled levels always are).
+    pub shuffle_orders: bool,
+    /// Pooling stride between consecutive stages (only 2 is supported, as in the model).
+    pub strides: Vec<usize>,
+}
+
+impl PtConfig {
+    /// Number of stages (levels).
+    pub fn stages(&self) -> usize {
+        self.channels.len()
+    }
+
+    /// MLP hidden width of stage `s`.
+    pub fn mlp_hidden(&self, s: usize) -> usize {
+        (self.channels.get(s).copied().unwrap_or(0) as f64 * self.mlp_ratio) as usize
+    }
+
+    /// Checks that the lists agree and the sizes are usable.
+    ///
+    /// # Errors
+    /// [`ForwardError::Input`] (`"config"`) naming the first inconsistency.
+    pub fn check(&self) -> Result<(), ForwardError> {
+        let bad = |problem| {
+            Err(ForwardError::Input {
+                input: "config",
+                problem,
+            })
+        };
+        let s = self.stages();
+        if s == 0 {
+            return bad("ENC_CHANNELS is empty".into());
+        }
+        for (name, len) in [
+            ("ENC_DEPTHS", self.depths.len()),
+            ("ENC_NUM_HEADS", self.heads.len()),
+            ("ENC_PATCH_SIZE", self.patch_sizes.len()),
+        ] {
+            if len != s {
+                return bad(format!("{name} has {len} entries, ENC_CHANNELS has {s}"));
+            }
+        }
+        if self.strides.len() + 1 != s {
+            return bad(format!(
+                "STRIDE has {} entries, expected {}",
+                self.strides.len(),
+                s - 1
+            ));
+        }
+        if let Some(st) = self.strides.iter().find(|&&st| st != 2) {
+            return bad(format!("stride {st} is not supported (only 2)"));
+        }
+        if self.in_channels == 0 {
+            return bad("IN_CHANNELS is 0".into());
+        }
+        for i in 0..s {
+            let (c, h, p) = (self.channels[i], self.heads[i], self.patch_sizes[i]);
+            if c == 0 || h == 0 || p == 0 || c % h != 0 || (c / h) % 2 != 0 {
+                return bad(format!(
+                    "stage {i}: {c} channels, {h} heads, patch {p}: need positive sizes and an \
+                     even head width"
+                ));
+            }
+            if self.mlp_hidden(i) == 0 {
+                return bad(format!(
+                    "stage {i}: MLP_RATIO {} gives no hidden width",
+                    self.mlp_ratio
+                ));
+            }
+        }
+        Ok(())
+    }
+}
