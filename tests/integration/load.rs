@@ -194,3 +194,16 @@ fn memory_mapped_files_are_zero_copy() {
     assert!(w.is_borrowed());
     assert_eq!(w.data()[5], 6.0);
 }
+
+/// One loaded model serves many requests at once: every module is `Send + Sync` (weights are
+/// immutable; per-call state lives in caller-owned scratch).
+#[test]
+fn loaded_modules_are_shareable_across_threads() {
+    fn shareable<T: Send + Sync>() {}
+    shareable::<unicorrn_vit::ImageEncoder>();
+    shareable::<unicorrn_ptv3::PtEncoder>();
+    shareable::<unicorrn_nn::SelfAttention>();
+    shareable::<unicorrn_nn::CrossAttention>();
+    shareable::<unicorrn_nn::Param>();
+    shareable::<SafetensorsFile>();
+}

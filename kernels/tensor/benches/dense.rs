@@ -1,7 +1,7 @@
 //! Linear and LayerNorm at the sizes the LARGE model uses.
 
-use criterion::{Criterion, criterion_group, criterion_main};
 use core::hint::black_box;
+use criterion::{Criterion, criterion_group, criterion_main};
 use unicorrn_tensor::{Mat, Par, layer_norm_inplace, linear};
 
 fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
