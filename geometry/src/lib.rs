@@ -1,0 +1,82 @@
+//! Poses from correspondences, and the metrics the official benchmarks score them with.
+//!
+//! Matches are rarely the goal: users want the rigid transform between two scans, the pose
+//! of a camera in a map, or the relative pose of two cameras. This crate turns UniCorrn's
+//! correspondences into those, with seeded, order-invariant RANSAC, and implements the
+//! official evaluation protocols and the point-cloud pre-processing the model expects.
+//!
+//! * Rigid registration (3-D ↔ 3-D): [`kabsch`] / [`umeyama`] (weighted least squares,
+//!   optional scale) and [`rigid_ransac`].
+//! * Camera pose (2-D ↔ 3-D): [`p3p`] (Lambda Twist), [`pnp_ransac`] with Gauss-Newton
+//!   refinement ([`refine_pnp`]), for a pinhole [`Intrinsics`].
+//! * Two views (2-D ↔ 2-D): [`fundamental_eight_point`] / [`fundamental_ransac`]
+//!   (normalised 8-point), [`essential_five_point`] (Stewénius–Nistér) inside
+//!   [`essential_ransac`], [`recover_pose`] by cheirality, [`refine_relative_pose`] on the
+//!   Sampson error ([`sampson_distance`]), and [`homography_dlt`] / [`homography_ransac`]
+//!   for planar scenes.
+//! * Pre-processing: [`grid_sample`] (the official `GridSample`), [`normalize_coord`] /
+//!   [`denormalize`] (unit-sphere normalisation).
+//! * Metrics: [`metrics`] (IR, FMR, RR, RRE/RTE, pose AUC, the per-scene 2D-3D recall).
+//! * Building blocks: [`RigidTransform`], [`Similarity`], [`Intrinsics`], [`RansacOptions`]
+//!   / [`RansacEstimate`], [`SplitMix64`], [`GeometryError`], and the input traits
+//!   [`Point2`] / [`Point3`] (f32 or f64 arrays, glam vectors).
+//!
+//! Every solver works in f64 and returns a named [`GeometryError`] instead of panicking on
+//! bad input (mismatched lengths, too few correspondences, NaN, coincident or collinear
+//! points). Every RANSAC takes correspondence slices and [`RansacOptions`] (threshold,
+//! confidence, iteration cap, seed) and returns the model with its inlier indices; it is
+//! LO-RANSAC with MSAC scoring, and sorts the correspondences canonically first, so a
+//! result depends on the *set* of correspondences and the seed, not on their order.
+//!
+//! # Features
+//! The crate is `no_std` + `alloc`; transcendentals come from `libm` either way.
+//! * `std` (default): faer's std support (run-time SIMD dispatch in its decompositions,
+//!   which may change results in the last bits).
+#![no_std]
+#![forbid(unsafe_code)]
+
+extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
+
+mod degeneracy;
+mod eigen;
+mod error;
+mod essential;
+mod fundamental;
+mod grid;
+mod homography;
+mod intrinsics;
+mod kabsch;
+mod linalg;
+mod math;
+pub mod metrics;
+mod normalize;
+mod p3p;
+mod pnp;
+mod point;
+mod poly;
+mod ransac;
+mod rigid;
+mod rng;
+mod transform;
+mod two_view;
+
+pub use error::{GeometryError, Result};
+pub use essential::{essential_five_point, sampson_distance};
+pub use fundamental::{fundamental_eight_point, fundamental_ransac};
+pub use grid::grid_sample;
+pub use homography::{apply_homography, homography_dlt, homography_ransac};
+pub use intrinsics::Intrinsics;
+pub use kabsch::{kabsch, umeyama};
+pub use normalize::{NORMALIZE_EPS, NormMeta, denormalize, normalize_coord};
+pub use p3p::p3p;
+pub use pnp::{PNP_MIN_CORRESPONDENCES, pnp_ransac, refine_pnp};
+pub use point::{Point2, Point3};
+pub use ransac::{RansacEstimate, RansacOptions, required_iterations};
+pub use rigid::rigid_ransac;
+pub use rng::SplitMix64;
+pub use transform::{RigidTransform, Similarity};
+pub use two_view::{
+    RelativePose, essential_ransac, essential_ransac_normalized, recover_pose, refine_relative_pose,
+};
