@@ -7,5 +7,7 @@
 
 mod architecture;
 mod load;
+mod parity_fusion;
+mod parity_matching;
 mod parity_ptv3;
 mod parity_vit;

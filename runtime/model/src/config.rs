@@ -156,4 +156,111 @@ impl ModelConfig {
             rope_base,
         })
     }
+
+    // ---- matching decoder (`DECODER.*`) ----
+
+    /// The matching decoder's hyper-parameters (`DECODER.*`; the image cell size
+    /// `PATCH_SIZE / FEAT_ENCODER.IMG_UPSAMPLER.UPSCALE_FACTOR`). Sizes are checked when the
+    /// decoder is built (`MatchingConfig::check`).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the first missing or malformed field.
+    pub fn decoder(&self) -> Result<unicorrn_decoder::matching::MatchingConfig, ConfigError> {
+        let in_dim = self.usize("DECODER.DEC_EMBED_DIM")?;
+        let upscale = self.usize("FEAT_ENCODER.IMG_UPSAMPLER.UPSCALE_FACTOR")?;
+        let patch = self.usize("PATCH_SIZE")?;
+        if upscale == 0 || !patch.is_multiple_of(upscale) {
+            return Err(ConfigError {
+                field: "FEAT_ENCODER.IMG_UPSAMPLER.UPSCALE_FACTOR".into(),
+                problem: format!("must divide PATCH_SIZE ({patch}), found {upscale}"),
+            });
+        }
+        Ok(unicorrn_decoder::matching::MatchingConfig {
+            in_dim,
+            query_dim: in_dim / 2,
+            pos_dim: self.usize("DECODER.POS_EMBED_DIM")?,
+            depth: self.usize("DECODER.DEC_DEPTH")?,
+            heads: self.usize("DECODER.NUM_HEADS")?,
+            mlp_ratio: self.f64("DECODER.MLP_RATIO")?,
+            k: self.usize("DECODER.K")?,
+            cell_size: patch / upscale,
+        })
+    }
+    // ---- feature fusion and upsamplers (`FEAT_ENCODER.*`) ----
+
+    fn list_len(&self, path: &str) -> Result<usize, ConfigError> {
+        let v = self.get(path)?;
+        v.as_array().map(Vec::len).ok_or_else(|| ConfigError {
+            field: path.into(),
+            problem: format!("expected a list, found {v}"),
+        })
+    }
+
+    fn first_usize(&self, path: &str) -> Result<usize, ConfigError> {
+        self.usize_list(path)?
+            .first()
+            .copied()
+            .ok_or_else(|| ConfigError {
+                field: path.into(),
+                problem: "expected a list with one entry per stage, found an empty list".into(),
+            })
+    }
+
+    /// The fusion encoder's hyper-parameters (`FEAT_ENCODER.*`, `PATCH_SIZE`). Sizes are
+    /// checked when the encoder is built (`FusionConfig::check`).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the first missing or malformed field.
+    pub fn fusion(&self) -> Result<unicorrn_decoder::fusion::FusionConfig, ConfigError> {
+        let f = |field: &str| format!("FEAT_ENCODER.{field}");
+        let dim = self.usize(&f("DEC_EMBED_DIM"))?;
+        Ok(unicorrn_decoder::fusion::FusionConfig {
+            image_channels: self.usize(&f("IMG_ENC_EMBED_DIM"))?,
+            point_channels: self.usize(&f("PCD_ENC_EMBED_DIM"))?,
+            dim,
+            depth: self.usize(&f("DEC_DEPTH"))?,
+            heads: self.usize(&f("NUM_HEADS"))?,
+            mlp_hidden: (dim as f64 * self.f64(&f("MLP_RATIO"))?) as usize,
+            qkv_bias: self.bool(&f("QKV_BIAS"))?,
+            order_rows: self.list_len(&f("POINT_ORDER"))?,
+            patch_size: self.usize(&f("POINT_CLOUD_PATCH_SIZE"))?,
+            image_patch: self.usize("PATCH_SIZE")?,
+        })
+    }
+
+    /// Both upsamplers' hyper-parameters (`FEAT_ENCODER.IMG_UPSAMPLER.*`,
+    /// `FEAT_ENCODER.PCD_UPSAMPLER.*`; the point upsampler's first and only stage).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the first missing or malformed field.
+    pub fn upsamplers(&self) -> Result<unicorrn_decoder::upsample::UpsamplerConfigs, ConfigError> {
+        use unicorrn_decoder::upsample::{
+            ImageUpsamplerConfig, PointUpsamplerConfig, UpsamplerConfigs,
+        };
+        let i = |field: &str| format!("FEAT_ENCODER.IMG_UPSAMPLER.{field}");
+        let p = |field: &str| format!("FEAT_ENCODER.PCD_UPSAMPLER.{field}");
+        let backbone = self.usize(&i("BBONE_CHANNEL"))?;
+        let enc = self.usize(&i("ENC_CHANNEL"))?;
+        let channels = self.first_usize(&p("DEC_DIMS"))?;
+        Ok(UpsamplerConfigs {
+            image: ImageUpsamplerConfig {
+                backbone_channels: backbone,
+                fused_channels: enc,
+                factor: self.usize(&i("UPSCALE_FACTOR"))?,
+                out_channels: self.usize(&i("DEC_CHANNEL"))?,
+                mlp_hidden: ((backbone + enc) as f64 * self.f64(&i("MLP_RATIO"))?) as usize,
+            },
+            points: PointUpsamplerConfig {
+                backbone_channels: self.first_usize(&p("BBONE_DIMS"))?,
+                fused_channels: self.usize(&p("ENC_EMBED_DIM"))?,
+                channels,
+                depth: self.first_usize(&p("DEC_DEPTHS"))?,
+                heads: self.first_usize(&p("NUM_HEADS"))?,
+                mlp_hidden: (channels as f64 * self.f64(&p("MLP_RATIO"))?) as usize,
+                qkv_bias: self.bool(&p("QKV_BIAS"))?,
+                patch_size: self.first_usize(&p("PATCH_SIZE"))?,
+                order_rows: self.list_len(&p("POINT_ORDER"))?,
+            },
+        })
+    }
 }

@@ -1,0 +1,220 @@
+//! One dual-stream block (spec §6.5): a single Gaussian attention whose weights pool the
+//! memory's appearance, position embedding and raw coordinates, then the two stream updates.
+
+use alloc::vec::Vec;
+
+use unicorrn_abspe::BijectivePosEncoding;
+use unicorrn_attention::{AttentionScratch, GaussianParams, gaussian_attention};
+use unicorrn_nn::{LayerNorm, Linear, Mlp, WeightPath, scratch_mat};
+use unicorrn_rope::RopeTable;
+use unicorrn_tensor::{MatMut, MatRef, Par};
+
+use crate::matching::{MatchingConfig, MatchingError};
+
+/// Decoder LayerNorm epsilon (`UQD:28`).
+pub(crate) const LN_EPS: f32 = 1e-6;
+
+/// The weights of one `DualStreamQueryDecoderBlock`.
+#[derive(Clone, Debug)]
+pub(crate) struct DecoderBlock {
+    norm_tgt: LayerNorm,
+    norm_mem: LayerNorm,
+    projq: Linear,
+    projk: Linear,
+    projv: Linear,
+    proj: Linear,
+    proj_res: Linear,
+    norm_hidden_ca: LayerNorm,
+    norm_hidden_mlp: LayerNorm,
+    mlp_hidden: Mlp,
+    norm_tgt_ca: LayerNorm,
+    mlp_tgt: Mlp,
+}
+
+/// The query-independent half of a layer: rotated keys and values of the memory.
+#[derive(Default)]
+pub(crate) struct MemorySide {
+    normed: Vec<f32>,
+    keys: Vec<f32>,
+    values: Vec<f32>,
+    rows: usize,
+    dim: usize,
+    heads: usize,
+}
+
+impl MemorySide {
+    fn keys(&self) -> Result<MatRef<'_>, MatchingError> {
+        Ok(MatRef::new(
+            &self.keys[..self.rows * self.dim],
+            self.rows,
+            self.dim,
+        )?)
+    }
+
+    fn values(&self) -> Result<MatRef<'_>, MatchingError> {
+        Ok(MatRef::new(
+            &self.values[..self.rows * self.dim],
+            self.rows,
+            self.dim,
+        )?)
+    }
+}
+
+/// Per-chunk buffers, reused across chunks and layers.
+#[derive(Default)]
+pub(crate) struct ChunkScratch {
+    t: Vec<f32>,
+    q_proj: Vec<f32>,
+    x_acc: Vec<f32>,
+    r_acc: Vec<f32>,
+    h_copy: Vec<f32>,
+    mlp: Vec<f32>,
+    pub(crate) attention: AttentionScratch,
+}
+
+/// What the position stream is made from.
+pub(crate) enum PositionValues<'a> {
+    /// `res = E(memory positions)`, pooled as a value stream.
+    Codes(MatRef<'a>),
+    /// Encode the pooled coordinates instead (`A·(Wx + b) = W(A·x) + b`).
+    Pooled(&'a BijectivePosEncoding),
+}
+
+/// One chunk of the query state and where the layer's other outputs go.
+pub(crate) struct ChunkState<'a> {
+    /// `(c, D)` query stream, updated in place.
+    pub(crate) q: MatMut<'a>,
+    /// `(c, R)` hidden (position) stream, updated in place (overwritten in layer 0).
+    pub(crate) h: MatMut<'a>,
+    /// `(c, 4)` pooled raw coordinates.
+    pub(crate) gm: MatMut<'a>,
+    /// The query RoPE of this chunk; `None` in the appearance-only layer 0.
+    pub(crate) rope: Option<&'a RopeTable>,
+}
+
+impl DecoderBlock {
+    pub(crate) fn load(path: &WeightPath<'_>, c: &MatchingConfig) -> Self {
+        let (d, r) = (c.query_dim, c.pos_dim);
+        let ca = path.at("cross_attn");
+        Self {
+            norm_tgt: LayerNorm::load(&path.at("norm_tgt"), d, LN_EPS),
+            norm_mem: LayerNorm::load(&path.at("norm_mem"), d, LN_EPS),
+            projq: Linear::load(&ca.at("projq"), d, d, true),
+            projk: Linear::load(&ca.at("projk"), d, d, true),
+            projv: Linear::load(&ca.at("projv"), d, d, true),
+            proj: Linear::load(&ca.at("proj"), d, d, true),
+            proj_res: Linear::load(&ca.at("proj_res"), r, r, true),
+            norm_hidden_ca: LayerNorm::load(&path.at("norm_hidden_ca"), r, LN_EPS),
+            norm_hidden_mlp: LayerNorm::load(&path.at("norm_hidden_mlp"), r, LN_EPS),
+            mlp_hidden: Mlp::load(&path.at("mlp_hidden"), r, c.mlp_hidden_hidden(), r),
+            norm_tgt_ca: LayerNorm::load(&path.at("norm_tgt_ca"), d, LN_EPS),
+            mlp_tgt: Mlp::load(&path.at("mlp_tgt"), d, c.mlp_tgt_hidden(), d),
+        }
+    }
+
+    /// `K_ = projk(LN_mem(m))` (rotated by `key_rope` from layer 1 on) and
+    /// `V_ = projv(LN_mem(m))`: once per layer, shared by every query chunk.
+    pub(crate) fn prepare_memory(
+        &self,
+        memory: MatRef<'_>,
+        key_rope: Option<&RopeTable>,
+        heads: usize,
+        side: &mut MemorySide,
+        par: Par,
+    ) -> Result<(), MatchingError> {
+        let (n, d) = (memory.rows(), memory.cols());
+        let mut normed = scratch_mat(&mut side.normed, n, d)?;
+        self.norm_mem.forward(memory, normed.reborrow())?;
+        let mut keys = scratch_mat(&mut side.keys, n, d)?;
+        self.projk.forward(normed.as_ref(), keys.reborrow(), par)?;
+        if let Some(rope) = key_rope {
+            rope.apply(keys, heads, par)?;
+        }
+        let values = scratch_mat(&mut side.values, n, d)?;
+        self.projv.forward(normed.as_ref(), values, par)?;
+        side.rows = n;
+        side.dim = d;
+        side.heads = heads;
+        Ok(())
+    }
+
+    /// The block on one chunk of queries (pseudo-code of spec §6.5).
+    pub(crate) fn forward_chunk(
+        &self,
+        state: ChunkState<'_>,
+        memory: &MemorySide,
+        positions: &PositionValues<'_>,
+        gm_values: MatRef<'_>,
+        s: &mut ChunkScratch,
+        par: Par,
+    ) -> Result<(), MatchingError> {
+        let ChunkState {
+            mut q,
+            mut h,
+            mut gm,
+            rope,
+        } = state;
+        let (c, d, r) = (q.rows(), q.cols(), h.cols());
+        let heads = memory.heads;
+        let mut t = scratch_mat(&mut s.t, c, d)?;
+        self.norm_tgt.forward(q.as_ref(), t.reborrow())?;
+        let mut q_proj = scratch_mat(&mut s.q_proj, c, d)?;
+        self.projq.forward(t.as_ref(), q_proj.reborrow(), par)?;
+        if let Some(rope) = rope {
+            rope.apply(q_proj.reborrow(), heads, par)?;
+        }
+
+        // One softmax, three value streams (or two, the position stream then following
+        // from the pooled coordinates).
+        let params = GaussianParams::for_head_dim(heads, d / heads);
+        let mut x_acc = scratch_mat(&mut s.x_acc, c, d)?;
+        let mut r_acc = scratch_mat(&mut s.r_acc, c, r)?;
+        let (keys, values) = (memory.keys()?, memory.values()?);
+        match positions {
+            PositionValues::Codes(res) => gaussian_attention(
+                q_proj.as_ref(),
+                keys,
+                &[values, *res, gm_values],
+                &mut [x_acc.reborrow(), r_acc.reborrow(), gm.reborrow()],
+                params,
+                &mut s.attention,
+                par,
+            )?,
+            PositionValues::Pooled(encoding) => {
+                gaussian_attention(
+                    q_proj.as_ref(),
+                    keys,
+                    &[values, gm_values],
+                    &mut [x_acc.reborrow(), gm.reborrow()],
+                    params,
+                    &mut s.attention,
+                    par,
+                )?;
+                let pooled = gm.as_ref().columns(0, encoding.coord_dim())?;
+                encoding.encode(pooled, r_acc.reborrow())?;
+            }
+        }
+
+        // Position stream: layer 0 takes the pooled embedding as is.
+        match rope {
+            None => self.proj_res.forward(r_acc.as_ref(), h.reborrow(), par)?,
+            Some(_) => {
+                self.proj_res
+                    .forward_add(r_acc.as_ref(), h.reborrow(), par)?;
+                self.norm_hidden_ca.forward_inplace(h.reborrow())?;
+            }
+        }
+        let mut h_copy = scratch_mat(&mut s.h_copy, c, r)?;
+        h_copy.copy_from(h.as_ref())?;
+        self.mlp_hidden
+            .forward_add(h_copy.as_ref(), h.reborrow(), &mut s.mlp, par)?;
+        self.norm_hidden_mlp.forward_inplace(h)?;
+
+        // Query stream: the residual goes onto the *normalised* query, no norm after the Mlp.
+        self.proj.forward_add(x_acc.as_ref(), t.reborrow(), par)?;
+        self.norm_tgt_ca.forward_inplace(t.reborrow())?;
+        q.copy_from(t.as_ref())?;
+        self.mlp_tgt.forward_add(t.as_ref(), q, &mut s.mlp, par)?;
+        Ok(())
+    }
+}

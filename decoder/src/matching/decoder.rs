@@ -1,0 +1,418 @@
+//! The decoder driver (spec §6.6): descriptors, the block stack over query chunks, and the
+//! output heads.
+
+use alloc::format;
+use alloc::vec;
+use alloc::vec::Vec;
+
+use unicorrn_abspe::BijectivePosEncoding;
+use unicorrn_knn::GaussianKnn;
+use unicorrn_nn::{Linear, Mlp, Probe, WeightPath};
+use unicorrn_rope::{Rope3d, RopeContinuous2d, RopeTable};
+use unicorrn_tensor::{Mat, MatRef, Par};
+
+use crate::matching::block::{ChunkScratch, ChunkState, DecoderBlock, MemorySide, PositionValues};
+use crate::matching::sample::{sample_image, sample_points};
+use crate::matching::{
+    GM_WIDTH, MatchingConfig, MatchingError, Memory, Modality, PositionStream, RunOptions, Source,
+};
+
+/// The decoder's answer for every query.
+#[derive(Clone, Debug)]
+pub struct Matches {
+    /// `(Q, 2)` normalised `(x/W, y/H)` for an image target, `(Q, 3)` in the target cloud's
+    /// normalised frame for a point target. Not clamped.
+    pub corr: Mat,
+    /// `(Q)` raw `info_embed` output (the confidence the official inference thresholds).
+    pub info: Vec<f32>,
+}
+
+/// `QueryMatchingDecoder`: loaded from the `decoder.*` keys.
+#[derive(Clone, Debug)]
+pub struct QueryDecoder {
+    config: MatchingConfig,
+    descriptor_2d: Linear,
+    descriptor_3d: Linear,
+    sigma: f32,
+    encoding_2d: BijectivePosEncoding,
+    encoding_3d: BijectivePosEncoding,
+    rope_2d: RopeContinuous2d,
+    rope_3d: Rope3d,
+    blocks: Vec<DecoderBlock>,
+    info_embed: Mlp,
+}
+
+impl QueryDecoder {
+    /// Loads the decoder below `path` (the `decoder` module). The position embeddings'
+    /// pseudo-inverses are computed here, once.
+    ///
+    /// Missing or mis-shaped tensors are reported by the loader's `finish`.
+    ///
+    /// # Errors
+    /// [`MatchingError::Config`] for an unusable config; [`MatchingError::PosEncoding`]
+    /// if a position embedding has non-finite values or its SVD fails.
+    pub fn load(path: &WeightPath<'_>, config: &MatchingConfig) -> Result<Self, MatchingError> {
+        config.check()?;
+        let (c, d, r) = (config.in_dim, config.query_dim, config.pos_dim);
+        let encoding = |name: &str, dim: usize| -> Result<BijectivePosEncoding, MatchingError> {
+            let layer = Linear::load(&path.at(name).at("position_encoder"), dim, r, true);
+            let bias = layer.bias().unwrap_or(&[]);
+            Ok(BijectivePosEncoding::new(layer.weight(), bias)?)
+        };
+        // A 0-dim tensor; a missing one (zero placeholder) is reported by `finish`, and a
+        // zero σ is refused by the 3D sampling.
+        let sigma = path.at("knn_sampler").param("sigma", &[]);
+        let sigma = sigma.data().first().copied().unwrap_or(0.0);
+        Ok(Self {
+            descriptor_2d: Linear::load(&path.at("descriptor_2d"), c, d, true),
+            descriptor_3d: Linear::load(&path.at("descriptor_3d"), c, d, true),
+            sigma,
+            encoding_2d: encoding("learnable_pos_encoder_2d", 2)?,
+            encoding_3d: encoding("learnable_pos_encoder_3d", 3)?,
+            rope_2d: RopeContinuous2d::new(config.head_dim())?,
+            rope_3d: Rope3d::new(config.head_dim())?,
+            blocks: (0..config.depth)
+                .map(|i| DecoderBlock::load(&path.at("query_decoder_blocks").at(i), config))
+                .collect(),
+            info_embed: Mlp::load(&path.at("info_embed"), d, d, 1),
+            config: config.clone(),
+        })
+    }
+
+    /// The config the decoder was built with.
+    pub fn config(&self) -> &MatchingConfig {
+        &self.config
+    }
+
+    /// The learned kNN scale `σ` (`decoder.knn_sampler.sigma`).
+    pub fn sigma(&self) -> f32 {
+        self.sigma
+    }
+
+    /// The invertible position embedding of a modality (`learnable_pos_encoder_{2d,3d}`).
+    pub fn encoding(&self, modality: Modality) -> &BijectivePosEncoding {
+        match modality {
+            Modality::Image => &self.encoding_2d,
+            Modality::Points => &self.encoding_3d,
+        }
+    }
+
+    fn descriptor(&self, modality: Modality) -> &Linear {
+        match modality {
+            Modality::Image => &self.descriptor_2d,
+            Modality::Points => &self.descriptor_3d,
+        }
+    }
+
+    fn rope_table(
+        &self,
+        modality: Modality,
+        positions: MatRef<'_>,
+        par: Par,
+    ) -> Result<RopeTable, MatchingError> {
+        Ok(match modality {
+            Modality::Image => {
+                let p: Vec<[f32; 2]> = positions.iter_rows().map(|r| [r[0], r[1]]).collect();
+                self.rope_2d.table(&p, par)?
+            }
+            Modality::Points => {
+                let p: Vec<[f32; 3]> = positions.iter_rows().map(|r| [r[0], r[1], r[2]]).collect();
+                self.rope_3d.table(&p, par)?
+            }
+        })
+    }
+
+    /// Decodes `queries` against `memory`: `queries (Q, 2)` pixels `(x, y)` of the network
+    /// image for an image source, `(Q, 3)` points in the source cloud's frame for a point
+    /// source.
+    ///
+    /// `probe` receives the fixture's intermediates (`dec.desc_proj.{src,tgt}`,
+    /// `dec.mem_pos_embed`, `dec.src_desc_knn_idx` (indices as f32), `out.desc_src`,
+    /// `dec.layer{l}.{q,hidden_state,gm_raw,qpos}`, `out.gm_intermediates.{l}`,
+    /// `out.corr_predictions`, `out.info_predictions`, `out.qfeat_src`, `derived.confidence`,
+    /// and `derived.corr_px` for an image target).
+    ///
+    /// # Errors
+    /// [`MatchingError::Input`] naming the input whose shape does not fit; the kernels'
+    /// errors for non-finite values, an empty memory or source, or `σ = 0`.
+    pub fn forward(
+        &self,
+        source: Source<'_>,
+        memory: Memory<'_>,
+        queries: MatRef<'_>,
+        options: &RunOptions,
+        probe: &mut dyn Probe,
+        par: Par,
+    ) -> Result<Matches, MatchingError> {
+        let (src, tgt) = (source.modality(), memory.modality());
+        self.check_inputs(&source, &memory, queries, options)?;
+        let cfg = &self.config;
+        let (nq, d, r) = (queries.rows(), cfg.query_dim, cfg.pos_dim);
+        let record = probe.enabled();
+
+        // Descriptors: the source is projected before it is sampled.
+        let projected = self.descriptor(src).apply(source.feat(), par)?;
+        if record {
+            probe.record("dec.desc_proj.src", projected.as_ref());
+        }
+        let mut q = Mat::zeros(nq, d);
+        match source {
+            Source::Image { height, width, .. } => sample_image(
+                projected.as_ref(),
+                height,
+                width,
+                cfg.cell_size,
+                queries,
+                q.as_mut(),
+            )?,
+            Source::Points { coord, .. } => {
+                let knn = GaussianKnn::new(cfg.k, self.sigma)?.with_distance(options.knn_distance);
+                let k = knn.neighbours(coord.rows());
+                let mut indices = vec![0u32; nq * k];
+                sample_points(
+                    projected.as_ref(),
+                    coord,
+                    &knn,
+                    queries,
+                    q.as_mut(),
+                    Some(&mut indices),
+                    par,
+                )?;
+                if record {
+                    let as_f32: Vec<f32> = indices.iter().map(|&i| i as f32).collect();
+                    probe.record("dec.src_desc_knn_idx", MatRef::new(&as_f32, nq, k)?);
+                }
+            }
+        }
+        drop(projected);
+        let mem = self.descriptor(tgt).apply(memory.feat(), par)?;
+        if record {
+            probe.record("dec.desc_proj.tgt", mem.as_ref());
+        }
+
+        // Memory positions: embedded (`res`), raw (`gm = [pos, 0…]`), and the keys' RoPE.
+        let coord = memory.coord();
+        let (n, cd) = (coord.rows(), tgt.coord_dim());
+        let tgt_encoding = self.encoding(tgt);
+        let res = if record || options.position_stream == PositionStream::Values {
+            let mut res = Mat::zeros(n, r);
+            tgt_encoding.encode(coord, res.as_mut())?;
+            if record {
+                probe.record("dec.mem_pos_embed", res.as_ref());
+            }
+            Some(res)
+        } else {
+            None
+        };
+        let positions = match (&res, options.position_stream) {
+            (Some(res), PositionStream::Values) => PositionValues::Codes(res.as_ref()),
+            _ => PositionValues::Pooled(tgt_encoding),
+        };
+        let mut gm_values = Mat::zeros(n, GM_WIDTH);
+        for (row, p) in coord.iter_rows().enumerate() {
+            gm_values.row_mut(row)[..cd].copy_from_slice(p);
+        }
+        let key_rope = self.rope_table(tgt, coord, par)?;
+        if record {
+            probe.record("out.desc_src", q.as_ref());
+        }
+
+        // The block stack: memory work once per layer, query work chunk by chunk.
+        let src_encoding = self.encoding(src);
+        let mut h = Mat::zeros(nq, r);
+        let mut gm = Mat::zeros(nq, GM_WIDTH);
+        let mut qpos = Mat::zeros(nq, src.coord_dim());
+        let mut side = MemorySide::default();
+        let mut scratch = ChunkScratch::default();
+        let chunk = options.query_chunk;
+        for (l, block) in self.blocks.iter().enumerate() {
+            let appearance_only = l == 0;
+            let rope = (!appearance_only).then_some(&key_rope);
+            block.prepare_memory(mem.as_ref(), rope, cfg.heads, &mut side, par)?;
+            if !appearance_only {
+                // The query position is decoded with the *source* modality's embedding,
+                // whatever space the hidden state lives in (spec §10.3).
+                src_encoding.decode(h.as_ref(), qpos.as_mut())?;
+            }
+            for start in (0..nq).step_by(chunk) {
+                let c = chunk.min(nq - start);
+                let table = if appearance_only {
+                    None
+                } else {
+                    Some(self.rope_table(src, qpos.as_ref().row_block(start, c)?, par)?)
+                };
+                let (mut q_all, mut h_all, mut gm_all) = (q.as_mut(), h.as_mut(), gm.as_mut());
+                let state = ChunkState {
+                    q: q_all.row_block_mut(start, c)?,
+                    h: h_all.row_block_mut(start, c)?,
+                    gm: gm_all.row_block_mut(start, c)?,
+                    rope: table.as_ref(),
+                };
+                block.forward_chunk(
+                    state,
+                    &side,
+                    &positions,
+                    gm_values.as_ref(),
+                    &mut scratch,
+                    par,
+                )?;
+            }
+            if record {
+                probe.record(&format!("dec.layer{l}.q"), q.as_ref());
+                probe.record(&format!("dec.layer{l}.hidden_state"), h.as_ref());
+                probe.record(&format!("dec.layer{l}.gm_raw"), gm.as_ref());
+                if !appearance_only {
+                    probe.record(&format!("dec.layer{l}.qpos"), qpos.as_ref());
+                }
+                let pooled = gm.as_ref().columns(0, cd)?;
+                probe.record(&format!("out.gm_intermediates.{l}"), pooled);
+            }
+        }
+
+        // Heads: the final position is decoded with the *target* modality's embedding.
+        let mut corr = Mat::zeros(nq, cd);
+        tgt_encoding.decode(h.as_ref(), corr.as_mut())?;
+        let mut info = Mat::zeros(nq, 1);
+        let mut hidden = Vec::new();
+        self.info_embed
+            .forward(q.as_ref(), info.as_mut(), &mut hidden, par)?;
+        if record {
+            probe.record("out.corr_predictions", corr.as_ref());
+            probe.record("out.info_predictions", info.as_ref());
+            probe.record("out.qfeat_src", q.as_ref());
+            probe.record("derived.confidence", info.as_ref());
+            if let Memory::Image { height, width, .. } = memory {
+                let (w, h) = (
+                    cfg.cell_size.saturating_mul(width),
+                    cfg.cell_size.saturating_mul(height),
+                );
+                let px = corr_to_pixels(&corr, w, h);
+                probe.record("derived.corr_px", px.as_ref());
+            }
+        }
+        Ok(Matches {
+            corr,
+            info: info.into_vec(),
+        })
+    }
+
+    fn check_inputs(
+        &self,
+        source: &Source<'_>,
+        memory: &Memory<'_>,
+        queries: MatRef<'_>,
+        options: &RunOptions,
+    ) -> Result<(), MatchingError> {
+        let input = |input, problem| Err(MatchingError::Input { input, problem });
+        let c = self.config.in_dim;
+        if options.query_chunk == 0 {
+            return input("query chunk", "must be positive".into());
+        }
+        if options.position_stream == PositionStream::FromCoordinates && self.config.heads != 1 {
+            return input(
+                "position stream",
+                "pooling from coordinates needs a single head".into(),
+            );
+        }
+        let src = source.modality();
+        if queries.cols() != src.coord_dim() {
+            return input(
+                "queries",
+                format!(
+                    "{} columns, the source needs {}",
+                    queries.cols(),
+                    src.coord_dim()
+                ),
+            );
+        }
+        if source.feat().cols() != c {
+            return input(
+                "source features",
+                format!("{} channels, the decoder takes {c}", source.feat().cols()),
+            );
+        }
+        match source {
+            Source::Image {
+                feat,
+                height,
+                width,
+            } => {
+                if height.checked_mul(*width) != Some(feat.rows()) {
+                    return input(
+                        "source features",
+                        format!("{} rows for a {height}×{width} grid", feat.rows()),
+                    );
+                }
+            }
+            Source::Points { feat, coord } => {
+                if coord.cols() != 3 || coord.rows() != feat.rows() {
+                    return input(
+                        "source coordinates",
+                        format!(
+                            "{}×{} for {} points (need N×3)",
+                            coord.rows(),
+                            coord.cols(),
+                            feat.rows()
+                        ),
+                    );
+                }
+            }
+        }
+        let (feat, coord) = (memory.feat(), memory.coord());
+        if feat.cols() != c {
+            return input(
+                "memory features",
+                format!("{} channels, the decoder takes {c}", feat.cols()),
+            );
+        }
+        if feat.rows() == 0 {
+            return input("memory features", "no memory token".into());
+        }
+        let cd = memory.modality().coord_dim();
+        if coord.rows() != feat.rows() || coord.cols() != cd {
+            return input(
+                "memory positions",
+                format!(
+                    "{}×{} for {} tokens (need N×{cd})",
+                    coord.rows(),
+                    coord.cols(),
+                    feat.rows()
+                ),
+            );
+        }
+        if let Memory::Image { height, width, .. } = memory
+            && height.checked_mul(*width) != Some(feat.rows())
+        {
+            return input(
+                "memory features",
+                format!("{} rows for a {height}×{width} grid", feat.rows()),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Normalised image predictions `(x/W, y/H)` to pixels of the `width × height` network image
+/// (the official `coarse_matching` de-normalisation).
+pub fn corr_to_pixels(corr: &Mat, width: usize, height: usize) -> Mat {
+    let mut px = corr.clone();
+    let scale = [width as f32, height as f32];
+    for i in 0..px.rows() {
+        for (v, s) in px.row_mut(i).iter_mut().zip(scale) {
+            *v *= s;
+        }
+    }
+    px
+}
+
+/// Point predictions from the normalised frame back to the cloud's own units:
+/// `corr · length + centroid` (`denormalize_points_meta`).
+pub fn denormalize_points(corr: &Mat, centroid: [f32; 3], length: f32) -> Mat {
+    let mut out = corr.clone();
+    for i in 0..out.rows() {
+        for (v, c) in out.row_mut(i).iter_mut().zip(centroid) {
+            *v = *v * length + c;
+        }
+    }
+    out
+}
