@@ -9,9 +9,11 @@
 use std::time::Instant;
 
 use unicorrn_model::{Preset, large_stage2_shapes};
-use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
-use unicorrn_ptv3::{OrderSchedule, PointBatch, PtEncoder, PtScratch};
-use unicorrn_tensor::Par;
+use unicorrn_nn::{Loader, MemoryWeights, NoProbe, Param};
+use unicorrn_ptv3::{
+    ConvScratch, NeighbourMap, OrderSchedule, PointBatch, PtEncoder, PtScratch, SparseConv3d,
+};
+use unicorrn_tensor::{Mat, Par};
 
 fn env(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -111,4 +113,43 @@ fn main() {
         times[times.len() - 1],
     );
     println!("reference PyTorch (f32, this machine class): about 2.5 s for this step");
+
+    // The sparse convolution on its own: a 3x3x3 CPE conv (C -> C, bias) on each level's sites.
+    for (level, l) in out.levels.iter().enumerate() {
+        let c = l.feat.cols();
+        let map = NeighbourMap::build(&l.grid, &l.offsets, 3).expect("valid level");
+        let pairs: usize = l.grid.len() + map.taps().iter().map(|t| t.input.len()).sum::<usize>();
+        let weight = Param::owned(
+            vec![c, 3, 3, 3, c],
+            (0..27 * c * c)
+                .map(|i| ((i % 97) as f32 - 48.0) * 1e-3)
+                .collect(),
+        )
+        .expect("shape matches");
+        let bias = Param::owned(vec![c], vec![0.01; c]).expect("shape matches");
+        let conv = SparseConv3d::from_params(weight, Some(bias)).expect("KRSC weight");
+        let mut y = Mat::zeros(l.grid.len(), c);
+        let mut conv_scratch = ConvScratch::default();
+        conv.forward(l.feat.as_ref(), &map, y.as_mut(), &mut conv_scratch, par)
+            .expect("conv");
+        let t = Instant::now();
+        let conv_reps = 5;
+        for _ in 0..conv_reps {
+            conv.forward(l.feat.as_ref(), &map, y.as_mut(), &mut conv_scratch, par)
+                .expect("conv");
+        }
+        let secs = t.elapsed().as_secs_f64() / f64::from(conv_reps);
+        let t = Instant::now();
+        let _ = NeighbourMap::build(&l.grid, &l.offsets, 3).expect("valid level");
+        let build = t.elapsed().as_secs_f64();
+        let gflop = 2.0 * pairs as f64 * (c * c) as f64 / 1e9;
+        println!(
+            "sparse conv 3x3x3, level {level}: {} sites, {c} -> {c} channels, {pairs} active pairs: \
+             {:.2} ms ({:.1} GFLOP/s); neighbour map {:.2} ms",
+            l.grid.len(),
+            secs * 1e3,
+            gflop / secs,
+            build * 1e3
+        );
+    }
 }
