@@ -9,5 +9,6 @@ mod architecture;
 mod load;
 mod parity_fusion;
 mod parity_matching;
+mod parity_model;
 mod parity_ptv3;
 mod parity_vit;

@@ -166,7 +166,7 @@ fn knn_mismatches(fx: &Fixture, ours: &BTreeMap<String, Vec<f32>>) -> Option<usi
 }
 
 /// Every tensor name of a fixture file, from its safetensors header.
-fn recorded_keys(dir: &FixtureDir, file: &str) -> Vec<String> {
+pub(crate) fn recorded_keys(dir: &FixtureDir, file: &str) -> Vec<String> {
     let bytes = std::fs::read(dir.path().join(format!("{file}.safetensors"))).expect("fixture");
     let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
     let header: serde_json::Value =

@@ -47,7 +47,7 @@ fn load_encoder(dir: &FixtureDir, config_file: &str) -> (PtEncoder, usize) {
 }
 
 /// The cloud `side` of a fixture as a batch.
-fn batch(fx: &Fixture, side: &str) -> PointBatch {
+pub(crate) fn batch(fx: &Fixture, side: &str) -> PointBatch {
     let points = fx.f32(&format!("input.{side}_points"));
     let grid = fx.i64(&format!("input.{side}_grid_coord"));
     let lengths = fx.i64(&format!("input.{side}_lengths"));
@@ -70,7 +70,7 @@ fn batch(fx: &Fixture, side: &str) -> PointBatch {
 
 /// Reference mode: the fixture's recorded `randperm` of every stage (identity when none was
 /// drawn).
-fn schedule(fx: &Fixture, prefix: &str, stages: usize) -> OrderSchedule {
+pub(crate) fn schedule(fx: &Fixture, prefix: &str, stages: usize) -> OrderSchedule {
     OrderSchedule::Explicit(
         (0..stages)
             .map(|s| {
@@ -108,7 +108,7 @@ fn orders_agree_up_to_ties(code: &[u64], ours: &[usize], reference: &[i64]) -> b
             .all(|(&a, &b)| code[a] == code[b as usize])
 }
 
-fn compare_levels(
+pub(crate) fn compare_levels(
     table: &mut ParityTable,
     fx: &Fixture,
     prefix: &str,

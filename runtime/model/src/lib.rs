@@ -6,6 +6,12 @@
 //! * [`ModelConfig`]: the official `config.json`, read field by field; [`Preset`]: the shipped
 //!   LARGE stage-2 and tiny configs; [`large_stage2_shapes`]: the LARGE state dict's keys and
 //!   shapes, for random weights (benchmarks without the download).
+//! * [`UniCorrn`]: every module built from the config and the weights (a clean load of every
+//!   key); `forward` matches queries of one side ([`Input`]: an image or a cloud) into the
+//!   other for all four directions, returning [`Correspondences`] (corr and raw confidence)
+//!   and, through a probe and [`Trace`], every intermediate the fixtures record.
+//!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
+//!   [`ModelError`] names what was refused.
 #![deny(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -14,9 +20,15 @@
 )]
 
 mod config;
+mod error;
+mod io;
+mod model;
 mod presets;
 mod safetensors_file;
 
 pub use config::{ConfigError, ModelConfig};
+pub use error::ModelError;
+pub use io::{CloudInput, Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
+pub use model::UniCorrn;
 pub use presets::{Preset, large_stage2_shapes};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};

@@ -1,0 +1,435 @@
+//! The assembled model: backbones, feature fusion, upsamplers and the matching decoder,
+//! wired for the four directions (spec §1.2).
+
+use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
+use unicorrn_decoder::matching::{Memory, QueryDecoder, Source};
+use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
+use unicorrn_nn::{LoadReport, Loader, Probe, WeightSource};
+use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
+use unicorrn_tensor::{Mat, MatRef, Par};
+use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
+
+use crate::io::{Correspondences, ForwardOptions, Input, SideTrace, Trace};
+use crate::{ConfigError, ModelConfig, ModelError};
+
+/// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
+///
+/// Immutable after loading and `Sync`: one model serves many requests at once.
+#[derive(Clone, Debug)]
+pub struct UniCorrn {
+    image_encoder: ImageEncoder,
+    point_encoder: PtEncoder,
+    fusion: FusionEncoder,
+    image_upsampler: ImageUpsampler,
+    point_upsampler: PointUpsampler,
+    decoder: QueryDecoder,
+}
+
+/// A module refused its config at build time: the config's section names it.
+fn refused(section: &str, problem: &dyn core::fmt::Display) -> ModelError {
+    ModelError::Config(ConfigError {
+        field: section.into(),
+        problem: problem.to_string(),
+    })
+}
+
+/// Hands the probe's names on with a prefix (`img_src.`, `pcd_tgt.`).
+struct Prefixed<'p> {
+    prefix: &'static str,
+    inner: &'p mut dyn Probe,
+}
+
+impl Probe for Prefixed<'_> {
+    fn enabled(&self) -> bool {
+        self.inner.enabled()
+    }
+
+    fn record(&mut self, name: &str, tensor: MatRef<'_>) {
+        if self.inner.enabled() {
+            self.inner.record(&format!("{}{name}", self.prefix), tensor);
+        }
+    }
+}
+
+/// One side after its backbone.
+enum Encoded {
+    Image(EncodedImage),
+    Cloud(Box<EncodedCloud>),
+}
+
+/// One side after its upsampler: the decoder's features and, for a cloud, their
+/// coordinates (level 1).
+struct Upsampled {
+    feat: Mat,
+    coord: Option<Mat>,
+    grid: (usize, usize),
+}
+
+impl UniCorrn {
+    /// Builds every module from `config` and takes its weights from `source` by the official
+    /// names (`patch_embed`, `img_encoder`, `pcd_encoder`, `feat_encoder`, `decoder`).
+    /// Every tensor of `source` must be used and none may be missing.
+    ///
+    /// # Errors
+    /// [`ModelError::Config`] for a missing or inconsistent config field;
+    /// [`ModelError::Load`] listing every missing, unused, mis-shaped or mistyped tensor.
+    pub fn load(
+        config: &ModelConfig,
+        source: &dyn WeightSource,
+    ) -> Result<(Self, LoadReport), ModelError> {
+        let vit = config.vit()?;
+        let pt = config.ptv3()?;
+        let fusion = config.fusion()?;
+        let up = config.upsamplers()?;
+        let dec = config.decoder()?;
+        let loader = Loader::new(source);
+        let root = loader.root();
+        let fe = root.at("feat_encoder");
+        let model = Self {
+            image_encoder: ImageEncoder::load(
+                &root.at("patch_embed"),
+                &root.at("img_encoder"),
+                &vit,
+            )
+            .map_err(|e| refused("BACKBONE.IMAGE", &e))?,
+            point_encoder: PtEncoder::load(&root.at("pcd_encoder"), &pt)
+                .map_err(|e| refused("BACKBONE.POINT_CLOUD", &e))?,
+            fusion: FusionEncoder::load(&fe, &fusion).map_err(|e| refused("FEAT_ENCODER", &e))?,
+            image_upsampler: ImageUpsampler::load(&fe.at("img_upsampler"), &up.image)
+                .map_err(|e| refused("FEAT_ENCODER.IMG_UPSAMPLER", &e))?,
+            point_upsampler: PointUpsampler::load(&fe.at("pcd_upsampler"), &up.points)
+                .map_err(|e| refused("FEAT_ENCODER.PCD_UPSAMPLER", &e))?,
+            decoder: QueryDecoder::load(&root.at("decoder"), &dec)
+                .map_err(|e| refused("DECODER", &e))?,
+        };
+        let report = loader.finish(&[])?;
+        Ok((model, report))
+    }
+
+    /// Pixels of one upsampled image cell (`PATCH_SIZE / UPSCALE_FACTOR`).
+    fn cell(&self) -> usize {
+        self.decoder.config().cell_size
+    }
+
+    /// Matches `queries` of `src` into `tgt`: `queries (Q, 2)` pixels `(x, y)` of the
+    /// network image for an image source, `(Q, 3)` points in the source cloud's normalised
+    /// frame for a cloud source.
+    ///
+    /// `probe` receives every intermediate under the fixtures' names (`img_src.*`,
+    /// `pcd_tgt.*`, `fenc.*`, `dec.*`, `out.*`, `derived.*`); pass `NoProbe` otherwise.
+    ///
+    /// # Errors
+    /// [`ModelError::Input`] for a cloud input with other than one cloud, or queries whose
+    /// width does not fit the source;
+    /// [`ModelError::Forward`] naming the module that refused its inputs.
+    pub fn forward(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+    ) -> Result<Correspondences, ModelError> {
+        self.forward_traced(src, tgt, queries, options, probe)
+            .map(|(c, _)| c)
+    }
+
+    /// [`forward`](Self::forward), also returning what each side went through (the cloud
+    /// levels with their serialization, patches and position cache; the image grids).
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward).
+    pub fn forward_traced(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+    ) -> Result<(Correspondences, Trace), ModelError> {
+        let par = options.par;
+        // Checked before the backbones run: the decoder would refuse them only at the end.
+        let query_width = pick_width(src);
+        if queries.cols() != query_width {
+            return Err(ModelError::Input {
+                input: "queries",
+                problem: format!(
+                    "a{} source takes queries of {query_width} columns, found {}",
+                    if query_width == 2 {
+                        "n image"
+                    } else {
+                        " cloud"
+                    },
+                    queries.cols()
+                ),
+            });
+        }
+        let (src_prefix, tgt_prefix) = (
+            pick(src, "img_src.", "pcd_src."),
+            pick(tgt, "img_tgt.", "pcd_tgt."),
+        );
+        let mut vit_scratch = VitScratch::new();
+        let mut pt_scratch = PtScratch::new();
+        let mut scratch = (&mut vit_scratch, &mut pt_scratch);
+        let mut enc_src = self.encode(
+            src,
+            "src",
+            &options.src_schedule,
+            src_prefix,
+            &mut scratch,
+            par,
+            probe,
+        )?;
+        let mut enc_tgt = self.encode(
+            tgt,
+            "tgt",
+            &options.tgt_schedule,
+            tgt_prefix,
+            &mut scratch,
+            par,
+            probe,
+        )?;
+
+        let fused = self
+            .fusion
+            .forward(
+                fusion_side(&mut enc_src),
+                fusion_side(&mut enc_tgt),
+                &mut FusionScratch::new(),
+                par,
+                probe,
+            )
+            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
+
+        let up_src = self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)?;
+        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)?;
+        if probe.enabled() {
+            // The fixtures record the upsampled cell centres once (of the first image side).
+            if let Some(up) = [&up_src, &up_tgt].into_iter().find(|u| u.coord.is_none()) {
+                probe.record(
+                    "fenc.upscale_patch_coord_map",
+                    self.cell_map(up.grid)?.as_ref(),
+                );
+            }
+        }
+
+        let source = match &up_src.coord {
+            None => Source::Image {
+                feat: up_src.feat.as_ref(),
+                height: up_src.grid.0,
+                width: up_src.grid.1,
+            },
+            Some(coord) => Source::Points {
+                feat: up_src.feat.as_ref(),
+                coord: coord.as_ref(),
+            },
+        };
+        let cell_map;
+        let memory = match &up_tgt.coord {
+            None => {
+                cell_map = self.cell_map(up_tgt.grid)?;
+                Memory::Image {
+                    feat: up_tgt.feat.as_ref(),
+                    coord: cell_map.as_ref(),
+                    height: up_tgt.grid.0,
+                    width: up_tgt.grid.1,
+                }
+            }
+            Some(coord) => Memory::Points {
+                feat: up_tgt.feat.as_ref(),
+                coord: coord.as_ref(),
+            },
+        };
+        let matches = self
+            .decoder
+            .forward(source, memory, queries, &options.run_options(), probe, par)
+            .map_err(|e| ModelError::forward("decoder", &e))?;
+        let trace = Trace {
+            src: trace(enc_src, up_src.grid),
+            tgt: trace(enc_tgt, up_tgt.grid),
+        };
+        Ok((
+            Correspondences {
+                corr: matches.corr,
+                info: matches.info,
+            },
+            trace,
+        ))
+    }
+
+    /// One side through its backbone.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the side, its schedule and prefix, scratch, threads and probe are all distinct"
+    )]
+    fn encode(
+        &self,
+        input: Input<'_>,
+        side: &'static str,
+        schedule: &OrderSchedule,
+        prefix: &'static str,
+        (vit_scratch, pt_scratch): &mut (&mut VitScratch, &mut PtScratch),
+        par: Par,
+        probe: &mut dyn Probe,
+    ) -> Result<Encoded, ModelError> {
+        let mut probe = Prefixed {
+            prefix,
+            inner: probe,
+        };
+        match input {
+            Input::Image(image) => self
+                .image_encoder
+                .forward(image, vit_scratch, par, &mut probe)
+                .map(Encoded::Image)
+                .map_err(|e| ModelError::forward("img_encoder", &e)),
+            Input::Cloud(cloud) => {
+                one_cloud(cloud, side)?;
+                self.point_encoder
+                    .forward(cloud, schedule, pt_scratch, par, &mut probe)
+                    .map(|c| Encoded::Cloud(Box::new(c)))
+                    .map_err(|e| ModelError::forward("pcd_encoder", &e))
+            }
+        }
+    }
+
+    /// One side's fused tokens onto the decoder's resolution (`H/4 × W/4`, or level 1).
+    fn upsample(
+        &self,
+        encoded: &mut Encoded,
+        fused: &Mat,
+        side: &'static str,
+        prefix: &'static str,
+        par: Par,
+        probe: &mut dyn Probe,
+    ) -> Result<Upsampled, ModelError> {
+        match encoded {
+            Encoded::Image(image) => {
+                let up = self
+                    .image_upsampler
+                    .forward(
+                        image.tokens.as_ref(),
+                        fused.as_ref(),
+                        image.rows,
+                        image.cols,
+                        par,
+                        probe,
+                        &format!("fenc.img_up.{side}"),
+                    )
+                    .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", &e))?;
+                Ok(Upsampled {
+                    feat: up.feat,
+                    coord: None,
+                    grid: (up.height, up.width),
+                })
+            }
+            Encoded::Cloud(cloud) => {
+                let mut probe = Prefixed {
+                    prefix,
+                    inner: probe,
+                };
+                let feat = self
+                    .point_upsampler
+                    .forward(
+                        fused.as_ref(),
+                        cloud,
+                        &mut PointUpsamplerScratch::new(),
+                        par,
+                        &mut probe,
+                    )
+                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", &e))?;
+                // The upsampler wrote the parent level (level 1 of the official model).
+                let parent = cloud.levels.len().saturating_sub(2);
+                let coords: Vec<f32> = cloud
+                    .levels
+                    .get(parent)
+                    .map(|l| l.coord.iter().flatten().copied().collect())
+                    .unwrap_or_default();
+                let coord = Mat::from_vec(coords, feat.rows(), 3)
+                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", &e))?;
+                Ok(Upsampled {
+                    feat,
+                    coord: Some(coord),
+                    grid: (0, 0),
+                })
+            }
+        }
+    }
+
+    /// The upsampled image grid's cell centres `(x, y)` normalised by the grid extent.
+    fn cell_map(&self, (height, width): (usize, usize)) -> Result<Mat, ModelError> {
+        let data: Vec<f32> = cell_centres(height, width, self.cell())
+            .into_iter()
+            .flatten()
+            .collect();
+        Mat::from_vec(data, height * width, 2)
+            .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", &e))
+    }
+}
+
+fn pick(input: Input<'_>, image: &'static str, cloud: &'static str) -> &'static str {
+    match input {
+        Input::Image(_) => image,
+        Input::Cloud(_) => cloud,
+    }
+}
+
+/// Query columns for a source: pixels `(x, y)` or points `(x, y, z)`.
+fn pick_width(src: Input<'_>) -> usize {
+    match src {
+        Input::Image(_) => 2,
+        Input::Cloud(_) => 3,
+    }
+}
+
+fn one_cloud(cloud: &PointBatch, side: &'static str) -> Result<(), ModelError> {
+    match cloud.offsets().len() {
+        1 => Ok(()),
+        n => Err(ModelError::Input {
+            input: side,
+            problem: format!("expected one point cloud, found a batch of {n}"),
+        }),
+    }
+}
+
+fn fusion_side(encoded: &mut Encoded) -> FusionSide<'_> {
+    match encoded {
+        Encoded::Image(image) => FusionSide::Image {
+            tokens: image.tokens.as_ref(),
+            height: image.rows,
+            width: image.cols,
+        },
+        Encoded::Cloud(cloud) => FusionSide::Points(cloud),
+    }
+}
+
+fn trace(encoded: Encoded, upsampled: (usize, usize)) -> SideTrace {
+    match encoded {
+        Encoded::Image(image) => SideTrace::Image {
+            tokens: (image.rows, image.cols),
+            upsampled,
+        },
+        Encoded::Cloud(cloud) => SideTrace::Cloud(cloud),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_model_serves_many_threads() {
+        fn shareable<T: Send + Sync>() {}
+        shareable::<UniCorrn>();
+    }
+
+    #[test]
+    fn a_batch_of_two_clouds_is_refused_by_name() {
+        let batch =
+            PointBatch::from_points(vec![[0.0; 3]; 4], vec![[0; 3]; 4], vec![2, 4]).unwrap();
+        let err = one_cloud(&batch, "tgt").unwrap_err();
+        assert!(matches!(err, ModelError::Input { input: "tgt", .. }));
+        assert!(err.to_string().contains("batch of 2"), "{err}");
+        let single = PointBatch::from_points(vec![[0.0; 3]; 4], vec![[0; 3]; 4], vec![4]).unwrap();
+        assert!(one_cloud(&single, "src").is_ok());
+    }
+}
