@@ -199,7 +199,7 @@ proptest! {
 
     #[test]
     fn a_query_is_drawn_to_the_token_that_matches_it(
-        cells in prop::collection::btree_set((0u8..6, 0u8..6, 0u8..6), 3..12),
+        cells in prop::collection::btree_set((0u8..6, 0u8..6, 0u8..6), 3..9),
         feat_seed in prop::collection::vec(-1.0f32..1.0, 12 * 8),
         pick in any::<prop::sample::Index>(),
     ) {
@@ -209,7 +209,13 @@ proptest! {
             .collect();
         let n = cells.len();
         let coord = mat(n, 3, &coord);
-        let feat = mat(n, 8, &feat_seed[..n * 8]);
+        // Distinct appearances by construction (a one-hot channel per token plus a little
+        // noise): random features alone can make two tokens nearly equal after LayerNorm, and
+        // then "the token that matches best" is not well defined.
+        let distinct: Vec<f32> = (0..n * 8)
+            .map(|i| if i % 8 == i / 8 { 2.0 } else { 0.0 } + 0.1 * feat_seed[i])
+            .collect();
+        let feat = mat(n, 8, &distinct);
         let target = pick.index(n);
         let c = tiny_config(1);
         let d = build(&attraction_weights(&c), &c);
