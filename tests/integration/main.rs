@@ -12,3 +12,4 @@ mod parity_matching;
 mod parity_model;
 mod parity_ptv3;
 mod parity_vit;
+mod pth;

@@ -12,6 +12,9 @@
 //!   and, through a probe and [`Trace`], every intermediate the fixtures record.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
+//! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
+//!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
+//!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed.
 #![deny(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -24,6 +27,7 @@ mod error;
 mod io;
 mod model;
 mod presets;
+mod pth;
 mod safetensors_file;
 
 pub use config::{ConfigError, ModelConfig};
@@ -31,4 +35,5 @@ pub use error::ModelError;
 pub use io::{CloudInput, Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
 pub use model::UniCorrn;
 pub use presets::{Preset, large_stage2_shapes};
+pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
