@@ -12,4 +12,5 @@ mod parity_matching;
 mod parity_model;
 mod parity_ptv3;
 mod parity_vit;
+mod preprocess;
 mod pth;

@@ -15,6 +15,11 @@
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
 //!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
 //!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed.
+//! * Pre-processing as the official inference code (spec §8): [`decode_image`] (PNG/JPEG),
+//!   [`normalize_imagenet`], [`resize_bilinear`] (torch's bilinear, no antialias), query
+//!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
+//!   from [`read_ply`] (ASCII / binary LE), [`read_npy`], [`read_xyz`];
+//!   [`PreprocessError`] names what was refused.
 #![deny(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -26,6 +31,7 @@ mod config;
 mod error;
 mod io;
 mod model;
+mod preprocess;
 mod presets;
 mod pth;
 mod safetensors_file;
@@ -34,6 +40,11 @@ pub use config::{ConfigError, ModelConfig};
 pub use error::ModelError;
 pub use io::{CloudInput, Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
 pub use model::UniCorrn;
+pub use preprocess::{
+    IMAGENET_MEAN, IMAGENET_STD, PlanarImage, PreprocessError, RgbImage, check_queries,
+    decode_image, downscale_int_queries, normalize_imagenet, read_npy, read_ply, read_xyz,
+    resize_bilinear, upscale_int_queries, upscale_predictions,
+};
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};

@@ -1,0 +1,76 @@
+//! What pre-processing refuses, by name.
+
+use std::fmt;
+use std::string::String;
+
+/// A pre-processing input that was refused.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum PreprocessError {
+    /// The bytes are not a PNG or JPEG image the decoder can read.
+    ImageDecode {
+        /// The decoder's reason.
+        reason: String,
+    },
+    /// An image with zero width or height.
+    EmptyImage,
+    /// A buffer whose length is not what its stated shape needs.
+    Shape {
+        /// Which buffer.
+        what: &'static str,
+        /// Elements expected from the shape (`None` when the shape overflows).
+        expected: Option<usize>,
+        /// Elements given.
+        actual: usize,
+    },
+    /// A point-cloud file that could not be read.
+    Cloud {
+        /// `"ply"`, `"npy"` or `"xyz"`.
+        format: &'static str,
+        /// What was wrong.
+        problem: String,
+    },
+    /// A query pixel outside `0 ≤ x < width`, `0 ≤ y < height` of its image.
+    QueryOutsideImage {
+        /// Index of the query.
+        index: usize,
+        /// Its x.
+        x: f64,
+        /// Its y.
+        y: f64,
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+    },
+}
+
+impl fmt::Display for PreprocessError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::ImageDecode { reason } => write!(f, "cannot decode the image: {reason}"),
+            Self::EmptyImage => write!(f, "the image has no pixels"),
+            Self::Shape {
+                what,
+                expected: Some(e),
+                actual,
+            } => write!(f, "{what}: {actual} elements where its shape needs {e}"),
+            Self::Shape { what, actual, .. } => {
+                write!(f, "{what}: shape overflows ({actual} elements given)")
+            }
+            Self::Cloud { format, problem } => write!(f, "{format}: {problem}"),
+            Self::QueryOutsideImage {
+                index,
+                x,
+                y,
+                width,
+                height,
+            } => write!(
+                f,
+                "query {index} at ({x}, {y}) lies outside the {width}×{height} image"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for PreprocessError {}

@@ -1,0 +1,257 @@
+//! Images: decode (PNG/JPEG), ImageNet normalisation, and the bilinear resize of the
+//! *normalised* image to the network size (spec §8.1).
+
+use std::string::ToString;
+use std::vec::Vec;
+
+use super::PreprocessError;
+
+/// ImageNet channel means (R, G, B), as torchvision's `normalize` is called with.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet channel standard deviations (R, G, B).
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// An 8-bit RGB image, rows top to bottom, interleaved (HWC).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height · width · 3` bytes, HWC.
+    pub data: Vec<u8>,
+}
+
+/// A planar f32 image (CHW, three channels), the layout the network reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanarImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `3 · height · width` values, channel-major.
+    pub data: Vec<f32>,
+}
+
+impl RgbImage {
+    /// Checks that `data` holds `height · width · 3` bytes of a non-empty image.
+    ///
+    /// # Errors
+    /// [`PreprocessError::EmptyImage`] or [`PreprocessError::Shape`].
+    pub fn new(width: usize, height: usize, data: Vec<u8>) -> Result<Self, PreprocessError> {
+        check_shape("rgb image", width, height, data.len())?;
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+}
+
+impl PlanarImage {
+    /// The network's image type (`unicorrn_vit::Image`), which re-checks finiteness.
+    ///
+    /// # Errors
+    /// The ViT's own error when a value is not finite.
+    pub fn into_vit(self) -> Result<unicorrn_vit::Image, unicorrn_nn::ForwardError> {
+        unicorrn_vit::Image::new(self.data, self.height, self.width)
+    }
+}
+
+fn check_shape(
+    what: &'static str,
+    width: usize,
+    height: usize,
+    len: usize,
+) -> Result<(), PreprocessError> {
+    if width == 0 || height == 0 {
+        return Err(PreprocessError::EmptyImage);
+    }
+    let expected = width.checked_mul(height).and_then(|n| n.checked_mul(3));
+    if expected != Some(len) {
+        return Err(PreprocessError::Shape {
+            what,
+            expected,
+            actual: len,
+        });
+    }
+    Ok(())
+}
+
+/// Decodes PNG or JPEG bytes to 8-bit RGB (grey, alpha and 16-bit inputs are converted
+/// as PIL's `convert("RGB")` would: alpha dropped, 16-bit scaled to 8).
+///
+/// # Errors
+/// [`PreprocessError::ImageDecode`] for missing, truncated or unsupported data;
+/// [`PreprocessError::EmptyImage`] for a zero-sized image.
+pub fn decode_image(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
+    let decoded = image::load_from_memory(bytes).map_err(|e| PreprocessError::ImageDecode {
+        reason: e.to_string(),
+    })?;
+    let rgb = decoded.into_rgb8();
+    let (width, height) = (rgb.width() as usize, rgb.height() as usize);
+    RgbImage::new(width, height, rgb.into_raw())
+}
+
+/// `to_tensor` then `normalize`: `(v/255 − mean)/std` per channel, in f32 like torch.
+#[must_use]
+pub fn normalize_imagenet(img: &RgbImage) -> PlanarImage {
+    let plane = img.width * img.height;
+    let mut data = vec![0.0f32; 3 * plane];
+    for (p, px) in img.data.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            let v = f32::from(px[c]) / 255.0;
+            data[c * plane + p] = (v - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+        }
+    }
+    PlanarImage {
+        width: img.width,
+        height: img.height,
+        data,
+    }
+}
+
+/// One output coordinate's two source taps and the weight of the second, as PyTorch's CPU
+/// `upsample_bilinear2d` (align_corners = False, no antialias) computes them.
+fn taps(input: usize, output: usize) -> Vec<(usize, usize, f32)> {
+    // `scale = in/out` in f32 (the size was given, not a scale factor).
+    let scale = input as f32 / output as f32;
+    (0..output)
+        .map(|dst| {
+            let src = (scale * (dst as f32 + 0.5) - 0.5).max(0.0);
+            // src ≥ 0, so the cast floors; clamp guards the last row against rounding up.
+            let i0 = (src as usize).min(input - 1);
+            let lambda = (src - i0 as f32).clamp(0.0, 1.0);
+            let i1 = if i0 + 1 < input { i0 + 1 } else { i0 };
+            (i0, i1, lambda)
+        })
+        .collect()
+}
+
+/// `F.interpolate(mode="bilinear", align_corners=False)` of a planar image to
+/// `out_h × out_w` (spec §8.1). The same size returns the image unchanged, as the
+/// official `interpolate_image` skips the call.
+///
+/// # Errors
+/// [`PreprocessError::EmptyImage`] for a zero input or output size.
+pub fn resize_bilinear(
+    img: &PlanarImage,
+    out_h: usize,
+    out_w: usize,
+) -> Result<PlanarImage, PreprocessError> {
+    check_shape("planar image", img.width, img.height, img.data.len())?;
+    if out_h == 0 || out_w == 0 {
+        return Err(PreprocessError::EmptyImage);
+    }
+    if out_h == img.height && out_w == img.width {
+        return Ok(img.clone());
+    }
+    let (in_h, in_w) = (img.height, img.width);
+    let rows = taps(in_h, out_h);
+    let cols = taps(in_w, out_w);
+    let mut data = Vec::with_capacity(3 * out_h * out_w);
+    for channel in img.data.chunks_exact(in_h * in_w) {
+        for &(y0, y1, ly) in &rows {
+            let (r0, r1) = (&channel[y0 * in_w..][..in_w], &channel[y1 * in_w..][..in_w]);
+            for &(x0, x1, lx) in &cols {
+                // Torch's order: interpolate along W within each row, then blend the rows.
+                let top = r0[x0] * (1.0 - lx) + r0[x1] * lx;
+                let bottom = r1[x0] * (1.0 - lx) + r1[x1] * lx;
+                data.push(top * (1.0 - ly) + bottom * ly);
+            }
+        }
+    }
+    Ok(PlanarImage {
+        width: out_w,
+        height: out_h,
+        data,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planar(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f32) -> PlanarImage {
+        let mut data = Vec::new();
+        for c in 0..3 {
+            for y in 0..h {
+                for x in 0..w {
+                    data.push(f(c, y, x));
+                }
+            }
+        }
+        PlanarImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn normalisation_maps_the_channel_mean_to_zero() {
+        let img = RgbImage::new(1, 1, vec![0, 255, 124]).unwrap();
+        let p = normalize_imagenet(&img);
+        assert!((p.data[0] - (-0.485 / 0.229)).abs() < 1e-6);
+        assert!((p.data[1] - (1.0 - 0.456) / 0.224).abs() < 1e-6);
+        assert!((p.data[2] - (124.0 / 255.0 - 0.406) / 0.225).abs() < 1e-6);
+    }
+
+    #[test]
+    fn downscale_by_two_averages_pixel_pairs() {
+        // in/out = 2: src = 2·dst + 0.5, so each output is the mean of a 2×2 block.
+        let img = planar(4, 4, |c, y, x| (c * 100 + y * 10 + x) as f32);
+        let out = resize_bilinear(&img, 2, 2).unwrap();
+        let want = |c: usize, y: usize, x: usize| (c * 100 + (2 * y) * 10 + 2 * x) as f32 + 5.5;
+        for c in 0..3 {
+            for y in 0..2 {
+                for x in 0..2 {
+                    assert_eq!(out.data[c * 4 + y * 2 + x], want(c, y, x));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn upscale_clamps_at_the_borders() {
+        // 1×2 → 1×4: src = (dst+0.5)/2 − 0.5 = −0.25, 0.25, 0.75, 1.25 → 0, 0.25, 0.75, 1 (clamped tap).
+        let img = planar(1, 2, |_, _, x| x as f32 * 4.0);
+        let out = resize_bilinear(&img, 1, 4).unwrap();
+        assert_eq!(&out.data[..4], &[0.0, 1.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn a_png_round_trips() {
+        let pixels: Vec<u8> = (0..5 * 3 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let buf = image::RgbImage::from_raw(5, 3, pixels.clone()).unwrap();
+        let mut png = std::io::Cursor::new(Vec::new());
+        buf.write_to(&mut png, image::ImageFormat::Png).unwrap();
+        let back = decode_image(png.get_ref()).unwrap();
+        assert_eq!(back, RgbImage::new(5, 3, pixels).unwrap());
+    }
+
+    #[test]
+    fn bad_shapes_and_bytes_are_named() {
+        assert_eq!(
+            RgbImage::new(0, 3, vec![]),
+            Err(PreprocessError::EmptyImage)
+        );
+        assert!(matches!(
+            RgbImage::new(2, 2, vec![0; 11]),
+            Err(PreprocessError::Shape { actual: 11, .. })
+        ));
+        assert!(matches!(
+            decode_image(b"not an image"),
+            Err(PreprocessError::ImageDecode { .. })
+        ));
+        assert!(matches!(
+            decode_image(&[]),
+            Err(PreprocessError::ImageDecode { .. })
+        ));
+        let img = planar(2, 2, |_, _, _| 0.0);
+        assert_eq!(
+            resize_bilinear(&img, 0, 5),
+            Err(PreprocessError::EmptyImage)
+        );
+    }
+}

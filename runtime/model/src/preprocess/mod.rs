@@ -1,0 +1,15 @@
+//! Pre-processing exactly as the official inference code (spec §8): images, queries and
+//! point-cloud files.
+
+mod cloud;
+mod error;
+mod image;
+mod queries;
+
+pub use cloud::{read_npy, read_ply, read_xyz};
+pub use error::PreprocessError;
+pub use image::{
+    IMAGENET_MEAN, IMAGENET_STD, PlanarImage, RgbImage, decode_image, normalize_imagenet,
+    resize_bilinear,
+};
+pub use queries::{check_queries, downscale_int_queries, upscale_int_queries, upscale_predictions};
