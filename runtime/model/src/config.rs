@@ -109,6 +109,21 @@ impl ModelConfig {
             .collect()
     }
 
+    /// The network image size `(width, height)` (`IMG_SIZE`, official order `[W, H]`):
+    /// every image is resized to it before the encoder.
+    ///
+    /// # Errors
+    /// [`ConfigError`] when `IMG_SIZE` is missing, not two positive integers.
+    pub fn image_size(&self) -> Result<(usize, usize), ConfigError> {
+        match self.usize_list("IMG_SIZE")?.as_slice() {
+            &[w, h] if w > 0 && h > 0 => Ok((w, h)),
+            other => Err(ConfigError {
+                field: "IMG_SIZE".into(),
+                problem: format!("expected [width, height] of positive integers, found {other:?}"),
+            }),
+        }
+    }
+
     /// The point encoder's hyper-parameters (`BACKBONE.POINT_CLOUD.*`). The list lengths
     /// and sizes are checked when the encoder is built (`PtConfig::check`).
     ///

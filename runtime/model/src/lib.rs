@@ -40,10 +40,11 @@ pub use config::{ConfigError, ModelConfig};
 pub use error::ModelError;
 pub use io::{CloudInput, Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
 pub use model::UniCorrn;
+pub use preprocess::{CLOUD_EXTENSIONS, read_cloud_file, read_pcd};
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, PlanarImage, PreprocessError, RgbImage, check_queries,
-    decode_image, downscale_int_queries, normalize_imagenet, read_npy, read_ply, read_xyz,
-    resize_bilinear, upscale_int_queries, upscale_predictions,
+    decode_image, downscale_int_queries, normalize_imagenet, normalize_imagenet_rgb8, read_npy,
+    read_ply, read_xyz, resize_bilinear, upscale_int_queries, upscale_predictions,
 };
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};

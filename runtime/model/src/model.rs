@@ -2,14 +2,14 @@
 //! wired for the four directions (spec §1.2).
 
 use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
-use unicorrn_decoder::matching::{Memory, QueryDecoder, Source};
+use unicorrn_decoder::matching::{Memory, QueryDecoder, Source, corr_to_pixels};
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
-use unicorrn_nn::{LoadReport, Loader, Probe, WeightSource};
+use unicorrn_nn::{LoadReport, Loader, NoProbe, Probe, WeightSource};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
 use unicorrn_tensor::{Mat, MatRef, Par};
 use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
 
-use crate::io::{Correspondences, ForwardOptions, Input, SideTrace, Trace};
+use crate::io::{Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
 use crate::{ConfigError, ModelConfig, ModelError};
 
 /// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
@@ -213,6 +213,90 @@ impl UniCorrn {
             }
         }
 
+        let matches = self.decode(&up_src, &up_tgt, queries, options, probe)?;
+        let trace = Trace {
+            src: trace(enc_src, up_src.grid),
+            tgt: trace(enc_tgt, up_tgt.grid),
+        };
+        Ok((matches, trace))
+    }
+
+    /// Image-to-image matching both ways over one encoding (the official
+    /// `forward_img_to_img_bidirectional`): `queries` of `src` are decoded into `tgt`, and
+    /// their predictions, as `tgt` network pixels `(x·W, y·H)`, are decoded back into `src`
+    /// with the fused features' roles swapped. Returns (src→tgt, tgt→src).
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward), and [`ModelError::Input`] when either side is a cloud.
+    pub fn forward_bidirectional(
+        &self,
+        src: &ImageInput,
+        tgt: &ImageInput,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+    ) -> Result<(Correspondences, Correspondences), ModelError> {
+        if queries.cols() != 2 {
+            return Err(ModelError::Input {
+                input: "queries",
+                problem: format!(
+                    "an image source takes queries of 2 columns, found {}",
+                    queries.cols()
+                ),
+            });
+        }
+        let par = options.par;
+        let probe: &mut dyn Probe = &mut NoProbe;
+        let mut vit_scratch = VitScratch::new();
+        let mut pt_scratch = PtScratch::new();
+        let mut scratch = (&mut vit_scratch, &mut pt_scratch);
+        let schedule = OrderSchedule::Seeded(0);
+        let mut enc_src = self.encode(
+            Input::Image(src),
+            "src",
+            &schedule,
+            "img_src.",
+            &mut scratch,
+            par,
+            probe,
+        )?;
+        let mut enc_tgt = self.encode(
+            Input::Image(tgt),
+            "tgt",
+            &schedule,
+            "img_tgt.",
+            &mut scratch,
+            par,
+            probe,
+        )?;
+        let fused = self
+            .fusion
+            .forward(
+                fusion_side(&mut enc_src),
+                fusion_side(&mut enc_tgt),
+                &mut FusionScratch::new(),
+                par,
+                probe,
+            )
+            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
+        let up_src = self.upsample(&mut enc_src, &fused.src, "src", "img_src.", par, probe)?;
+        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", "img_tgt.", par, probe)?;
+        let forward = self.decode(&up_src, &up_tgt, queries, options, probe)?;
+        let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
+        let backward = self.decode(&up_tgt, &up_src, back_queries.as_ref(), options, probe)?;
+        Ok((forward, backward))
+    }
+
+    /// The decoder over two upsampled sides: `src` supplies the query descriptors, `tgt` the
+    /// memory.
+    fn decode(
+        &self,
+        up_src: &Upsampled,
+        up_tgt: &Upsampled,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+    ) -> Result<Correspondences, ModelError> {
+        let par = options.par;
         let source = match &up_src.coord {
             None => Source::Image {
                 feat: up_src.feat.as_ref(),
@@ -244,17 +328,10 @@ impl UniCorrn {
             .decoder
             .forward(source, memory, queries, &options.run_options(), probe, par)
             .map_err(|e| ModelError::forward("decoder", &e))?;
-        let trace = Trace {
-            src: trace(enc_src, up_src.grid),
-            tgt: trace(enc_tgt, up_tgt.grid),
-        };
-        Ok((
-            Correspondences {
-                corr: matches.corr,
-                info: matches.info,
-            },
-            trace,
-        ))
+        Ok(Correspondences {
+            corr: matches.corr,
+            info: matches.info,
+        })
     }
 
     /// One side through its backbone.

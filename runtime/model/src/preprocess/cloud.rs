@@ -1,6 +1,8 @@
-//! Point-cloud readers: PLY (ASCII and binary little-endian), NPY (f32/f64 `(N, 3)`) and
-//! XYZ text. Only `x y z` are read; other properties are skipped.
+//! Point-cloud readers: PLY (ASCII and binary little-endian), PCD (ASCII and binary), NPY
+//! (f32/f64 `(N, 3)`) and XYZ text, and [`read_cloud_file`] choosing one by extension. Only
+//! `x y z` are read; other properties are skipped.
 
+use std::path::Path;
 use std::string::{String, ToString};
 use std::vec::Vec;
 
@@ -229,6 +231,257 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     Ok(points)
 }
 
+/// One PCD field: its name, byte size, type letter (`F`, `I`, `U`) and element count.
+struct PcdField<'a> {
+    name: &'a str,
+    size: usize,
+    kind: &'a str,
+    count: usize,
+}
+
+/// Reads `x y z` from a PCD v0.7 file (PCL's format), `DATA ascii` or `DATA binary`.
+///
+/// The header's `FIELDS`, `SIZE`, `TYPE`, `COUNT` (default 1 each), `WIDTH`, `HEIGHT` and
+/// `POINTS` (default `WIDTH · HEIGHT`) are read; `x`, `y` and `z` may sit anywhere among
+/// other fields (`rgb`, `intensity`, `normal_x`, …) and must be `F` of size 4 or 8 with
+/// count 1. Rows whose x, y or z is NaN are dropped: PCL writes NaN for the invalid points
+/// of organised clouds (depth-camera holes), and they are not points.
+///
+/// # Errors
+/// [`PreprocessError::Cloud`] naming the header line, field or row at fault: a missing or
+/// malformed header line, `POINTS` ≠ `WIDTH · HEIGHT`, a missing or non-float coordinate,
+/// a truncated body, a bad ASCII number, or `DATA binary_compressed` (not supported:
+/// convert it with `pcl_convert_pcd_ascii_binary in.pcd out.pcd 1`).
+pub fn read_pcd(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
+    let err = |p: String| bad("pcd", p);
+    let mut fields: Vec<&str> = Vec::new();
+    let (mut sizes, mut kinds, mut counts) = (Vec::new(), Vec::new(), None);
+    let (mut width, mut height, mut points) = (None, None, None);
+    let mut rest = bytes;
+    let mut line_no = 0;
+    // Header lines, up to and including `DATA`; the body starts right after its newline.
+    let data = loop {
+        line_no += 1;
+        let Some(end) = rest.iter().position(|&b| b == b'\n') else {
+            return Err(err("no DATA line ends the header".to_string()));
+        };
+        let (raw, tail) = (&rest[..end], &rest[end + 1..]);
+        rest = tail;
+        let line = core::str::from_utf8(raw)
+            .map_err(|_| err(std::format!("header line {line_no} is not UTF-8")))?;
+        let line = line.split('#').next().unwrap_or("").trim();
+        let mut words = line.split_whitespace();
+        let Some(key) = words.next() else { continue };
+        let values: Vec<&str> = words.collect();
+        let number = |what: &str| -> Result<usize, PreprocessError> {
+            match values[..] {
+                [v] => v
+                    .parse()
+                    .map_err(|_| err(std::format!("{what} {v:?} is not a count"))),
+                _ => Err(err(std::format!("{what} needs one value, line {line_no}"))),
+            }
+        };
+        let numbers = |what: &str| -> Result<Vec<usize>, PreprocessError> {
+            values
+                .iter()
+                .map(|v| {
+                    v.parse()
+                        .map_err(|_| err(std::format!("{what} entry {v:?} is not a count")))
+                })
+                .collect()
+        };
+        match key.to_ascii_uppercase().as_str() {
+            "VERSION" | "VIEWPOINT" => {}
+            "FIELDS" | "COLUMNS" => fields = values.clone(),
+            "SIZE" => sizes = numbers("SIZE")?,
+            "TYPE" => kinds = values.clone(),
+            "COUNT" => counts = Some(numbers("COUNT")?),
+            "WIDTH" => width = Some(number("WIDTH")?),
+            "HEIGHT" => height = Some(number("HEIGHT")?),
+            "POINTS" => points = Some(number("POINTS")?),
+            "DATA" => {
+                break values
+                    .first()
+                    .map(|v| v.to_ascii_lowercase())
+                    .unwrap_or_default();
+            }
+            // As PCL: other keys are not errors.
+            _ => {}
+        }
+    };
+    if fields.is_empty() {
+        return Err(err("no FIELDS line".to_string()));
+    }
+    let counts = counts.unwrap_or_else(|| std::vec![1; fields.len()]);
+    for (what, n) in [
+        ("SIZE", sizes.len()),
+        ("TYPE", kinds.len()),
+        ("COUNT", counts.len()),
+    ] {
+        if n != fields.len() {
+            return Err(err(std::format!(
+                "{what} has {n} entries for {} FIELDS",
+                fields.len()
+            )));
+        }
+    }
+    let (Some(width), Some(height)) = (width, height) else {
+        return Err(err("WIDTH and HEIGHT are required".to_string()));
+    };
+    let n = width
+        .checked_mul(height)
+        .ok_or_else(|| err("WIDTH · HEIGHT overflows".to_string()))?;
+    let n = match points {
+        Some(p) if p != n => {
+            return Err(err(std::format!(
+                "POINTS {p} but WIDTH · HEIGHT is {width} · {height} = {n}"
+            )));
+        }
+        _ => n,
+    };
+    let fields: Vec<PcdField<'_>> = fields
+        .iter()
+        .zip(&sizes)
+        .zip(&kinds)
+        .zip(&counts)
+        .map(|(((&name, &size), &kind), &count)| PcdField {
+            name,
+            size,
+            kind,
+            count,
+        })
+        .collect();
+    // Element offset (for ASCII, in values; for binary, in bytes) of each coordinate.
+    let mut value_at = [0usize; 3];
+    let mut byte_at = [0usize; 3];
+    let mut size_of = [0usize; 3];
+    for (k, axis) in ["x", "y", "z"].into_iter().enumerate() {
+        let i = fields
+            .iter()
+            .position(|f| f.name == axis)
+            .ok_or_else(|| err(std::format!("no field {axis}")))?;
+        let f = &fields[i];
+        if !f.kind.eq_ignore_ascii_case("F") || !matches!(f.size, 4 | 8) || f.count != 1 {
+            return Err(err(std::format!(
+                "field {axis} is TYPE {} SIZE {} COUNT {}, not one F4 or F8",
+                f.kind,
+                f.size,
+                f.count
+            )));
+        }
+        value_at[k] = fields[..i].iter().map(|f| f.count).sum();
+        byte_at[k] = fields[..i].iter().map(|f| f.size * f.count).sum();
+        size_of[k] = f.size;
+    }
+    let mut cloud = Vec::with_capacity(n.min(1 << 20));
+    match data.as_str() {
+        "ascii" => {
+            let per_row: usize = fields.iter().map(|f| f.count).sum();
+            let text = core::str::from_utf8(rest).map_err(|_| err("body not UTF-8".to_string()))?;
+            let mut rows = text.lines().filter(|l| !l.trim().is_empty());
+            for row in 0..n {
+                let line = rows
+                    .next()
+                    .ok_or_else(|| err(std::format!("truncated body: {row} of {n} points")))?;
+                let values: Vec<&str> = line.split_whitespace().collect();
+                if values.len() != per_row {
+                    return Err(err(std::format!(
+                        "point {row}: {} values where the fields need {per_row}",
+                        values.len()
+                    )));
+                }
+                let mut p = [0.0; 3];
+                for (v, &at) in p.iter_mut().zip(&value_at) {
+                    *v = values[at].parse().map_err(|_| {
+                        err(std::format!(
+                            "point {row}: {:?} is not a number",
+                            values[at]
+                        ))
+                    })?;
+                }
+                cloud.push(p);
+            }
+        }
+        "binary" => {
+            let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
+            let need = n
+                .checked_mul(stride)
+                .ok_or_else(|| err("POINTS · row size overflows".to_string()))?;
+            if rest.len() < need {
+                return Err(err(std::format!(
+                    "truncated body: {} bytes where {n} points of {stride} bytes need {need}",
+                    rest.len()
+                )));
+            }
+            for row in rest[..need].chunks_exact(stride.max(1)) {
+                let mut p = [0.0; 3];
+                for ((v, &at), &size) in p.iter_mut().zip(&byte_at).zip(&size_of) {
+                    // Sizes are 4 or 8 (checked above).
+                    *v = match row[at..at + size] {
+                        [a, b, c, d] => f64::from(f32::from_le_bytes([a, b, c, d])),
+                        [a, b, c, d, e, f, g, h] => f64::from_le_bytes([a, b, c, d, e, f, g, h]),
+                        _ => f64::NAN,
+                    };
+                }
+                cloud.push(p);
+            }
+        }
+        "binary_compressed" => {
+            return Err(err(
+                "DATA binary_compressed is not supported: convert it with \
+                 `pcl_convert_pcd_ascii_binary in.pcd out.pcd 1` (binary) or `0` (ascii)"
+                    .to_string(),
+            ));
+        }
+        other => return Err(err(std::format!("DATA {other:?} is not ascii or binary"))),
+    }
+    cloud.retain(|p| !p.iter().any(|v| v.is_nan()));
+    Ok(cloud)
+}
+
+/// The extensions [`read_cloud_file`] reads, as its errors list them.
+pub const CLOUD_EXTENSIONS: &str = ".ply, .pcd, .npy, .xyz, .txt";
+
+/// One of the byte readers above.
+type CloudReader = fn(&[u8]) -> Result<Vec<[f64; 3]>, PreprocessError>;
+
+/// Reads a point cloud from a file, choosing the reader by extension (any case): `.ply`
+/// ([`read_ply`]), `.pcd` ([`read_pcd`]), `.npy` ([`read_npy`]), `.xyz` / `.txt`
+/// ([`read_xyz`]).
+///
+/// # Errors
+/// [`PreprocessError::CloudExtension`] for another extension (before touching the file),
+/// [`PreprocessError::Io`] naming the path when it cannot be read, and the reader's own
+/// [`PreprocessError::Cloud`].
+pub fn read_cloud_file(path: &Path) -> Result<Vec<[f64; 3]>, PreprocessError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let read: CloudReader = match ext.as_str() {
+        "ply" => read_ply,
+        "pcd" => read_pcd,
+        "npy" => read_npy,
+        "xyz" | "txt" => |bytes| {
+            let text = core::str::from_utf8(bytes)
+                .map_err(|_| bad("xyz", "the file is not UTF-8 text"))?;
+            read_xyz(text)
+        },
+        _ => {
+            return Err(PreprocessError::CloudExtension {
+                path: path.to_path_buf(),
+                supported: CLOUD_EXTENSIONS,
+            });
+        }
+    };
+    let bytes = std::fs::read(path).map_err(|e| PreprocessError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    read(&bytes)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -289,6 +542,201 @@ mod tests {
         assert!(read_npy(&npy("<i8", "(1, 3)", &body)).is_err());
         assert!(read_npy(&npy("<f8", "(3,)", &body)).is_err());
         assert!(read_npy(&npy("<f8", "(2, 3)", &body)).is_err());
+    }
+}
+
+#[cfg(test)]
+mod pcd_tests {
+    use super::*;
+
+    const FIELDS: &str =
+        "FIELDS intensity x y z rgb\nSIZE 2 4 8 4 4\nTYPE U F F F F\nCOUNT 1 1 1 1 1\n";
+
+    /// A PCD with `intensity` (u16) before and a packed `rgb` after the coordinates, and a
+    /// double-precision y.
+    fn pcd(data: &str, width: usize, height: usize, body: &[u8]) -> Vec<u8> {
+        let mut v = std::format!(
+            "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n{FIELDS}WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {}\nDATA {data}\n",
+            width * height
+        )
+        .into_bytes();
+        v.extend_from_slice(body);
+        v
+    }
+
+    fn binary_row(p: [f64; 3]) -> Vec<u8> {
+        let mut row = 7u16.to_le_bytes().to_vec();
+        row.extend((p[0] as f32).to_le_bytes());
+        row.extend(p[1].to_le_bytes());
+        row.extend((p[2] as f32).to_le_bytes());
+        row.extend(4.2108e6f32.to_le_bytes());
+        row
+    }
+
+    fn problem(r: Result<Vec<[f64; 3]>, PreprocessError>) -> String {
+        match r {
+            Err(PreprocessError::Cloud {
+                format: "pcd",
+                problem,
+            }) => problem,
+            other => panic!("expected a pcd error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn ascii_and_binary_pcd_with_extra_fields_agree() {
+        let want = vec![[1.0, 2.0, 3.0], [-0.5, 0.1, 4.5]];
+        let ascii = pcd(
+            "ascii",
+            2,
+            1,
+            b"7 1 2 3 4.2108e+06\n12 -0.5 0.1 4.5 4.2108e+06\n",
+        );
+        assert_eq!(read_pcd(&ascii).unwrap(), want);
+        let body: Vec<u8> = want.iter().flat_map(|&p| binary_row(p)).collect();
+        let binary = pcd("binary", 1, 2, &body);
+        let got = read_pcd(&binary).unwrap();
+        assert_eq!(got.len(), 2);
+        // x and z went through f32, y is f64.
+        assert_eq!(got[1], [-0.5, 0.1, 4.5]);
+        assert_eq!(got[0], [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn nan_rows_of_organised_clouds_are_dropped() {
+        let ascii = pcd(
+            "ascii",
+            2,
+            2,
+            b"1 nan nan nan 0\n1 1 2 3 0\n1 4 NaN 6 0\n1 7 8 9 0\n",
+        );
+        assert_eq!(
+            read_pcd(&ascii).unwrap(),
+            vec![[1.0, 2.0, 3.0], [7.0, 8.0, 9.0]]
+        );
+        let mut body = binary_row([f64::NAN, 0.0, 0.0]);
+        body.extend(binary_row([1.0, 2.0, 3.0]));
+        assert_eq!(
+            read_pcd(&pcd("binary", 2, 1, &body)).unwrap(),
+            vec![[1.0, 2.0, 3.0]]
+        );
+    }
+
+    #[test]
+    fn truncated_bodies_name_the_shortfall() {
+        let body: Vec<u8> = binary_row([1.0, 2.0, 3.0]);
+        let p = problem(read_pcd(&pcd("binary", 2, 1, &body)));
+        assert!(p.contains("truncated") && p.contains("44"), "{p}");
+        let p = problem(read_pcd(&pcd("ascii", 2, 1, b"7 1 2 3 0\n")));
+        assert!(p.contains("truncated") && p.contains("1 of 2"), "{p}");
+        let p = problem(read_pcd(&pcd("ascii", 1, 1, b"7 1 2 3\n")));
+        assert!(p.contains("point 0") && p.contains("need 5"), "{p}");
+        let p = problem(read_pcd(&pcd("ascii", 1, 1, b"7 1 two 3 0\n")));
+        assert!(p.contains("\"two\""), "{p}");
+    }
+
+    #[test]
+    fn bad_headers_are_refused_by_name() {
+        let with = |header: &str| {
+            let mut v = header.as_bytes().to_vec();
+            v.extend_from_slice(b"1 2 3\n");
+            read_pcd(&v)
+        };
+        let ok = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n";
+        assert_eq!(
+            with(ok).unwrap(),
+            vec![[1.0, 2.0, 3.0]],
+            "COUNT and POINTS default"
+        );
+        let cases = [
+            (
+                "SIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n",
+                "no FIELDS",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n",
+                "SIZE has 2",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F I\nWIDTH 1\nHEIGHT 1\nDATA ascii\n",
+                "field z",
+            ),
+            (
+                "FIELDS x y w\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n",
+                "no field z",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nHEIGHT 1\nDATA ascii\n",
+                "WIDTH and HEIGHT",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 2\nDATA ascii\n",
+                "POINTS 2",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH one\nHEIGHT 1\nDATA ascii\n",
+                "WIDTH \"one\"",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA binary_compressed\n",
+                "pcl_convert_pcd_ascii_binary",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA zip\n",
+                "\"zip\"",
+            ),
+            (
+                "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\n",
+                "no DATA",
+            ),
+        ];
+        for (header, want) in cases {
+            let p = problem(with(header));
+            assert!(p.contains(want), "{header:?}: {p}");
+        }
+        assert!(read_pcd(b"").is_err());
+    }
+
+    #[test]
+    fn cloud_files_dispatch_on_the_extension() {
+        let dir = std::env::temp_dir().join(std::format!("unicorrn-cloud-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, bytes: &[u8]| {
+            let path = dir.join(name);
+            std::fs::write(&path, bytes).unwrap();
+            path
+        };
+        let want = vec![[1.0, 2.0, 3.0]];
+        let files = [
+            write("a.PCD", &pcd("ascii", 1, 1, b"7 1 2 3 0\n")),
+            write("a.xyz", b"1 2 3\n"),
+            write("a.txt", b"1 2 3 # comment\n"),
+            write(
+                "a.ply",
+                b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n",
+            ),
+        ];
+        for path in &files {
+            assert_eq!(read_cloud_file(path).unwrap(), want, "{}", path.display());
+        }
+        let obj = write("a.obj", b"v 1 2 3\n");
+        let e = read_cloud_file(&obj).unwrap_err();
+        assert!(matches!(e, PreprocessError::CloudExtension { .. }));
+        assert!(
+            e.to_string().contains(".pcd") && e.to_string().contains("a.obj"),
+            "{e}"
+        );
+        let missing = dir.join("missing.npy");
+        match read_cloud_file(&missing) {
+            Err(PreprocessError::Io { path, .. }) => assert_eq!(path, missing),
+            other => panic!("{other:?}"),
+        }
+        let bad = write("bad.xyz", b"\xff\xfe\n");
+        assert!(matches!(
+            read_cloud_file(&bad),
+            Err(PreprocessError::Cloud { format: "xyz", .. })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 

@@ -1,6 +1,7 @@
 //! What pre-processing refuses, by name.
 
 use std::fmt;
+use std::path::PathBuf;
 use std::string::String;
 
 /// A pre-processing input that was refused.
@@ -25,10 +26,24 @@ pub enum PreprocessError {
     },
     /// A point-cloud file that could not be read.
     Cloud {
-        /// `"ply"`, `"npy"` or `"xyz"`.
+        /// `"ply"`, `"pcd"`, `"npy"` or `"xyz"`.
         format: &'static str,
         /// What was wrong.
         problem: String,
+    },
+    /// A cloud file whose extension names no reader.
+    CloudExtension {
+        /// The file.
+        path: PathBuf,
+        /// The extensions that are read, e.g. `".ply, .pcd, .npy, .xyz, .txt"`.
+        supported: &'static str,
+    },
+    /// A file that could not be read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's reason.
+        reason: String,
     },
     /// A query pixel outside `0 ≤ x < width`, `0 ≤ y < height` of its image.
     QueryOutsideImage {
@@ -59,6 +74,12 @@ impl fmt::Display for PreprocessError {
                 write!(f, "{what}: shape overflows ({actual} elements given)")
             }
             Self::Cloud { format, problem } => write!(f, "{format}: {problem}"),
+            Self::CloudExtension { path, supported } => write!(
+                f,
+                "{}: unknown point-cloud extension (read: {supported})",
+                path.display()
+            ),
+            Self::Io { path, reason } => write!(f, "cannot read {}: {reason}", path.display()),
             Self::QueryOutsideImage {
                 index,
                 x,

@@ -96,17 +96,36 @@ pub fn decode_image(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
 /// `to_tensor` then `normalize`: `(v/255 − mean)/std` per channel, in f32 like torch.
 #[must_use]
 pub fn normalize_imagenet(img: &RgbImage) -> PlanarImage {
-    let plane = img.width * img.height;
+    normalize_plane(img.width, img.height, &img.data)
+}
+
+/// [`normalize_imagenet`] of borrowed RGB8 bytes (HWC, rows top to bottom), e.g. a camera
+/// frame in shared memory: nothing is copied before the normalised planes are written.
+///
+/// # Errors
+/// [`PreprocessError::EmptyImage`] or [`PreprocessError::Shape`] when `data` is not
+/// `height · width · 3` bytes.
+pub fn normalize_imagenet_rgb8(
+    width: usize,
+    height: usize,
+    data: &[u8],
+) -> Result<PlanarImage, PreprocessError> {
+    check_shape("rgb image", width, height, data.len())?;
+    Ok(normalize_plane(width, height, data))
+}
+
+fn normalize_plane(width: usize, height: usize, rgb: &[u8]) -> PlanarImage {
+    let plane = width * height;
     let mut data = vec![0.0f32; 3 * plane];
-    for (p, px) in img.data.chunks_exact(3).enumerate() {
+    for (p, px) in rgb.chunks_exact(3).enumerate() {
         for c in 0..3 {
             let v = f32::from(px[c]) / 255.0;
             data[c * plane + p] = (v - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
         }
     }
     PlanarImage {
-        width: img.width,
-        height: img.height,
+        width,
+        height,
         data,
     }
 }

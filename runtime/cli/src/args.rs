@@ -1,0 +1,283 @@
+//! The command line's grammar (clap derive): every command, flag and default.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::model::ModelArgs;
+
+/// Correspondences between images and point clouds with UniCorrn (CVPR 2026), on the CPU.
+#[derive(Parser, Debug)]
+#[command(name = "unicorrn", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    /// Worker threads (default: every core).
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Print nothing but the result and errors.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// 2D↔2D: match pixels of image A into image B.
+    Match(MatchArgs),
+    /// 2D→3D: match pixels of an image into a point cloud (`--reverse`: 3D→2D).
+    Locate(LocateArgs),
+    /// 3D↔3D: match points of a source scan into a target scan and estimate the transform.
+    Register(RegisterArgs),
+    /// Estimate a pose from a correspondence CSV, without the model.
+    Solve(SolveArgs),
+    /// Convert the official `.pth` checkpoint to safetensors (model tensors only).
+    Convert(ConvertArgs),
+    /// Download the released stage-2 checkpoint into the cache and convert it.
+    Download(DownloadArgs),
+    /// Show the config, parameter count, weights and threads.
+    Info(InfoArgs),
+    /// Run a parity fixture directory in reference mode and print the error table.
+    Parity(ParityArgs),
+}
+
+/// Where and how results are written.
+#[derive(Args, Debug, Clone)]
+pub struct OutputArgs {
+    /// Result format: JSON (the default), CSV or NPY (columns: index, query, match,
+    /// confidence).
+    #[arg(long, value_enum, default_value_t = OutputFormat::Json)]
+    pub format: OutputFormat,
+    /// Write the result to FILE instead of standard output.
+    #[arg(long, short, value_name = "FILE")]
+    pub output: Option<PathBuf>,
+    /// Draw the matches: a PNG for `match` and `locate`, a coloured PLY for `register`.
+    #[arg(long, value_name = "FILE")]
+    pub viz: Option<PathBuf>,
+    /// Keep only matches whose raw confidence is at least C (the official examples keep
+    /// ≥ 3.8).
+    #[arg(long, value_name = "C")]
+    pub min_confidence: Option<f32>,
+}
+
+/// Result formats.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// One JSON document.
+    Json,
+    /// Comma-separated values with a header line.
+    Csv,
+    /// A NumPy `.npy` array of f64.
+    Npy,
+}
+
+/// Model run options shared by the model commands.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Seed of the point encoder's serialization-order schedule and of RANSAC.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Queries decoded at a time (bounds memory).
+    #[arg(long, value_name = "N", default_value_t = 1024)]
+    pub query_chunk: usize,
+}
+
+/// 2D↔2D matching modes (spec §8.3–8.4).
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatchMode {
+    /// One forward at the network size (`coarse_only`).
+    Coarse,
+    /// Coarse, then refined in network-size crops of the full images (`coarse_to_fine`).
+    CoarseToFine,
+    /// Both ways over one encoding; keeps queries that come back (`cycle_…_inference`).
+    Cycle,
+}
+
+/// `unicorrn match`.
+#[derive(Args, Debug)]
+pub struct MatchArgs {
+    /// Image A (PNG or JPEG): the queries are its pixels.
+    pub image_a: PathBuf,
+    /// Image B (PNG or JPEG).
+    pub image_b: PathBuf,
+    /// Query pixels of A: text `x,y` per line or NPY `(N, 2)`; integers are treated as the
+    /// official int32 queries. Default: a uniform grid.
+    #[arg(long, value_name = "FILE", conflicts_with = "grid")]
+    pub queries: Option<PathBuf>,
+    /// Grid step in pixels: of image A for `coarse` / `coarse-to-fine` (default 32), of the
+    /// network image for `cycle` (default 8).
+    #[arg(long, value_name = "PX")]
+    pub grid: Option<usize>,
+    /// Matching mode.
+    #[arg(long, value_enum, default_value_t = MatchMode::Coarse)]
+    pub mode: MatchMode,
+    /// Cycle mode: keep a query when it comes back within this many network pixels
+    /// (strict; the official example uses 1).
+    #[arg(long, value_name = "PX", default_value_t = 1.0)]
+    pub cycle_radius: f64,
+    /// Camera intrinsics `fx,fy,cx,cy` of both images: estimate the relative pose.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    pub intrinsics: Option<String>,
+    /// RANSAC inlier threshold in pixels for the relative pose.
+    #[arg(long, value_name = "PX", default_value_t = 1.0)]
+    pub threshold: f64,
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Run options.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Output options.
+    #[command(flatten)]
+    pub out: OutputArgs,
+}
+
+/// `unicorrn locate`.
+#[derive(Args, Debug)]
+pub struct LocateArgs {
+    /// The image (PNG or JPEG).
+    pub image: PathBuf,
+    /// The point cloud (`.ply`, `.pcd`, `.npy`, `.xyz`), in metres.
+    pub cloud: PathBuf,
+    /// 3D→2D: match cloud points into the image instead.
+    #[arg(long)]
+    pub reverse: bool,
+    /// Queries: pixels `x,y` of the image, or with `--reverse` points `x,y,z` of the cloud.
+    /// Default: a pixel grid, or with `--reverse` cloud points (at most `--max-queries`).
+    #[arg(long, value_name = "FILE", conflicts_with = "grid")]
+    pub queries: Option<PathBuf>,
+    /// Pixel grid step of the image (default 32).
+    #[arg(long, value_name = "PX")]
+    pub grid: Option<usize>,
+    /// With `--reverse` and no `--queries`: use at most this many cloud points (evenly
+    /// spaced in file order).
+    #[arg(long, value_name = "N", default_value_t = 2000)]
+    pub max_queries: usize,
+    /// Voxel size of the point grid, in the cloud's units (the official 0.02 = 2 cm).
+    #[arg(long, value_name = "M", default_value_t = unicorrn_pipeline::GRID_SIZE)]
+    pub grid_size: f64,
+    /// Camera intrinsics `fx,fy,cx,cy` of the image: estimate the camera pose in the cloud.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    pub intrinsics: Option<String>,
+    /// RANSAC inlier threshold in pixels for the camera pose.
+    #[arg(long, value_name = "PX", default_value_t = 8.0)]
+    pub threshold: f64,
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Run options.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Output options.
+    #[command(flatten)]
+    pub out: OutputArgs,
+}
+
+/// `unicorrn register`.
+#[derive(Args, Debug)]
+pub struct RegisterArgs {
+    /// The source scan (`.ply`, `.pcd`, `.npy`, `.xyz`): the queries are its points.
+    pub source: PathBuf,
+    /// The target scan.
+    pub target: PathBuf,
+    /// Query points `x,y,z` of the source. Default: source points (at most `--max-queries`).
+    #[arg(long, value_name = "FILE")]
+    pub queries: Option<PathBuf>,
+    /// Without `--queries`: use at most this many source points (evenly spaced in file
+    /// order).
+    #[arg(long, value_name = "N", default_value_t = 2000)]
+    pub max_queries: usize,
+    /// Skip the cycle filter (§8.5), keeping every match.
+    #[arg(long)]
+    pub no_cycle: bool,
+    /// Cycle filter: keep a query when it comes back within this distance (source units;
+    /// the official 0.02).
+    #[arg(long, value_name = "D", default_value_t = 0.02)]
+    pub cycle_radius: f64,
+    /// Voxel size of the grid of the normalised clouds (the official 0.02).
+    #[arg(long, value_name = "S", default_value_t = unicorrn_pipeline::GRID_SIZE)]
+    pub grid_size: f64,
+    /// RANSAC inlier threshold for the transform, in the clouds' units.
+    #[arg(long, value_name = "D", default_value_t = 0.05)]
+    pub threshold: f64,
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Run options.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Output options.
+    #[command(flatten)]
+    pub out: OutputArgs,
+}
+
+/// What `solve` estimates.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveKind {
+    /// Rows `x1,y1,z1,x2,y2,z2`: the rigid transform mapping point 1 onto point 2.
+    Rigid,
+    /// Rows `u,v,X,Y,Z`: the camera-from-world pose (needs `--intrinsics`).
+    Pnp,
+    /// Rows `u1,v1,u2,v2`: camera 2 from camera 1, unit translation (needs `--intrinsics`).
+    Essential,
+}
+
+/// `unicorrn solve`.
+#[derive(Args, Debug)]
+pub struct SolveArgs {
+    /// The estimator.
+    #[arg(value_enum)]
+    pub kind: SolveKind,
+    /// Correspondence CSV (an optional header line; `#` comments).
+    pub file: PathBuf,
+    /// Camera intrinsics `fx,fy,cx,cy` (pnp, essential).
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    pub intrinsics: Option<String>,
+    /// RANSAC inlier threshold: the CSV's units for rigid, pixels otherwise. Default: 0.05
+    /// (rigid), 8 (pnp), 1 (essential).
+    #[arg(long, value_name = "T")]
+    pub threshold: Option<f64>,
+    /// RANSAC seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `unicorrn convert`.
+#[derive(Args, Debug)]
+pub struct ConvertArgs {
+    /// The official checkpoint (`.pth`).
+    pub input: PathBuf,
+    /// The safetensors file to write.
+    pub output: PathBuf,
+}
+
+/// `unicorrn download`.
+#[derive(Args, Debug)]
+pub struct DownloadArgs {
+    /// Cache directory (default: `$UNICORRN_CACHE_DIR`, `$XDG_CACHE_HOME/unicorrn` or
+    /// `~/.cache/unicorrn`).
+    #[arg(long, value_name = "DIR")]
+    pub cache_dir: Option<PathBuf>,
+    /// Where to download from.
+    #[arg(long, value_name = "URL", default_value = crate::download::RELEASED_URL)]
+    pub url: String,
+    /// Keep the `.pth` after conversion.
+    #[arg(long)]
+    pub keep_pth: bool,
+}
+
+/// `unicorrn info`.
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// `unicorrn parity`.
+#[derive(Args, Debug)]
+pub struct ParityArgs {
+    /// A fixture directory (its `config.json`, `weights.safetensors` and direction files).
+    pub dir: PathBuf,
+}

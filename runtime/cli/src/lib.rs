@@ -1,0 +1,35 @@
+//! The `unicorrn` command line as a library: the binary parses the arguments and calls
+//! [`run`]; the tests call the same functions.
+//!
+//! * [`args`]: the grammar (clap derive) — `match`, `locate`, `register`, `solve`,
+//!   `convert`, `download`, `info`, `parity`.
+//! * [`run`](mod@run): the commands; [`model`]: which config and weights; [`inputs`]:
+//!   images, clouds and query files; [`progress`]: spinners on stderr.
+//! * Results: [`report`] (the JSON document, poses), [`output`] (JSON / CSV / NPY match
+//!   tables), [`viz`] (PNG pictures and coloured PLY).
+//! * [`download`] (the released checkpoint, resumable), [`parity`] (fixture directories),
+//!   [`solve`] (poses from correspondence files), [`yaml`] (the official config format).
+//! * [`CliError`]: the message and the exit code (1 failure, 2 usage).
+#![deny(unsafe_code)]
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "a runtime crate: files, processes and the network are what it is for"
+)]
+
+pub mod args;
+pub mod download;
+mod error;
+pub mod inputs;
+pub mod model;
+pub mod output;
+pub mod parity;
+pub mod progress;
+pub mod report;
+pub mod run;
+pub mod solve;
+pub mod viz;
+pub mod yaml;
+
+pub use error::CliError;
+pub use run::run;

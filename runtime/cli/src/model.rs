@@ -1,0 +1,151 @@
+//! Which model a command runs: a preset or a config file, and weights from a file or the
+//! download cache.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use unicorrn_model::{ModelConfig, Preset, PthCheckpoint, SafetensorsFile, UniCorrn};
+use unicorrn_nn::{LoadReport, WeightSource};
+
+use crate::progress::{Verbosity, step};
+use crate::{CliError, download};
+
+/// The model options every model command takes.
+#[derive(Args, Clone, Debug, Default)]
+pub struct ModelArgs {
+    /// Built-in config: `large-stage2` (the released model) or `tiny` (the fixture model).
+    #[arg(
+        long,
+        value_name = "NAME",
+        default_value = "large-stage2",
+        conflicts_with = "config"
+    )]
+    pub preset: String,
+    /// A `config.json` (or `.yaml`) with the official field names, instead of a preset.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Checkpoint: `.safetensors` with the official names, or the official `.pth`. Default:
+    /// the converted download in the cache (`unicorrn download`).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+}
+
+/// A loaded model and where it came from.
+pub struct LoadedModel {
+    /// The model.
+    pub model: UniCorrn,
+    /// Its config.
+    pub config: ModelConfig,
+    /// The preset name or the config file.
+    pub config_name: String,
+    /// The weights file.
+    pub weights: PathBuf,
+    /// Parameters (elements over every tensor).
+    pub parameters: usize,
+    /// The strict load report.
+    pub report: LoadReport,
+}
+
+/// The config the options name.
+///
+/// # Errors
+/// [`CliError`] for an unknown preset or an unreadable / malformed config file.
+pub fn resolve_config(args: &ModelArgs) -> Result<(ModelConfig, String), CliError> {
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            CliError::new(format!("cannot read the config {}: {e}", path.display()))
+        })?;
+        let is_yaml = path
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("yaml") || x.eq_ignore_ascii_case("yml"));
+        let config = if is_yaml {
+            let json = crate::yaml::to_json(&text)
+                .map_err(|e| CliError::new(format!("config {}: {e}", path.display())))?;
+            ModelConfig::from_json(&json.to_string())
+        } else {
+            ModelConfig::from_json(&text)
+        }
+        .map_err(|e| CliError::new(format!("config {}: {e}", path.display())))?;
+        return Ok((config, path.display().to_string()));
+    }
+    let preset = Preset::from_name(&args.preset).ok_or_else(|| {
+        CliError::usage(format!(
+            "unknown preset `{}`: choose `large-stage2` or `tiny`, or pass --config FILE",
+            args.preset
+        ))
+    })?;
+    let config = preset
+        .config()
+        .map_err(|e| CliError::new(format!("preset {}: {e}", preset.name())))?;
+    Ok((config, preset.name().to_owned()))
+}
+
+/// The weights file: `--weights`, else the cache's converted download.
+///
+/// # Errors
+/// [`CliError`] saying exactly what to run when neither exists.
+pub fn resolve_weights(args: &ModelArgs) -> Result<PathBuf, CliError> {
+    if let Some(w) = &args.weights {
+        return Ok(w.clone());
+    }
+    let dir = download::default_cache_dir().map_err(|e| CliError::new(e.to_string()))?;
+    download::cached_weights(&dir)
+        .ok_or_else(|| CliError::new(download::missing_weights_hint(&dir)))
+}
+
+fn is_zip(path: &Path) -> bool {
+    use std::io::Read;
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut magic))
+        .is_ok_and(|()| &magic == b"PK\x03\x04")
+}
+
+fn count_parameters(source: &dyn WeightSource) -> usize {
+    source
+        .keys()
+        .iter()
+        .filter_map(|k| source.load(k).ok())
+        .map(|t| t.param.shape().iter().product::<usize>())
+        .sum()
+}
+
+/// Loads the model the options name (strict: every tensor used, none missing).
+///
+/// # Errors
+/// [`CliError`] for an unreadable or malformed checkpoint, or one that does not fit the
+/// config (the message lists the tensors).
+pub fn load(args: &ModelArgs, verbosity: Verbosity) -> Result<LoadedModel, CliError> {
+    let (config, config_name) = resolve_config(args)?;
+    let weights = resolve_weights(args)?;
+    let label = format!("loading {} with {}", config_name, weights.display());
+    let (loaded, _) = step(label, verbosity, || -> Result<_, CliError> {
+        let source: Box<dyn WeightSource> = if is_zip(&weights) {
+            Box::new(
+                PthCheckpoint::open(&weights)
+                    .map_err(|e| CliError::new(format!("checkpoint {}: {e}", weights.display())))?,
+            )
+        } else {
+            Box::new(
+                SafetensorsFile::open(&weights)
+                    .map_err(|e| CliError::new(format!("checkpoint {}: {e}", weights.display())))?,
+            )
+        };
+        let (model, report) = UniCorrn::load(&config, source.as_ref()).map_err(|e| {
+            CliError::new(format!(
+                "the weights {} do not fit the config {config_name}: {e}",
+                weights.display()
+            ))
+        })?;
+        Ok((model, report, count_parameters(source.as_ref())))
+    });
+    let (model, report, parameters) = loaded?;
+    Ok(LoadedModel {
+        model,
+        config,
+        config_name,
+        weights,
+        parameters,
+        report,
+    })
+}

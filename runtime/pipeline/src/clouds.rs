@@ -1,0 +1,165 @@
+//! The directions with a point cloud: 2D→3D localisation (img2pcd), 3D→2D (pcd2img) and
+//! 3D↔3D registration (pcd2pcd) with the official cycle filter (spec §8.5, §8.6).
+
+use unicorrn_model::{ForwardOptions, Input, UniCorrn};
+use unicorrn_nn::NoProbe;
+use unicorrn_ptv3::OrderSchedule;
+use unicorrn_tensor::Mat;
+
+use crate::images::{query_mat, to_image_pixels, to_network};
+use crate::{Coords, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d};
+
+fn points_mat(what: &'static str, p: &[[f32; 3]]) -> Result<Mat, PipelineError> {
+    if p.is_empty() {
+        return Err(PipelineError::input(what, "no query points were given"));
+    }
+    if let Some(i) = p.iter().position(|q| q.iter().any(|v| !v.is_finite())) {
+        return Err(PipelineError::input(
+            what,
+            format!("query {i} is not finite: {:?}", p[i]),
+        ));
+    }
+    Mat::from_vec(p.iter().flatten().copied().collect(), p.len(), 3)
+        .map_err(|e| PipelineError::input(what, e.to_string()))
+}
+
+fn rows3(m: &Mat) -> Vec<[f32; 3]> {
+    (0..m.rows())
+        .map(|i| {
+            let r = m.row(i);
+            [r[0], r[1], r[2]]
+        })
+        .collect()
+}
+
+fn widen3(p: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    p.iter().map(|q| q.map(f64::from)).collect()
+}
+
+/// Image pixels to cloud points (img2pcd): `queries` in the image's own pixels (scaled to
+/// the network as in [`match_coarse`](crate::match_coarse)); matches in the cloud's own
+/// frame (de-normalised).
+///
+/// # Errors
+/// [`PipelineError::Preprocess`] for a query outside the image; [`PipelineError::Model`].
+pub fn locate(
+    model: &UniCorrn,
+    image: &PreparedImage,
+    cloud: &PreparedCloud,
+    queries: &Queries2d,
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    let net = to_network(queries, image)?;
+    let out = model.forward(
+        Input::Image(&image.network),
+        Input::Cloud(&cloud.batch),
+        query_mat(&net)?.as_ref(),
+        options,
+        &mut NoProbe,
+    )?;
+    let matches = cloud.denormalize(&rows3(&out.corr));
+    Ok(MatchSet {
+        queries: Coords::Pixels(queries.to_f64()),
+        matches: Coords::Points(widen3(&matches)),
+        confidence: out.info,
+        index: (0..queries.len()).collect(),
+    })
+}
+
+/// Cloud points to image pixels (pcd2img): `queries` in the cloud's own frame; matches in
+/// the image's own pixels (not clamped: a match may fall just outside the image).
+///
+/// # Errors
+/// [`PipelineError::Input`] for no or non-finite queries; [`PipelineError::Model`].
+pub fn locate_reverse(
+    model: &UniCorrn,
+    cloud: &PreparedCloud,
+    image: &PreparedImage,
+    queries: &[[f32; 3]],
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    points_mat("queries", queries)?;
+    let normalised = cloud.normalize(queries);
+    let out = model.forward(
+        Input::Cloud(&cloud.batch),
+        Input::Image(&image.network),
+        points_mat("queries", &normalised)?.as_ref(),
+        options,
+        &mut NoProbe,
+    )?;
+    let preds = to_image_pixels(&out.corr, image.network_size(), image.original_size());
+    Ok(MatchSet {
+        queries: Coords::Points(widen3(queries)),
+        matches: Coords::Pixels(preds.iter().map(|p| p.map(f64::from)).collect()),
+        confidence: out.info,
+        index: (0..queries.len()).collect(),
+    })
+}
+
+/// Cloud to cloud (pcd2pcd): `queries` in the source's own frame, matches in the target's.
+/// With `cycle_radius = Some(r)` the official cycle filter runs (§8.5): the predictions are
+/// matched back into the source (a second full forward with the roles swapped and schedules
+/// `seed + 2`, `seed + 3`) and only queries that return within `r` (source units,
+/// non-strict; the official value is 0.02) are kept.
+///
+/// # Errors
+/// [`PipelineError::Input`] for no or non-finite queries; [`PipelineError::Model`].
+pub fn register(
+    model: &UniCorrn,
+    src: &PreparedCloud,
+    tgt: &PreparedCloud,
+    queries: &[[f32; 3]],
+    cycle_radius: Option<f64>,
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    points_mat("queries", queries)?;
+    let normalised = src.normalize(queries);
+    let forward = model.forward(
+        Input::Cloud(&src.batch),
+        Input::Cloud(&tgt.batch),
+        points_mat("queries", &normalised)?.as_ref(),
+        options,
+        &mut NoProbe,
+    )?;
+    let matches = tgt.denormalize(&rows3(&forward.corr));
+    let mut kept: Vec<usize> = (0..queries.len()).collect();
+    if let Some(radius) = cycle_radius {
+        let back_options = ForwardOptions {
+            src_schedule: shifted(&options.src_schedule, 2),
+            tgt_schedule: shifted(&options.tgt_schedule, 2),
+            ..options.clone()
+        };
+        let back = model.forward(
+            Input::Cloud(&tgt.batch),
+            Input::Cloud(&src.batch),
+            forward.corr.as_ref(),
+            &back_options,
+            &mut NoProbe,
+        )?;
+        let returned = src.denormalize(&rows3(&back.corr));
+        // The official filter compares against the de-normalised source points.
+        let origin = src.denormalize(&normalised);
+        kept.retain(|&i| {
+            let d: f32 = (0..3)
+                .map(|a| (returned[i][a] - origin[i][a]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            f64::from(d) <= radius
+        });
+    }
+    Ok(MatchSet {
+        queries: Coords::Points(kept.iter().map(|&i| queries[i].map(f64::from)).collect()),
+        matches: Coords::Points(kept.iter().map(|&i| matches[i].map(f64::from)).collect()),
+        confidence: kept.iter().map(|&i| forward.info[i]).collect(),
+        index: kept,
+    })
+}
+
+/// A seeded schedule moved on by `by` (the backward pass draws new orders); explicit
+/// orders are kept.
+fn shifted(schedule: &OrderSchedule, by: u64) -> OrderSchedule {
+    match schedule {
+        OrderSchedule::Seeded(s) => OrderSchedule::Seeded(s.wrapping_add(by)),
+        other => other.clone(),
+    }
+}

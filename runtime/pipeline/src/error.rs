@@ -1,0 +1,78 @@
+//! What a pipeline refuses, by stage.
+
+use std::fmt;
+
+use unicorrn_geometry::GeometryError;
+use unicorrn_model::{ModelError, PreprocessError};
+
+use crate::fine::FineError;
+
+/// A pipeline stage refused its input.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PipelineError {
+    /// Decoding or pre-processing an image, a cloud or the queries.
+    Preprocess(PreprocessError),
+    /// The model refused its inputs.
+    Model(ModelError),
+    /// A cloud could not be normalised or gridded, or a pose could not be estimated.
+    Geometry {
+        /// What was being done (`"normalising the source cloud"`, `"rigid RANSAC"`, …).
+        stage: &'static str,
+        /// The geometry error.
+        error: GeometryError,
+    },
+    /// The coarse-to-fine stage refused its inputs.
+    Fine(FineError),
+    /// An input no stage can take (named, with the reason).
+    Input {
+        /// Which input (`"source cloud"`, `"queries"`, …).
+        input: &'static str,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+impl PipelineError {
+    pub(crate) fn input(input: &'static str, problem: impl Into<String>) -> Self {
+        Self::Input {
+            input,
+            problem: problem.into(),
+        }
+    }
+
+    pub(crate) fn geometry(stage: &'static str) -> impl FnOnce(GeometryError) -> Self {
+        move |error| Self::Geometry { stage, error }
+    }
+}
+
+impl fmt::Display for PipelineError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Preprocess(e) => e.fmt(f),
+            Self::Model(e) => e.fmt(f),
+            Self::Geometry { stage, error } => write!(f, "{stage}: {error}"),
+            Self::Fine(e) => write!(f, "coarse-to-fine: {e}"),
+            Self::Input { input, problem } => write!(f, "{input}: {problem}"),
+        }
+    }
+}
+
+impl std::error::Error for PipelineError {}
+
+impl From<PreprocessError> for PipelineError {
+    fn from(e: PreprocessError) -> Self {
+        Self::Preprocess(e)
+    }
+}
+
+impl From<ModelError> for PipelineError {
+    fn from(e: ModelError) -> Self {
+        Self::Model(e)
+    }
+}
+
+impl From<FineError> for PipelineError {
+    fn from(e: FineError) -> Self {
+        Self::Fine(e)
+    }
+}

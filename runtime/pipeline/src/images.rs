@@ -1,0 +1,351 @@
+//! 2D↔2D matching as the official inference helpers run it: coarse (`coarse_only`),
+//! coarse-to-fine (`coarse_to_fine`, spec §8.3) and cycle-consistent
+//! (`cycle_uniform_grid_inference` / `cycle_coarse_inference`, §8.4).
+
+use unicorrn_model::{ForwardOptions, Input, UniCorrn, downscale_int_queries, upscale_int_queries};
+use unicorrn_nn::NoProbe;
+use unicorrn_tensor::Mat;
+
+use crate::fine::{self, FineOptions};
+use crate::{Coords, MatchSet, PipelineError, PreparedImage};
+
+/// Query pixels of the source image in its own resolution.
+///
+/// The official helpers take int32 queries (the README's `init_query_points`); scaling them
+/// to the network truncates toward zero. Sub-pixel queries are scaled without rounding.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Queries2d {
+    /// Integer pixels (as the official examples pass them).
+    Integer(Vec<[i32; 2]>),
+    /// Sub-pixel positions.
+    Subpixel(Vec<[f64; 2]>),
+}
+
+impl Queries2d {
+    /// Number of queries.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Integer(q) => q.len(),
+            Self::Subpixel(q) => q.len(),
+        }
+    }
+
+    /// `true` when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The queries as f64 pixels.
+    pub fn to_f64(&self) -> Vec<[f64; 2]> {
+        match self {
+            Self::Integer(q) => q
+                .iter()
+                .map(|&[x, y]| [f64::from(x), f64::from(y)])
+                .collect(),
+            Self::Subpixel(q) => q.clone(),
+        }
+    }
+}
+
+/// The official query grid `init_query_points(h, w, g)` (§8.2): `(x, y) = (i·g, j·g)` for
+/// `j < h/g`, `i < w/g`, row-major, top-left aligned.
+///
+/// # Errors
+/// [`PipelineError::Input`] for `g = 0` or a grid with no point.
+pub fn grid_queries(width: usize, height: usize, g: usize) -> Result<Vec<[i32; 2]>, PipelineError> {
+    if g == 0 {
+        return Err(PipelineError::input(
+            "grid",
+            "the grid step must be at least 1 pixel",
+        ));
+    }
+    let (cols, rows) = (width / g, height / g);
+    if cols == 0 || rows == 0 {
+        return Err(PipelineError::input(
+            "grid",
+            format!("a {g}-pixel grid has no point in a {width}×{height} image"),
+        ));
+    }
+    let to_i32 = |v: usize| {
+        i32::try_from(v).map_err(|_| PipelineError::input("grid", "the image is too large"))
+    };
+    let mut out = Vec::with_capacity(rows * cols);
+    for j in 0..rows {
+        for i in 0..cols {
+            out.push([to_i32(i * g)?, to_i32(j * g)?]);
+        }
+    }
+    Ok(out)
+}
+
+/// The f32 scale torch uses for `image / network` (a Python float cast to f32).
+pub(crate) fn scale(image: usize, network: usize) -> f32 {
+    (image as f64 / network as f64) as f32
+}
+
+/// User queries in network pixels, by the official dtype rules: integer queries are
+/// truncated toward zero, sub-pixel ones are not. Sub-pixel queries may lie anywhere in the
+/// closed image rectangle `[0, W] × [0, H]` (x = W is the right edge of the last pixel).
+pub(crate) fn to_network(
+    queries: &Queries2d,
+    image: &PreparedImage,
+) -> Result<Vec<[f32; 2]>, PipelineError> {
+    if queries.is_empty() {
+        return Err(PipelineError::input(
+            "queries",
+            "no query points were given",
+        ));
+    }
+    let (w, h) = image.original_size();
+    let net = image.network_size();
+    match queries {
+        Queries2d::Integer(q) => Ok(downscale_int_queries(q, (w, h), net)?
+            .into_iter()
+            .map(|[x, y]| [x as f32, y as f32])
+            .collect()),
+        Queries2d::Subpixel(q) => {
+            check_closed(q, w, h)?;
+            let (sx, sy) = (scale(w, net.0), scale(h, net.1));
+            Ok(q.iter()
+                .map(|&[x, y]| [x as f32 / sx, y as f32 / sy])
+                .collect())
+        }
+    }
+}
+
+/// Every query inside `[0, W] × [0, H]` (NaN is outside).
+fn check_closed(q: &[[f64; 2]], w: usize, h: usize) -> Result<(), PipelineError> {
+    let (wf, hf) = (w as f64, h as f64);
+    match q
+        .iter()
+        .position(|&[x, y]| !((0.0..=wf).contains(&x) && (0.0..=hf).contains(&y)))
+    {
+        None => Ok(()),
+        // Reported by the pre-processing error, which names the index and the image size.
+        Some(index) => {
+            let [x, y] = q[index];
+            Err(unicorrn_model::PreprocessError::QueryOutsideImage {
+                index,
+                x,
+                y,
+                width: w,
+                height: h,
+            }
+            .into())
+        }
+    }
+}
+
+pub(crate) fn query_mat(q: &[[f32; 2]]) -> Result<Mat, PipelineError> {
+    Mat::from_vec(q.iter().flatten().copied().collect(), q.len(), 2)
+        .map_err(|e| PipelineError::input("queries", e.to_string()))
+}
+
+/// Normalised image predictions `(x/W, y/H)` to pixels of an image of `size`, through the
+/// network pixels first, in f32, as `coarse_matching` computes `corr·(W,H)·(W2/W, H2/H)`.
+pub(crate) fn to_image_pixels(
+    corr: &Mat,
+    network: (usize, usize),
+    size: (usize, usize),
+) -> Vec<[f32; 2]> {
+    let (sx, sy) = (scale(size.0, network.0), scale(size.1, network.1));
+    (0..corr.rows())
+        .map(|i| {
+            let r = corr.row(i);
+            [r[0] * network.0 as f32 * sx, r[1] * network.1 as f32 * sy]
+        })
+        .collect()
+}
+
+fn widen(p: &[[f32; 2]]) -> Vec<[f64; 2]> {
+    p.iter()
+        .map(|&[x, y]| [f64::from(x), f64::from(y)])
+        .collect()
+}
+
+/// The coarse step (`coarse_only`): both images at the network size, one forward,
+/// predictions in `b`'s own pixels, not rounded. Every query is kept.
+///
+/// # Errors
+/// [`PipelineError::Preprocess`] for a query outside `a`; [`PipelineError::Model`].
+pub fn match_coarse(
+    model: &UniCorrn,
+    a: &PreparedImage,
+    b: &PreparedImage,
+    queries: &Queries2d,
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    let net_queries = to_network(queries, a)?;
+    let out = model.forward(
+        Input::Image(&a.network),
+        Input::Image(&b.network),
+        query_mat(&net_queries)?.as_ref(),
+        options,
+        &mut NoProbe,
+    )?;
+    let preds = to_image_pixels(&out.corr, b.network_size(), b.original_size());
+    Ok(MatchSet {
+        queries: Coords::Pixels(queries.to_f64()),
+        matches: Coords::Pixels(widen(&preds)),
+        confidence: out.info,
+        index: (0..queries.len()).collect(),
+    })
+}
+
+/// Coarse, then refined in network-size crops of the full-resolution images (§8.3).
+/// The coarse predictions are rounded half-to-even first, as `coarse_to_fine` does.
+///
+/// # Errors
+/// As [`match_coarse`], and [`PipelineError::Fine`] when an image is smaller than the
+/// network size (the crops need it).
+pub fn match_coarse_to_fine(
+    model: &UniCorrn,
+    a: &PreparedImage,
+    b: &PreparedImage,
+    queries: &Queries2d,
+    fine_options: &FineOptions,
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    let coarse = match_coarse(model, a, b, queries, options)?;
+    let Coords::Pixels(coarse_px) = &coarse.matches else {
+        return Err(PipelineError::input(
+            "matches",
+            "coarse matches are not pixels",
+        ));
+    };
+    let rounded: Vec<[f64; 2]> = coarse_px
+        .iter()
+        .map(|p| p.map(|v| f64::from((v as f32).round_ties_even())))
+        .collect();
+    let window = a.network_size();
+    let mut run = |crop1: &unicorrn_model::PlanarImage,
+                   crop2: &unicorrn_model::PlanarImage,
+                   local: &[[f64; 2]]|
+     -> Result<(Vec<[f32; 2]>, Vec<f32>), PipelineError> {
+        let img1 = crop1
+            .clone()
+            .into_vit()
+            .map_err(|e| PipelineError::input("crop", e.to_string()))?;
+        let img2 = crop2
+            .clone()
+            .into_vit()
+            .map_err(|e| PipelineError::input("crop", e.to_string()))?;
+        let q: Vec<[f32; 2]> = local.iter().map(|&[x, y]| [x as f32, y as f32]).collect();
+        let out = model.forward(
+            Input::Image(&img1),
+            Input::Image(&img2),
+            query_mat(&q)?.as_ref(),
+            options,
+            &mut NoProbe,
+        )?;
+        let preds = (0..out.corr.rows())
+            .map(|i| {
+                let r = out.corr.row(i);
+                [r[0], r[1]]
+            })
+            .collect();
+        Ok((preds, out.info))
+    };
+    let fine = fine::coarse_to_fine(
+        &a.full,
+        &b.full,
+        &queries.to_f64(),
+        &rounded,
+        window,
+        fine_options,
+        &mut run,
+    )
+    .map_err(|e| match e {
+        fine::CoarseToFineError::Fine(e) => PipelineError::Fine(e),
+        fine::CoarseToFineError::Model { error, .. } => error,
+    })?;
+    Ok(MatchSet {
+        queries: Coords::Pixels(fine.queries),
+        matches: Coords::Pixels(fine.matches),
+        confidence: fine.info,
+        index: fine.query_index,
+    })
+}
+
+/// Cycle-consistent matching (§8.4): matches `a → b → a` over one encoding and keeps the
+/// queries that come back within `radius_px` network pixels (strict).
+///
+/// `queries = None` is the official uniform grid (`init_query_points` at the network size
+/// with step `grid`); user queries are scaled to the network and rounded, as
+/// `cycle_coarse_inference` does. Kept grid queries are scaled back by truncation.
+///
+/// # Errors
+/// As [`match_coarse`].
+pub fn match_cycle(
+    model: &UniCorrn,
+    a: &PreparedImage,
+    b: &PreparedImage,
+    queries: Option<&Queries2d>,
+    grid: usize,
+    radius_px: f64,
+    options: &ForwardOptions,
+) -> Result<MatchSet, PipelineError> {
+    let net_a = a.network_size();
+    let (orig_a, orig_b) = (a.original_size(), b.original_size());
+    let net_queries: Vec<[i32; 2]> = match queries {
+        None => grid_queries(net_a.0, net_a.1, grid)?,
+        Some(q) => {
+            if q.is_empty() {
+                return Err(PipelineError::input(
+                    "queries",
+                    "no query points were given",
+                ));
+            }
+            let f = q.to_f64();
+            check_queries_closed(&f, orig_a)?;
+            let (sx, sy) = (scale(orig_a.0, net_a.0), scale(orig_a.1, net_a.1));
+            f.iter()
+                .map(|&[x, y]| {
+                    [
+                        (x as f32 / sx).round_ties_even() as i32,
+                        (y as f32 / sy).round_ties_even() as i32,
+                    ]
+                })
+                .collect()
+        }
+    };
+    let qf: Vec<[f32; 2]> = net_queries
+        .iter()
+        .map(|&[x, y]| [x as f32, y as f32])
+        .collect();
+    let (fwd, back) =
+        model.forward_bidirectional(&a.network, &b.network, query_mat(&qf)?.as_ref(), options)?;
+    let mut kept = Vec::new();
+    for (i, q) in qf.iter().enumerate() {
+        let r = back.corr.row(i);
+        let (bx, by) = (r[0] * net_a.0 as f32, r[1] * net_a.1 as f32);
+        let d = f64::from(((bx - q[0]).powi(2) + (by - q[1]).powi(2)).sqrt());
+        if d < radius_px {
+            kept.push(i);
+        }
+    }
+    let preds = to_image_pixels(&fwd.corr, b.network_size(), orig_b);
+    let kept_queries: Vec<[f64; 2]> = match queries {
+        None => {
+            let ints: Vec<[i32; 2]> = kept.iter().map(|&i| net_queries[i]).collect();
+            upscale_int_queries(&ints, orig_a, net_a)?
+                .into_iter()
+                .map(|[x, y]| [f64::from(x), f64::from(y)])
+                .collect()
+        }
+        Some(q) => {
+            let f = q.to_f64();
+            kept.iter().map(|&i| f[i]).collect()
+        }
+    };
+    Ok(MatchSet {
+        queries: Coords::Pixels(kept_queries),
+        matches: Coords::Pixels(kept.iter().map(|&i| preds[i].map(f64::from)).collect()),
+        confidence: kept.iter().map(|&i| fwd.info[i]).collect(),
+        index: kept,
+    })
+}
+
+fn check_queries_closed(q: &[[f64; 2]], (w, h): (usize, usize)) -> Result<(), PipelineError> {
+    check_closed(q, w, h)
+}

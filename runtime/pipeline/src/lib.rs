@@ -1,0 +1,37 @@
+//! End-to-end pipelines as the official inference code runs them (spec §8): from pixels
+//! and points in the user's own units to matches in the same units.
+//!
+//! * Inputs: [`prepare_image`] (ImageNet normalisation, bilinear resize to the network
+//!   size) into a [`PreparedImage`]; [`prepare_cloud`] (unit sphere and 2 cm grid, in the
+//!   order the [`CloudRole`] needs) into a [`PreparedCloud`].
+//! * 2D↔2D: [`match_coarse`], [`match_coarse_to_fine`] (crop refinement, [`fine`]) and
+//!   [`match_cycle`] (bidirectional consistency); queries are [`Queries2d`] or the official
+//!   [`grid_queries`].
+//! * With clouds: [`locate`] (image → cloud), [`locate_reverse`] (cloud → image),
+//!   [`register`] (cloud → cloud, optional cycle filter).
+//! * Every pipeline returns a [`MatchSet`] of [`Coords`]; [`rigid_pose`], [`camera_pose`]
+//!   and [`relative_pose`] turn one into a pose.
+//! * [`PipelineError`] names the stage and the input that was refused.
+#![forbid(unsafe_code)]
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "a runtime crate"
+)]
+
+mod clouds;
+mod error;
+pub mod fine;
+mod images;
+mod matches;
+mod pose;
+mod prepare;
+
+pub use clouds::{locate, locate_reverse, register};
+pub use error::PipelineError;
+pub use images::{Queries2d, grid_queries, match_coarse, match_coarse_to_fine, match_cycle};
+pub use matches::{Coords, MatchSet};
+pub use pose::{camera_pose, relative_pose, rigid_pose};
+pub use prepare::{
+    CloudRole, GRID_SIZE, PreparedCloud, PreparedImage, prepare_cloud, prepare_image,
+};

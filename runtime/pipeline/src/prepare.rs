@@ -1,0 +1,152 @@
+//! Turning user inputs into model inputs, as the official inference and datasets do
+//! (spec §8.1, §8.6): images normalised then resized to the network size, clouds
+//! normalised to the unit sphere and put on the 2 cm grid.
+
+use unicorrn_geometry::{NormMeta, grid_sample, normalize_coord};
+use unicorrn_model::{
+    CloudInput, ImageInput, PlanarImage, normalize_imagenet_rgb8, resize_bilinear,
+};
+
+use crate::PipelineError;
+
+/// The official voxel size of the point grid (`GRID_SIZE: 0.02`).
+pub const GRID_SIZE: f64 = 0.02;
+
+/// One image ready for the model, with what the pipelines need to map results back.
+#[derive(Clone, Debug)]
+pub struct PreparedImage {
+    /// The normalised image at the network size.
+    pub network: ImageInput,
+    /// The normalised image at its own size (coarse-to-fine crops come from it).
+    pub full: PlanarImage,
+}
+
+impl PreparedImage {
+    /// `(width, height)` of the original image.
+    pub fn original_size(&self) -> (usize, usize) {
+        (self.full.width, self.full.height)
+    }
+
+    /// `(width, height)` of the network image.
+    pub fn network_size(&self) -> (usize, usize) {
+        (self.network.width(), self.network.height())
+    }
+}
+
+/// Normalises borrowed RGB8 pixels (HWC) with the ImageNet statistics, then resizes the
+/// normalised image to `network = (width, height)` with torch's bilinear (no antialias).
+///
+/// # Errors
+/// [`PipelineError::Preprocess`] for an empty image or a byte count that is not
+/// `width · height · 3`.
+pub fn prepare_image(
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+    (net_w, net_h): (usize, usize),
+) -> Result<PreparedImage, PipelineError> {
+    let full = normalize_imagenet_rgb8(width, height, rgb)?;
+    let resized = resize_bilinear(&full, net_h, net_w)?;
+    let network = resized
+        .into_vit()
+        .map_err(|e| PipelineError::input("image", e.to_string()))?;
+    Ok(PreparedImage { network, full })
+}
+
+/// Which side of which problem a cloud is on: the official pre-processing grids the
+/// points before normalising them for 2D-3D, after for 3D-3D (spec §8.6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CloudRole {
+    /// 3D-3D registration: unit sphere first, then the grid of the normalised points.
+    Registration,
+    /// 2D-3D localisation: the grid of the raw metric points, then the unit sphere.
+    Localisation,
+}
+
+/// One cloud ready for the model.
+#[derive(Clone, Debug)]
+pub struct PreparedCloud {
+    /// Normalised points, their grid coordinates, one batch entry.
+    pub batch: CloudInput,
+    /// What normalisation removed (`p = p_n · length + centroid`).
+    pub meta: NormMeta,
+}
+
+impl PreparedCloud {
+    /// Points of the cloud's own frame into its normalised frame, as the official code
+    /// normalises queries with the source cloud's statistics.
+    pub fn normalize(&self, points: &[[f32; 3]]) -> Vec<[f32; 3]> {
+        let divisor = (f64::from(self.meta.length) + unicorrn_geometry::NORMALIZE_EPS) as f32;
+        let c = self.meta.centroid;
+        points
+            .iter()
+            .map(|p| {
+                [
+                    (p[0] - c[0]) / divisor,
+                    (p[1] - c[1]) / divisor,
+                    (p[2] - c[2]) / divisor,
+                ]
+            })
+            .collect()
+    }
+
+    /// Points of the normalised frame back into the cloud's own frame
+    /// (`denormalize_points_meta`: `p · length + centroid`, without the epsilon).
+    pub fn denormalize(&self, points: &[[f32; 3]]) -> Vec<[f32; 3]> {
+        unicorrn_geometry::denormalize(points, &self.meta)
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// `true` for a cloud without points (never built by [`prepare_cloud`]).
+    pub fn is_empty(&self) -> bool {
+        self.batch.len() == 0
+    }
+}
+
+/// Normalises and grids `points` (the cloud's own units, e.g. metres) for `role`.
+///
+/// # Errors
+/// [`PipelineError::Input`] naming `what` for fewer than two points, a non-finite
+/// coordinate (with its index) or points that all coincide;
+/// [`PipelineError::Geometry`] when a grid index does not fit an `i32`.
+pub fn prepare_cloud(
+    what: &'static str,
+    points: &[[f32; 3]],
+    role: CloudRole,
+    grid_size: f64,
+) -> Result<PreparedCloud, PipelineError> {
+    match points.len() {
+        0 => return Err(PipelineError::input(what, "the cloud has no points")),
+        1 => {
+            return Err(PipelineError::input(
+                what,
+                "the cloud has one point; matching needs at least two",
+            ));
+        }
+        _ => {}
+    }
+    if let Some(index) = points.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+        return Err(PipelineError::input(
+            what,
+            format!("point {index} is not finite: {:?}", points[index]),
+        ));
+    }
+    let (normalised, meta) =
+        normalize_coord(points).map_err(PipelineError::geometry("normalising the cloud"))?;
+    if meta.length.is_nan() || meta.length <= 0.0 {
+        return Err(PipelineError::input(what, "all points coincide"));
+    }
+    let grid = match role {
+        CloudRole::Registration => grid_sample(&normalised, grid_size),
+        CloudRole::Localisation => grid_sample(points, grid_size),
+    }
+    .map_err(PipelineError::geometry("gridding the cloud"))?;
+    let n = normalised.len();
+    let batch = CloudInput::from_points(normalised, grid, vec![n])
+        .map_err(|e| PipelineError::input(what, e.to_string()))?;
+    Ok(PreparedCloud { batch, meta })
+}

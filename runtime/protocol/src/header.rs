@@ -1,0 +1,365 @@
+//! The two `#[repr(C)]` headers and the enumerations stored in them.
+//!
+//! Every field is a fixed-width integer in the host's byte order (both ends share one
+//! machine), laid out without padding; `PROTOCOL.md` gives the table of offsets. Enumerations
+//! travel as `u32` and are decoded with `from_u32`, so an unknown value is an error code, never
+//! undefined behaviour.
+
+#[cfg(feature = "iceoryx2")]
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+#[cfg(feature = "iceoryx2")]
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::error::{ErrorCode, Field};
+
+/// `"UCRN"` read as a little-endian `u32`: the first four bytes of every header.
+pub const MAGIC: u32 = u32::from_le_bytes(*b"UCRN");
+
+/// The version this crate speaks. A server answers any other with
+/// [`ErrorCode::UnsupportedVersion`].
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Sections start at multiples of this many bytes (a cache line), which also keeps every
+/// `f32` section 4-byte aligned.
+pub const SECTION_ALIGN: usize = 64;
+
+/// Where one section lives in the request payload: `offset` and `len` in bytes.
+/// An absent section is all zeros.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("UnicorrnSectionV1")
+)]
+#[repr(C)]
+pub struct Section {
+    /// Byte offset from the start of the payload.
+    pub offset: u64,
+    /// Length in bytes.
+    pub len: u64,
+}
+
+/// The request user header (168 bytes). Field-by-field layout: `PROTOCOL.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("UnicorrnRequestHeaderV1")
+)]
+#[repr(C)]
+pub struct RequestHeader {
+    /// Always [`MAGIC`].
+    pub magic: u32,
+    /// Always [`PROTOCOL_VERSION`].
+    pub version: u32,
+    /// Chosen by the client; echoed in the response so it can pair them.
+    pub request_id: u64,
+    /// A [`Direction`].
+    pub direction: u32,
+    /// A [`QueryMode`].
+    pub query_mode: u32,
+    /// Reserved, must be 0.
+    pub flags: u32,
+    /// [`QueryMode::Grid`] only: the grid step (pixels for an image source, every n-th point
+    /// for a cloud source); 0 otherwise.
+    pub grid_step: u32,
+    /// Source image width in pixels (0 for a cloud source).
+    pub source_width: u32,
+    /// Source image height in pixels (0 for a cloud source).
+    pub source_height: u32,
+    /// Source [`PixelFormat`] (`None` for a cloud source).
+    pub source_format: u32,
+    /// Target image width in pixels (0 for a cloud target).
+    pub target_width: u32,
+    /// Target image height in pixels (0 for a cloud target).
+    pub target_height: u32,
+    /// Target [`PixelFormat`] (`None` for a cloud target).
+    pub target_format: u32,
+    /// Number of source points (0 for an image source).
+    pub source_point_count: u32,
+    /// Number of target points (0 for an image target).
+    pub target_point_count: u32,
+    /// Number of explicit queries ([`QueryMode::Explicit`]); 0 in grid mode.
+    pub query_count: u32,
+    /// How long the server may keep the request before starting it, in milliseconds;
+    /// 0 means the server's default.
+    pub deadline_ms: u32,
+    /// Low 64 bits of the client's iceoryx2 listener id, to be woken when the response is
+    /// sent; 0 together with `client_listener_hi` means "don't wake me, I poll".
+    pub client_listener_lo: u64,
+    /// High 64 bits of the client's listener id.
+    pub client_listener_hi: u64,
+    /// RGB8 bytes of the source image, row-major, no row padding.
+    pub source_image: Section,
+    /// RGB8 bytes of the target image.
+    pub target_image: Section,
+    /// `f32` `x, y, z` triples of the source cloud.
+    pub source_points: Section,
+    /// `f32` `x, y, z` triples of the target cloud.
+    pub target_points: Section,
+    /// `f32` queries: `x, y` pixels for an image source, `x, y, z` for a cloud source.
+    pub queries: Section,
+}
+
+/// The response user header (72 bytes). Field-by-field layout: `PROTOCOL.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("UnicorrnResponseHeaderV1")
+)]
+#[repr(C)]
+pub struct ResponseHeader {
+    /// Always [`MAGIC`].
+    pub magic: u32,
+    /// Always [`PROTOCOL_VERSION`].
+    pub version: u32,
+    /// The request's `request_id`.
+    pub request_id: u64,
+    /// A [`Status`].
+    pub status: u32,
+    /// An [`ErrorCode`] (0 unless the status is an error).
+    pub error_code: u32,
+    /// The offending value (a count, an offset, an index…), 0 when there is none.
+    pub error_detail: u64,
+    /// A [`Field`]: where the error is (0 when there is none).
+    pub error_field: u32,
+    /// The request's [`Direction`].
+    pub direction: u32,
+    /// Number of rows in the payload (one per query).
+    pub row_count: u32,
+    /// 2 for an image source (pixels), 3 for a cloud source.
+    pub source_dims: u32,
+    /// 2 for an image target (pixels), 3 for a cloud target.
+    pub target_dims: u32,
+    /// `source_dims + target_dims + 1` floats per row: query, match, confidence.
+    pub row_floats: u32,
+    /// Microseconds between the server receiving the request and starting it.
+    pub queue_us: u64,
+    /// Microseconds spent in the handler.
+    pub compute_us: u64,
+}
+
+/// Which kinds of input the two sides are. The wire value is the discriminant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Direction {
+    /// Image to image.
+    Img2Img = 0,
+    /// Image to point cloud (locate a camera frame in a map cloud).
+    Img2Pcd = 1,
+    /// Point cloud to image.
+    Pcd2Img = 2,
+    /// Point cloud to point cloud (registration, loop closure).
+    Pcd2Pcd = 3,
+}
+
+impl Direction {
+    /// All directions, in wire order.
+    pub const ALL: [Self; 4] = [Self::Img2Img, Self::Img2Pcd, Self::Pcd2Img, Self::Pcd2Pcd];
+
+    /// Decodes a wire value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        Self::ALL.get(usize::try_from(value).ok()?).copied()
+    }
+
+    /// The direction with these sides (`true` = image).
+    pub fn from_sides(source_is_image: bool, target_is_image: bool) -> Self {
+        match (source_is_image, target_is_image) {
+            (true, true) => Self::Img2Img,
+            (true, false) => Self::Img2Pcd,
+            (false, true) => Self::Pcd2Img,
+            (false, false) => Self::Pcd2Pcd,
+        }
+    }
+
+    /// `true` when the source is an image.
+    pub fn source_is_image(self) -> bool {
+        matches!(self, Self::Img2Img | Self::Img2Pcd)
+    }
+
+    /// `true` when the target is an image.
+    pub fn target_is_image(self) -> bool {
+        matches!(self, Self::Img2Img | Self::Pcd2Img)
+    }
+
+    /// Coordinates per query: 2 (pixels) or 3 (points).
+    pub fn source_dims(self) -> usize {
+        if self.source_is_image() { 2 } else { 3 }
+    }
+
+    /// Coordinates per match: 2 (pixels) or 3 (points).
+    pub fn target_dims(self) -> usize {
+        if self.target_is_image() { 2 } else { 3 }
+    }
+
+    /// Floats per response row: query, match, confidence.
+    pub fn row_floats(self) -> usize {
+        self.source_dims() + self.target_dims() + 1
+    }
+
+    /// `"img2img"`, `"img2pcd"`, `"pcd2img"` or `"pcd2pcd"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Img2Img => "img2img",
+            Self::Img2Pcd => "img2pcd",
+            Self::Pcd2Img => "pcd2img",
+            Self::Pcd2Pcd => "pcd2pcd",
+        }
+    }
+}
+
+/// Where the queries come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum QueryMode {
+    /// The `queries` section holds them.
+    Explicit = 0,
+    /// The server lays a grid over the source: every `grid_step` pixels from the top-left
+    /// corner, row-major (`(W / step) · (H / step)` queries), or every `grid_step`-th point.
+    Grid = 1,
+}
+
+impl QueryMode {
+    /// Decodes a wire value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::Explicit),
+            1 => Some(Self::Grid),
+            _ => None,
+        }
+    }
+}
+
+/// How an image's bytes are laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum PixelFormat {
+    /// No image on this side (it is a cloud).
+    None = 0,
+    /// 3 bytes per pixel, R G B, row-major, no padding: what a camera driver decodes to.
+    Rgb8 = 1,
+}
+
+impl PixelFormat {
+    /// Decodes a wire value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::None),
+            1 => Some(Self::Rgb8),
+            _ => None,
+        }
+    }
+}
+
+/// What happened to a request.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Status {
+    /// The payload holds `row_count` rows.
+    Ok = 0,
+    /// The request broke a rule; `error_code`, `error_field` and `error_detail` say which.
+    Invalid = 1,
+    /// The server's queue was full; nothing was done, send again later.
+    Busy = 2,
+    /// The request waited longer than its deadline before the server reached it.
+    DeadlineExceeded = 3,
+    /// The request was valid but the model refused it (see `error_code`).
+    Failed = 4,
+    /// The server is shutting down and dropped the request unprocessed.
+    ShuttingDown = 5,
+}
+
+impl Status {
+    /// Decodes a wire value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::Ok),
+            1 => Some(Self::Invalid),
+            2 => Some(Self::Busy),
+            3 => Some(Self::DeadlineExceeded),
+            4 => Some(Self::Failed),
+            5 => Some(Self::ShuttingDown),
+            _ => None,
+        }
+    }
+
+    /// A lower-case name for logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ok => "ok",
+            Self::Invalid => "invalid",
+            Self::Busy => "busy",
+            Self::DeadlineExceeded => "deadline_exceeded",
+            Self::Failed => "failed",
+            Self::ShuttingDown => "shutting_down",
+        }
+    }
+}
+
+impl RequestHeader {
+    /// A header with the magic and version set and everything else zero.
+    pub fn new(request_id: u64, direction: Direction) -> Self {
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            request_id,
+            direction: direction as u32,
+            ..Self::default()
+        }
+    }
+
+    /// The client listener id as one `u128`.
+    pub fn client_listener(&self) -> u128 {
+        (u128::from(self.client_listener_hi) << 64) | u128::from(self.client_listener_lo)
+    }
+
+    /// Stores a client listener id.
+    pub fn set_client_listener(&mut self, id: u128) {
+        // Truncation is the point: the id is split into its two halves.
+        self.client_listener_lo = (id & u128::from(u64::MAX)) as u64;
+        self.client_listener_hi = (id >> 64) as u64;
+    }
+}
+
+impl ResponseHeader {
+    /// A success header for `rows` rows of `direction`.
+    pub fn ok(request_id: u64, direction: Direction, rows: u32) -> Self {
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            request_id,
+            status: Status::Ok as u32,
+            direction: direction as u32,
+            row_count: rows,
+            // At most 7: the casts cannot truncate.
+            source_dims: direction.source_dims() as u32,
+            target_dims: direction.target_dims() as u32,
+            row_floats: direction.row_floats() as u32,
+            ..Self::default()
+        }
+    }
+
+    /// A header with no rows and a non-`Ok` status (`error` is `None` for `Busy`,
+    /// `DeadlineExceeded` and `ShuttingDown`). `direction` is copied raw: it may be the
+    /// unknown value that caused the error.
+    pub fn refusal(
+        request_id: u64,
+        direction: u32,
+        status: Status,
+        error: Option<(ErrorCode, Field, u64)>,
+    ) -> Self {
+        let (code, field, detail) = error.map_or((0, 0, 0), |(c, f, d)| (c as u32, f as u32, d));
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            request_id,
+            status: status as u32,
+            error_code: code,
+            error_detail: detail,
+            error_field: field,
+            direction,
+            ..Self::default()
+        }
+    }
+}

@@ -1,0 +1,421 @@
+//! Validation properties: hostile headers never panic, well-formed requests pass and borrow
+//! exactly what the client wrote, and every broken rule maps to its own code.
+
+use proptest::prelude::*;
+use unicorrn_protocol::{
+    Direction, ErrorCode, Field, Limits, Queries, QueryShape, RequestHeader, Section, Side,
+    SideShape, layout_request, validate_request,
+};
+
+/// A payload buffer that is 8-byte aligned, as iceoryx2's (64-aligned) payloads are.
+struct Payload {
+    words: Vec<u64>,
+    len: usize,
+}
+
+impl Payload {
+    fn zeroed(len: usize) -> Self {
+        Self {
+            words: vec![0; len.div_ceil(8)],
+            len,
+        }
+    }
+    fn bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice(&self.words)[..self.len]
+    }
+    fn bytes_mut(&mut self) -> &mut [u8] {
+        &mut bytemuck::cast_slice_mut(&mut self.words)[..self.len]
+    }
+    fn floats_mut(&mut self, s: Section) -> &mut [f32] {
+        let (start, len) = (s.offset as usize, s.len as usize);
+        bytemuck::cast_slice_mut(&mut self.bytes_mut()[start..start + len])
+    }
+}
+
+/// A small well-formed request: `(header, payload)`, with deterministic contents from `seed`.
+fn well_formed(
+    source: SideShape,
+    target: SideShape,
+    queries: QueryShape,
+    seed: u32,
+) -> (RequestHeader, Payload) {
+    let layout = layout_request(7, source, target, queries).expect("small shapes fit");
+    let h = layout.header;
+    let mut payload = Payload::zeroed(layout.payload_len);
+    let value = |i: usize| ((i as u32).wrapping_mul(2_654_435_761) ^ seed) % 1000;
+    for s in [h.source_image, h.target_image] {
+        let (start, len) = (s.offset as usize, s.len as usize);
+        for (i, b) in payload.bytes_mut()[start..start + len]
+            .iter_mut()
+            .enumerate()
+        {
+            *b = value(i) as u8;
+        }
+    }
+    for s in [h.source_points, h.target_points] {
+        for (i, f) in payload.floats_mut(s).iter_mut().enumerate() {
+            *f = value(i) as f32 / 100.0 - 5.0;
+        }
+    }
+    let (w, hgt) = (h.source_width.max(1), h.source_height.max(1));
+    for (i, f) in payload.floats_mut(h.queries).iter_mut().enumerate() {
+        *f = if h.source_width > 0 {
+            // Pixel queries inside [0, W] × [0, H].
+            (value(i) % if i % 2 == 0 { w + 1 } else { hgt + 1 }) as f32
+        } else {
+            value(i) as f32 / 100.0
+        };
+    }
+    (h, payload)
+}
+
+fn side() -> impl Strategy<Value = SideShape> {
+    prop_oneof![
+        (1u32..40, 1u32..30).prop_map(|(width, height)| SideShape::Image { width, height }),
+        (1u32..200).prop_map(|points| SideShape::Cloud { points }),
+    ]
+}
+
+fn query_shape() -> impl Strategy<Value = QueryShape> {
+    prop_oneof![
+        (1u32..50).prop_map(|count| QueryShape::Explicit { count }),
+        (1u32..4).prop_map(|step| QueryShape::Grid { step }),
+    ]
+}
+
+/// Mostly plausible values with the extremes mixed in.
+fn hostile_u32() -> impl Strategy<Value = u32> {
+    prop_oneof![
+        0u32..8,
+        0u32..5000,
+        Just(u32::MAX),
+        Just(u32::MAX / 3),
+        any::<u32>()
+    ]
+}
+
+fn hostile_u64() -> impl Strategy<Value = u64> {
+    prop_oneof![
+        0u64..64,
+        0u64..20_000,
+        Just(u64::MAX),
+        Just(u64::MAX - 3),
+        any::<u64>()
+    ]
+}
+
+fn hostile_section() -> impl Strategy<Value = Section> {
+    (hostile_u64(), hostile_u64()).prop_map(|(offset, len)| Section { offset, len })
+}
+
+fn hostile_header() -> impl Strategy<Value = RequestHeader> {
+    (
+        (
+            prop_oneof![Just(unicorrn_protocol::MAGIC), any::<u32>()],
+            0u32..3,
+            any::<u64>(),
+        ),
+        (hostile_u32(), hostile_u32(), hostile_u32(), hostile_u32()),
+        proptest::collection::vec(hostile_u32(), 10),
+        proptest::collection::vec(hostile_section(), 5),
+    )
+        .prop_map(
+            |((magic, version, request_id), (d, m, f, g), v, s)| RequestHeader {
+                magic,
+                version,
+                request_id,
+                direction: d % 5,
+                query_mode: m % 3,
+                flags: f % 2,
+                grid_step: g,
+                source_width: v[0],
+                source_height: v[1],
+                source_format: v[2] % 3,
+                target_width: v[3],
+                target_height: v[4],
+                target_format: v[5] % 3,
+                source_point_count: v[6],
+                target_point_count: v[7],
+                query_count: v[8],
+                deadline_ms: v[9],
+                client_listener_lo: 0,
+                client_listener_hi: 0,
+                source_image: s[0],
+                target_image: s[1],
+                source_points: s[2],
+                target_points: s[3],
+                queries: s[4],
+            },
+        )
+}
+
+proptest! {
+    #[test]
+    fn hostile_headers_never_panic(header in hostile_header(), len in 0usize..20_000) {
+        let payload = Payload::zeroed(len);
+        if let Ok(valid) = validate_request(&header, payload.bytes(), &Limits::default()) {
+            // Whatever passed is inside the payload and consistent with its header.
+            prop_assert!(valid.row_count >= 1);
+            prop_assert!(valid.source.len() >= 1 && valid.target.len() >= 1);
+            let mut q = [0f32; 3];
+            prop_assert!(valid.query(valid.row_count - 1, &mut q).is_some());
+            prop_assert!(valid.query(valid.row_count, &mut q).is_none());
+        }
+    }
+
+    #[test]
+    fn one_hostile_field_in_a_good_request_never_panics(
+        source in side(), target in side(), queries in query_shape(),
+        which in 0usize..24, value in hostile_u64(),
+    ) {
+        let (mut h, payload) = well_formed(source, target, queries, 1);
+        let v32 = value as u32;
+        let sections = [h.source_image, h.target_image, h.source_points, h.target_points, h.queries];
+        let mut section = sections[which % 5];
+        if which % 2 == 0 { section.offset = value } else { section.len = value }
+        match which {
+            0 => h.direction = v32, 1 => h.query_mode = v32, 2 => h.grid_step = v32,
+            3 => h.source_width = v32, 4 => h.source_height = v32, 5 => h.target_width = v32,
+            6 => h.target_height = v32, 7 => h.source_point_count = v32,
+            8 => h.target_point_count = v32, 9 => h.query_count = v32,
+            10 | 11 => h.source_image = section, 12 | 13 => h.target_image = section,
+            14 | 15 => h.source_points = section, 16 | 17 => h.target_points = section,
+            _ => h.queries = section,
+        }
+        let _ = validate_request(&h, payload.bytes(), &Limits::default());
+    }
+
+    #[test]
+    fn well_formed_requests_pass_and_borrow_what_was_written(
+        source in side(), target in side(), queries in query_shape(), seed in any::<u32>(),
+    ) {
+        let (h, payload) = well_formed(source, target, queries, seed);
+        let valid = validate_request(&h, payload.bytes(), &Limits::default());
+        // A grid coarser than the image yields no queries: the one legitimate refusal.
+        if let Err(v) = valid {
+            prop_assert_eq!(v.code, ErrorCode::NoQueries);
+            prop_assert!(matches!(queries, QueryShape::Grid { .. }), "only a grid may yield no queries");
+            return Ok(());
+        }
+        let valid = valid.expect("checked above");
+        let bytes = payload.bytes();
+        let section = |s: Section| &bytes[s.offset as usize..(s.offset + s.len) as usize];
+        for (side, image, points) in [
+            (valid.source, h.source_image, h.source_points),
+            (valid.target, h.target_image, h.target_points),
+        ] {
+            match side {
+                Side::Image(view) => prop_assert_eq!(view.rgb, section(image)),
+                Side::Cloud(p) => prop_assert_eq!(bytemuck::cast_slice::<f32, u8>(p), section(points)),
+            }
+        }
+        match (valid.queries, queries) {
+            (Queries::Explicit(q), QueryShape::Explicit { count }) => {
+                prop_assert_eq!(bytemuck::cast_slice::<f32, u8>(q), section(h.queries));
+                prop_assert_eq!(valid.row_count, count as usize);
+            }
+            (Queries::Grid { step }, QueryShape::Grid { step: asked }) => prop_assert_eq!(step, asked),
+            (got, asked) => prop_assert!(false, "queries {:?} for {:?}", got, asked),
+        }
+        let direction = Direction::from_u32(h.direction).expect("layout writes a valid one");
+        prop_assert_eq!(valid.direction, direction);
+        prop_assert_eq!(valid.response_floats(), valid.row_count * direction.row_floats());
+    }
+
+    #[test]
+    fn every_broken_rule_maps_to_its_code(
+        source in side(), target in side(), count in 1u32..50, rule in 0usize..RULES.len(),
+    ) {
+        let (mut h, mut payload) = well_formed(source, target, QueryShape::Explicit { count }, 3);
+        let mut limits = Limits::default();
+        let (broken, expected) = RULES[rule](&mut h, &mut payload, &mut limits);
+        if !broken {
+            // This rule does not apply to these shapes (e.g. an image rule on two clouds).
+            return Ok(());
+        }
+        let got = validate_request(&h, payload.bytes(), &limits);
+        let got = got.err().map(|v| (v.code, v.field));
+        prop_assert_eq!(got, Some(expected), "rule {}", rule);
+    }
+}
+
+type Rule = fn(&mut RequestHeader, &mut Payload, &mut Limits) -> (bool, (ErrorCode, Field));
+
+/// Each entry breaks one rule of a well-formed explicit-query request (when the rule applies
+/// to its shapes) and names the code and field the server must answer with.
+const RULES: [Rule; 24] = [
+    |h, _, _| {
+        h.magic ^= 1;
+        (true, (ErrorCode::BadMagic, Field::Header))
+    },
+    |h, _, _| {
+        h.version = 2;
+        (true, (ErrorCode::UnsupportedVersion, Field::Header))
+    },
+    |h, _, _| {
+        h.direction = 4;
+        (true, (ErrorCode::UnknownDirection, Field::Header))
+    },
+    |h, _, _| {
+        h.query_mode = 2;
+        (true, (ErrorCode::UnknownQueryMode, Field::Header))
+    },
+    |h, _, _| {
+        h.flags = 1;
+        (true, (ErrorCode::ReservedFlags, Field::Header))
+    },
+    |_, p, l| {
+        l.max_payload_bytes = p.len as u64 - 1;
+        (true, (ErrorCode::PayloadTooLarge, Field::Payload))
+    },
+    |h, _, _| {
+        h.source_format = if h.source_width > 0 { 0 } else { 1 };
+        (
+            true,
+            (ErrorCode::UnsupportedPixelFormat, Field::SourceImage),
+        )
+    },
+    |h, _, _| {
+        let img = h.source_width > 0;
+        h.source_height = 0;
+        (img, (ErrorCode::ZeroImageSize, Field::SourceImage))
+    },
+    |h, _, l| {
+        l.max_image_side = h.target_width.max(h.target_height).saturating_sub(1);
+        let img = h.target_width > 0 && h.source_width == 0;
+        (img, (ErrorCode::ImageTooLarge, Field::TargetImage))
+    },
+    |h, _, _| {
+        let img = h.source_width > 0;
+        h.source_point_count = 3;
+        (img, (ErrorCode::UnexpectedField, Field::SourcePoints))
+    },
+    |h, _, _| {
+        let pcd = h.target_width == 0;
+        h.target_height = 5;
+        (pcd, (ErrorCode::UnexpectedField, Field::TargetImage))
+    },
+    |h, _, _| {
+        let pcd = h.source_width == 0;
+        h.source_point_count = 0;
+        (pcd, (ErrorCode::NoPoints, Field::SourcePoints))
+    },
+    |h, _, l| {
+        l.max_points = h.target_point_count.saturating_sub(1);
+        let pcd = h.target_width == 0 && h.source_width > 0;
+        (pcd, (ErrorCode::TooManyPoints, Field::TargetPoints))
+    },
+    // A count past the end of the payload.
+    |h, p, _| {
+        h.query_count += (p.len as u32) / 8 + 1;
+        h.queries.len = h.query_count as u64 * if h.source_width > 0 { 8 } else { 12 };
+        (true, (ErrorCode::SectionOutOfBounds, Field::Queries))
+    },
+    // An offset whose end overflows.
+    |h, _, _| {
+        let f = if h.source_width > 0 {
+            h.source_image.offset = u64::MAX - 2;
+            Field::SourceImage
+        } else {
+            h.source_points.offset = u64::MAX - 2;
+            Field::SourcePoints
+        };
+        (true, (ErrorCode::SectionOutOfBounds, f))
+    },
+    |h, _, _| {
+        let pcd = h.target_width == 0 && h.target_points.len >= 24;
+        if pcd {
+            h.target_points.offset += 2;
+            h.target_points.len -= 12;
+        }
+        (pcd, (ErrorCode::SectionMisaligned, Field::TargetPoints))
+    },
+    |h, _, _| {
+        h.queries.len -= 4;
+        (true, (ErrorCode::SectionLengthMismatch, Field::Queries))
+    },
+    |h, _, _| {
+        h.grid_step = 2;
+        (true, (ErrorCode::BadGridStep, Field::Queries))
+    },
+    |h, _, _| {
+        h.query_count = 0;
+        (true, (ErrorCode::NoQueries, Field::Queries))
+    },
+    |h, _, l| {
+        l.max_queries = h.query_count - 1;
+        (true, (ErrorCode::TooManyQueries, Field::Queries))
+    },
+    |h, _, _| {
+        // The queries moved onto the first section (same start, shorter than the payload).
+        h.queries.offset = 0;
+        (true, (ErrorCode::SectionsOverlap, Field::Queries))
+    },
+    |h, p, _| {
+        let pcd = h.target_width == 0;
+        if pcd {
+            let s = h.target_points;
+            p.floats_mut(s)[s.len as usize / 4 - 1] = f32::NAN;
+        }
+        (pcd, (ErrorCode::NonFinitePoint, Field::TargetPoints))
+    },
+    |h, p, _| {
+        let s = h.queries;
+        p.floats_mut(s)[0] = f32::INFINITY;
+        (true, (ErrorCode::NonFiniteQuery, Field::Queries))
+    },
+    |h, p, _| {
+        let img = h.source_width > 0;
+        let s = h.queries;
+        p.floats_mut(s)[1] = h.source_height as f32 + 0.5;
+        (img, (ErrorCode::QueryOutsideImage, Field::Queries))
+    },
+];
+
+#[test]
+fn grid_queries_follow_the_documented_order() {
+    let (h, payload) = well_formed(
+        SideShape::Image {
+            width: 10,
+            height: 7,
+        },
+        SideShape::Cloud { points: 5 },
+        QueryShape::Grid { step: 3 },
+        0,
+    );
+    let valid = validate_request(&h, payload.bytes(), &Limits::default()).expect("well formed");
+    // (10 / 3) · (7 / 3) = 3 · 2 queries, row-major from the top-left corner.
+    assert_eq!(valid.row_count, 6);
+    let mut q = [0f32; 2];
+    let all: Vec<[f32; 2]> = (0..6)
+        .map(|i| {
+            valid.query(i, &mut q).expect("in range");
+            q
+        })
+        .collect();
+    assert_eq!(
+        all,
+        [[0., 0.], [3., 0.], [6., 0.], [0., 3.], [3., 3.], [6., 3.]]
+    );
+}
+
+#[test]
+fn the_offending_value_is_reported() {
+    let (mut h, mut payload) = well_formed(
+        SideShape::Cloud { points: 100 },
+        SideShape::Cloud { points: 50 },
+        QueryShape::Explicit { count: 4 },
+        0,
+    );
+    let s = h.source_points;
+    payload.floats_mut(s)[37] = f32::NAN;
+    let v = validate_request(&h, payload.bytes(), &Limits::default()).expect_err("a NaN point");
+    assert_eq!(
+        (v.code, v.field, v.detail),
+        (ErrorCode::NonFinitePoint, Field::SourcePoints, 37)
+    );
+    payload.floats_mut(s)[37] = 0.0;
+    h.version = 9;
+    let v = validate_request(&h, payload.bytes(), &Limits::default()).expect_err("version 9");
+    assert_eq!((v.code, v.detail), (ErrorCode::UnsupportedVersion, 9));
+}
