@@ -116,12 +116,52 @@ fn the_model_loads_cleanly_from_a_pth() {
     assert_eq!(report.loaded(), ckpt.len());
 }
 
-/// The fixture with its `data.pkl` edited in place (same length, so the zip stays valid).
+/// The zip CRC-32, bit by bit (the reader's own is table-driven).
+fn crc32(data: &[u8]) -> u32 {
+    !data.iter().fold(!0u32, |mut c, &b| {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+        c
+    })
+}
+
+/// Rewrites the CRC-32 of entry `name` (central directory and local header) after an edit,
+/// so the edited bytes reach the pickle and tensor checks instead of the checksum.
+fn fix_crc(bytes: &mut [u8], name: &[u8]) {
+    let u16_at = |b: &[u8], at: usize| usize::from(u16::from_le_bytes([b[at], b[at + 1]]));
+    let u32_at =
+        |b: &[u8], at: usize| u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]) as usize;
+    let mut at = 0;
+    while let Some(i) = bytes[at..].windows(4).position(|w| w == b"PK\x01\x02") {
+        let dir = at + i;
+        let n = u16_at(bytes, dir + 28);
+        if &bytes[dir + 46..dir + 46 + n] == name {
+            let (size, local) = (u32_at(bytes, dir + 24), u32_at(bytes, dir + 42));
+            let start = local + 30 + u16_at(bytes, local + 26) + u16_at(bytes, local + 28);
+            let crc = crc32(&bytes[start..start + size]).to_le_bytes();
+            bytes[dir + 16..dir + 20].copy_from_slice(&crc);
+            bytes[local + 14..local + 18].copy_from_slice(&crc);
+            return;
+        }
+        at = dir + 4;
+    }
+    panic!("no entry {}", String::from_utf8_lossy(name));
+}
+
+/// The fixture with its `data.pkl` edited in place (same length, CRC rewritten, so the zip
+/// stays valid).
 fn edited(edit: impl FnOnce(&mut [u8])) -> Result<PthCheckpoint, PthError> {
     let (_, mut bytes) = fixture("checkpoint.pth");
     let start = find(&bytes, b"\x80\x02}");
     let end = find(&bytes, b"checkpoint/.format_version");
     edit(&mut bytes[start..end]);
+    fix_crc(&mut bytes, b"checkpoint/data.pkl");
     PthCheckpoint::from_bytes(bytes)
 }
 
@@ -136,6 +176,17 @@ fn tensor_problem(r: Result<PthCheckpoint, PthError>) -> (String, String) {
     match r {
         Err(PthError::Tensor { key, problem }) => (key, problem),
         other => panic!("expected a tensor error, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_flipped_bit_inside_a_tensor_is_a_named_error() {
+    let (_, mut bytes) = fixture("checkpoint.pth");
+    let at = bytes.len() / 2;
+    bytes[at] ^= 0x10;
+    match PthCheckpoint::from_bytes(bytes) {
+        Err(PthError::Zip { problem }) => assert!(problem.contains("CRC-32"), "{problem}"),
+        other => panic!("expected a CRC error, got {other:?}"),
     }
 }
 
@@ -230,6 +281,7 @@ fn bit_flips_never_panic() {
     for at in (start..end).step_by(97) {
         let mut b = bytes.clone();
         b[at] ^= 0x5a;
+        fix_crc(&mut b, b"checkpoint/data.pkl");
         match PthCheckpoint::from_bytes(b) {
             Err(_) => errors += 1,
             Ok(ckpt) => {

@@ -291,7 +291,7 @@ pub fn check_dir(dir: &Path, verbosity: Verbosity) -> Result<Vec<Row>, CliError>
             models.insert(config_name.clone(), (model, stages));
         }
         let (model, stages) = &models[&config_name];
-        let (r, _) = step(format!("{name}"), verbosity, || {
+        let (r, _) = step(name.clone(), verbosity, || {
             check(model, *stages, &name, &fx)
         });
         rows.extend(r?);

@@ -168,6 +168,29 @@ fn pipeline_error(e: unicorrn_pipeline::PipelineError) -> CliError {
     CliError::new(e.to_string())
 }
 
+/// A pipeline error, naming the query file when a query was refused.
+fn with_queries(
+    queries: Option<&Path>,
+) -> impl FnOnce(unicorrn_pipeline::PipelineError) -> CliError + '_ {
+    move |e| {
+        let about_queries = matches!(
+            &e,
+            unicorrn_pipeline::PipelineError::Preprocess(
+                unicorrn_model::PreprocessError::QueryOutsideImage { .. }
+            ) | unicorrn_pipeline::PipelineError::Input {
+                input: "queries",
+                ..
+            }
+        );
+        match queries {
+            Some(path) if about_queries => {
+                CliError::new(format!("queries {}: {e}", path.display()))
+            }
+            _ => pipeline_error(e),
+        }
+    }
+}
+
 fn write_viz_png(path: &Path, image: Result<RgbImage, viz::VizError>) -> Result<(), CliError> {
     let image = image.map_err(|e| CliError::new(format!("--viz: {e}")))?;
     viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
@@ -223,7 +246,7 @@ fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
         ),
     });
     let set = set
-        .map_err(pipeline_error)?
+        .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
     let mut header = json!({
         "command": "match",
@@ -285,7 +308,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
         (set, t, "img2pcd")
     };
     let set = set
-        .map_err(pipeline_error)?
+        .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
     let (source, target) = if a.reverse {
         (cloud_json(&a.cloud, &cloud), image_json(&a.image, &image))
@@ -353,7 +376,7 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
         || register(&m.model, &src, &tgt, &queries, cycle, &options),
     );
     let set = set
-        .map_err(pipeline_error)?
+        .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
     let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
     let pose = match rigid_pose(&set, &ransac) {

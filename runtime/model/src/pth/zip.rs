@@ -3,8 +3,8 @@
 //! `torch.save` writes every entry uncompressed (method 0), so a reader needs no inflate: an
 //! entry is a byte range of the file. Compressed or encrypted entries are refused by name;
 //! zip64 records (archives or entries past 4 GiB, as a LARGE checkpoint with its optimizer
-//! state would be) are followed. CRCs are not checked: the pickle and tensor checks catch what
-//! matters (a corrupt byte either breaks the structure or changes a value).
+//! state would be) are followed. Every entry's CRC-32 is checked (`torch.save` writes them):
+//! a flipped bit inside a tensor's data would otherwise load as a wrong weight.
 
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -119,6 +119,7 @@ pub(crate) fn entries(file: &[u8]) -> Result<BTreeMap<String, Range<usize>>, Pth
         }
         let flags = u16_at(file, at + 8)?;
         let method = u16_at(file, at + 10)?;
+        let crc = u32_at(file, at + 16)?;
         let compressed32 = u32_at(file, at + 20)?;
         let size32 = u32_at(file, at + 24)?;
         let name_len = usize::from(u16_at(file, at + 28)?);
@@ -157,10 +158,72 @@ pub(crate) fn entries(file: &[u8]) -> Result<BTreeMap<String, Range<usize>>, Pth
                 "entry `{name}` is stored but its sizes differ"
             )));
         }
-        out.insert(name.clone(), local_data(file, local, size, &name)?);
+        let data = local_data(file, local, size, &name)?;
+        let actual = crc32(&file[data.clone()]);
+        if actual != crc {
+            return Err(zip_err(format!(
+                "entry `{name}` is corrupt: CRC-32 {actual:08x}, the directory says {crc:08x}"
+            )));
+        }
+        out.insert(name.clone(), data);
         at += 46 + name_len + extra_len + comment_len;
     }
     Ok(out)
+}
+
+/// The CRC-32 tables of the zip polynomial (reflected 0xEDB88320), for slicing by 8.
+const CRC_TABLES: [[u32; 256]; 8] = crc_tables();
+
+const fn crc_tables() -> [[u32; 256]; 8] {
+    let mut t = [[0u32; 256]; 8];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[0][i] = c;
+        i += 1;
+    }
+    let mut i = 0;
+    while i < 256 {
+        let mut s = 1;
+        while s < 8 {
+            let prev = t[s - 1][i];
+            t[s][i] = (prev >> 8) ^ t[0][(prev & 0xff) as usize];
+            s += 1;
+        }
+        i += 1;
+    }
+    t
+}
+
+/// The zip CRC-32 of `data`, eight bytes per step (about 1 s for the LARGE checkpoint).
+pub(crate) fn crc32(data: &[u8]) -> u32 {
+    let t = &CRC_TABLES;
+    let mut c = !0u32;
+    let mut chunks = data.chunks_exact(8);
+    for b in &mut chunks {
+        let lo = c ^ u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        c = t[7][(lo & 0xff) as usize]
+            ^ t[6][((lo >> 8) & 0xff) as usize]
+            ^ t[5][((lo >> 16) & 0xff) as usize]
+            ^ t[4][(lo >> 24) as usize]
+            ^ t[3][usize::from(b[4])]
+            ^ t[2][usize::from(b[5])]
+            ^ t[1][usize::from(b[6])]
+            ^ t[0][usize::from(b[7])];
+    }
+    for &b in chunks.remainder() {
+        c = (c >> 8) ^ t[0][((c ^ u32::from(b)) & 0xff) as usize];
+    }
+    !c
 }
 
 /// The end-of-central-directory record: the last 22 bytes, or earlier when a comment follows.
@@ -215,7 +278,8 @@ mod tests {
         z.extend(CENTRAL_SIGNATURE.to_le_bytes());
         z.extend([0; 6]);
         z.extend(method.to_le_bytes());
-        z.extend([0; 8]);
+        z.extend([0; 4]);
+        z.extend(crc32(data).to_le_bytes());
         z.extend(s32.to_le_bytes());
         z.extend(s32.to_le_bytes());
         z.extend(n.to_le_bytes());
@@ -263,6 +327,42 @@ mod tests {
             let e = entries(&z).unwrap();
             assert_eq!(&z[e["a/data.pkl"].clone()], b"hello", "zip64 {zip64}");
         }
+    }
+
+    #[test]
+    fn crc32_is_the_zip_checksum() {
+        // The standard check value, and lengths around the 8-byte step.
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+        let data: Vec<u8> = (0..100u8).collect();
+        for n in 0..data.len() {
+            let bitwise = data[..n].iter().fold(!0u32, |mut c, &b| {
+                c ^= u32::from(b);
+                for _ in 0..8 {
+                    c = if c & 1 != 0 {
+                        0xEDB8_8320 ^ (c >> 1)
+                    } else {
+                        c >> 1
+                    };
+                }
+                c
+            });
+            assert_eq!(crc32(&data[..n]), !bitwise, "length {n}");
+        }
+    }
+
+    #[test]
+    fn a_corrupt_entry_is_named_by_its_crc() {
+        let mut z = archive("a/data/0", b"some tensor bytes", false, 0);
+        let at = 30 + "a/data/0".len() + 3;
+        z[at] ^= 0x10;
+        let Err(PthError::Zip { problem }) = entries(&z) else {
+            panic!("a flipped data byte was accepted");
+        };
+        assert!(
+            problem.contains("a/data/0") && problem.contains("CRC-32"),
+            "{problem}"
+        );
     }
 
     #[test]
