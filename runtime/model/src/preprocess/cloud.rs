@@ -111,79 +111,115 @@ pub fn read_npy(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
         .collect())
 }
 
-/// Reads the `vertex` element's `x y z` (float or double) from an ASCII or
-/// binary little-endian PLY; other properties and elements after the vertices are ignored.
+/// One PLY element of the header: its name, row count and properties
+/// (`None` size for a list property).
+struct PlyElement<'h> {
+    name: &'h str,
+    count: usize,
+    props: Vec<(Option<usize>, &'h str, &'h str)>,
+}
+
+fn ply_scalar_size(ty: &str) -> Option<usize> {
+    Some(match ty {
+        "char" | "uchar" | "int8" | "uint8" => 1,
+        "short" | "ushort" | "int16" | "uint16" => 2,
+        "int" | "uint" | "float" | "int32" | "uint32" | "float32" => 4,
+        "double" | "float64" => 8,
+        _ => return None,
+    })
+}
+
+/// Reads the `vertex` element's `x y z` (float or double) from an ASCII, binary
+/// little-endian or binary big-endian PLY; other properties and elements are skipped
+/// (elements before the vertices too, unless they hold list properties in a binary file,
+/// whose length is only known by reading them).
 ///
 /// # Errors
 /// [`PreprocessError::Cloud`] for a malformed header, a missing coordinate, a property
-/// type it cannot size, big-endian data, or a truncated body.
+/// type it cannot size, or a truncated body.
 pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     let err = |p: &str| bad("ply", p);
-    let end = b"end_header\n";
+    let end = b"end_header";
     let split = bytes
         .windows(end.len())
         .position(|w| w == end)
         .ok_or_else(|| err("no end_header"))?;
     let header = core::str::from_utf8(&bytes[..split]).map_err(|_| err("header not UTF-8"))?;
-    let body = &bytes[split + end.len()..];
+    let mut body = &bytes[split + end.len()..];
+    body = body.strip_prefix(b"\r").unwrap_or(body);
+    body = body
+        .strip_prefix(b"\n")
+        .ok_or_else(|| err("end_header is not followed by a newline"))?;
     let mut lines = header.lines().map(str::trim);
     if lines.next() != Some("ply") {
         return Err(err("no ply magic"));
     }
-    let mut ascii = None;
-    let mut count = None;
-    let mut in_vertex = false;
-    // (byte size, type, name) of each vertex property, in file order.
-    let mut props: Vec<(usize, String, String)> = Vec::new();
+    // `None` ascii, `Some(false)` little-endian, `Some(true)` big-endian.
+    let mut format: Option<Option<bool>> = None;
+    let mut elements: Vec<PlyElement<'_>> = Vec::new();
     for line in lines {
         let words: Vec<&str> = line.split_whitespace().collect();
         match words[..] {
-            ["format", "ascii", _] => ascii = Some(true),
-            ["format", "binary_little_endian", _] => ascii = Some(false),
+            ["format", "ascii", _] => format = Some(None),
+            ["format", "binary_little_endian", _] => format = Some(Some(false)),
+            ["format", "binary_big_endian", _] => format = Some(Some(true)),
             ["format", other, _] => return Err(err(&std::format!("format {other}"))),
-            ["element", name, n] => {
-                if count.is_some() && in_vertex {
-                    in_vertex = false;
-                } else if name == "vertex" {
-                    count = Some(n.parse::<usize>().map_err(|_| err("bad vertex count"))?);
-                    in_vertex = true;
-                } else if count.is_none() {
-                    return Err(err("an element precedes the vertices"));
-                }
-            }
-            ["property", "list", ..] if in_vertex => return Err(err("list property on vertex")),
-            ["property", ty, name] if in_vertex => {
-                let size = match ty {
-                    "char" | "uchar" | "int8" | "uint8" => 1,
-                    "short" | "ushort" | "int16" | "uint16" => 2,
-                    "int" | "uint" | "float" | "int32" | "uint32" | "float32" => 4,
-                    "double" | "float64" => 8,
-                    _ => return Err(err(&std::format!("property type {ty}"))),
-                };
-                props.push((size, ty.to_string(), name.to_string()));
+            ["element", name, n] => elements.push(PlyElement {
+                name,
+                count: n
+                    .parse::<usize>()
+                    .map_err(|_| err(&std::format!("bad count of element {name}")))?,
+                props: Vec::new(),
+            }),
+            ["property", "list", _, _, name] => elements
+                .last_mut()
+                .ok_or_else(|| err("a property before any element"))?
+                .props
+                .push((None, "list", name)),
+            ["property", ty, name] => {
+                let size =
+                    ply_scalar_size(ty).ok_or_else(|| err(&std::format!("property type {ty}")))?;
+                elements
+                    .last_mut()
+                    .ok_or_else(|| err("a property before any element"))?
+                    .props
+                    .push((Some(size), ty, name));
             }
             _ => {}
         }
     }
-    let ascii = ascii.ok_or_else(|| err("no format line"))?;
-    let n = count.ok_or_else(|| err("no vertex element"))?;
+    let format = format.ok_or_else(|| err("no format line"))?;
+    let at = elements
+        .iter()
+        .position(|e| e.name == "vertex")
+        .ok_or_else(|| err("no vertex element"))?;
+    let vertex = &elements[at];
+    if vertex.props.iter().any(|p| p.0.is_none()) {
+        return Err(err("list property on vertex"));
+    }
+    let n = vertex.count;
     let mut index = [0usize; 3];
     for (slot, axis) in index.iter_mut().zip(["x", "y", "z"]) {
-        *slot = props
+        *slot = vertex
+            .props
             .iter()
             .position(|p| p.2 == axis)
             .ok_or_else(|| err(&std::format!("no property {axis}")))?;
         if !matches!(
-            props[*slot].1.as_str(),
+            vertex.props[*slot].1,
             "float" | "float32" | "double" | "float64"
         ) {
             return Err(err(&std::format!("{axis} is not float or double")));
         }
     }
     let mut points = Vec::with_capacity(n.min(1 << 20));
-    if ascii {
+    let Some(big_endian) = format else {
         let text = core::str::from_utf8(body).map_err(|_| err("body not UTF-8"))?;
         let mut rows = text.lines().filter(|l| !l.trim().is_empty());
+        let skip: usize = elements[..at].iter().map(|e| e.count).sum();
+        for _ in 0..skip {
+            rows.next().ok_or_else(|| err("truncated body"))?;
+        }
         for _ in 0..n {
             let row: Vec<&str> = rows
                 .next()
@@ -199,34 +235,58 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
             }
             points.push(p);
         }
-    } else {
-        let stride: usize = props.iter().map(|p| p.0).sum();
-        let offsets: Vec<usize> = props
-            .iter()
-            .scan(0, |o, p| {
-                let at = *o;
-                *o += p.0;
-                Some(at)
+        return Ok(points);
+    };
+    let stride_of = |e: &PlyElement<'_>| -> Result<usize, PreprocessError> {
+        e.props.iter().try_fold(0usize, |sum, p| {
+            p.0.map(|s| sum + s).ok_or_else(|| {
+                err(&std::format!(
+                    "element {} has a list property and precedes the vertices in a binary file",
+                    e.name
+                ))
             })
-            .collect();
-        let need = n
-            .checked_mul(stride)
-            .ok_or_else(|| err("vertex count overflows"))?;
-        if body.len() < need {
-            return Err(err("truncated body"));
-        }
-        for row in body[..need].chunks_exact(stride.max(1)) {
-            let mut p = [0.0; 3];
-            for (v, &i) in p.iter_mut().zip(&index) {
-                let c = &row[offsets[i]..offsets[i] + props[i].0];
-                *v = match *c {
-                    [a, b, c, d] => f64::from(f32::from_le_bytes([a, b, c, d])),
-                    [a, b, c, d, e, f, g, h] => f64::from_le_bytes([a, b, c, d, e, f, g, h]),
-                    _ => 0.0,
-                };
+        })
+    };
+    let mut start = 0usize;
+    for e in &elements[..at] {
+        start = e
+            .count
+            .checked_mul(stride_of(e)?)
+            .and_then(|len| start.checked_add(len))
+            .ok_or_else(|| err("element sizes overflow"))?;
+    }
+    let stride = stride_of(vertex)?;
+    let offsets: Vec<usize> = vertex
+        .props
+        .iter()
+        .scan(0, |o, p| {
+            let at = *o;
+            *o += p.0.unwrap_or(0);
+            Some(at)
+        })
+        .collect();
+    let need = n
+        .checked_mul(stride)
+        .and_then(|len| len.checked_add(start))
+        .ok_or_else(|| err("vertex count overflows"))?;
+    if body.len() < need {
+        return Err(err("truncated body"));
+    }
+    for row in body[start..need].chunks_exact(stride.max(1)) {
+        let mut p = [0.0; 3];
+        for (v, &i) in p.iter_mut().zip(&index) {
+            let mut c = [0u8; 8];
+            let size = vertex.props[i].0.unwrap_or(0);
+            c[..size].copy_from_slice(&row[offsets[i]..offsets[i] + size]);
+            if big_endian {
+                c[..size].reverse();
             }
-            points.push(p);
+            *v = match size {
+                4 => f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+                _ => f64::from_le_bytes(c),
+            };
         }
+        points.push(p);
     }
     Ok(points)
 }
@@ -484,6 +544,29 @@ pub fn read_cloud_file(path: &Path) -> Result<Vec<[f64; 3]>, PreprocessError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn ply_big_endian_and_leading_elements_are_read() {
+        let header = b"ply\nformat binary_big_endian 1.0\ncomment x\nelement camera 1\nproperty float f\nproperty uchar k\nelement vertex 2\nproperty double x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+        let mut bin = header.to_vec();
+        bin.extend(1.5f32.to_be_bytes());
+        bin.push(7);
+        for p in [[1.0f64, 2.0, 3.0], [-4.0, 0.5, 6.25]] {
+            bin.extend(p[0].to_be_bytes());
+            bin.extend((p[1] as f32).to_be_bytes());
+            bin.extend((p[2] as f32).to_be_bytes());
+        }
+        bin.extend([3, 0, 0, 0, 0]);
+        assert_eq!(
+            read_ply(&bin).unwrap(),
+            vec![[1.0, 2.0, 3.0], [-4.0, 0.5, 6.25]]
+        );
+        let ascii = b"ply\r\nformat ascii 1.0\r\nelement camera 1\r\nproperty float f\r\nelement vertex 1\r\nproperty float x\r\nproperty float y\r\nproperty float z\r\nend_header\r\n9\r\n1 2 3\r\n";
+        assert_eq!(read_ply(ascii).unwrap(), vec![[1.0, 2.0, 3.0]]);
+        let listed = b"ply\nformat binary_little_endian 1.0\nelement face 1\nproperty list uchar int v\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+        let e = read_ply(listed).unwrap_err().to_string();
+        assert!(e.contains("face") && e.contains("list"), "{e}");
+    }
+
     use super::*;
 
     #[test]
