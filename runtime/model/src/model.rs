@@ -147,7 +147,6 @@ impl UniCorrn {
         options: &ForwardOptions,
         probe: &mut dyn Probe,
     ) -> Result<(Correspondences, Trace), ModelError> {
-        let par = options.par;
         // Checked before the backbones run: the decoder would refuse them only at the end.
         let query_width = pick_width(src);
         if queries.cols() != query_width {
@@ -164,45 +163,8 @@ impl UniCorrn {
                 ),
             });
         }
-        let (src_prefix, tgt_prefix) = (
-            pick(src, "img_src.", "pcd_src."),
-            pick(tgt, "img_tgt.", "pcd_tgt."),
-        );
-        let mut vit_scratch = VitScratch::new();
-        let mut pt_scratch = PtScratch::new();
-        let mut scratch = (&mut vit_scratch, &mut pt_scratch);
-        let mut enc_src = self.encode(
-            src,
-            "src",
-            &options.src_schedule,
-            src_prefix,
-            &mut scratch,
-            par,
-            probe,
-        )?;
-        let mut enc_tgt = self.encode(
-            tgt,
-            "tgt",
-            &options.tgt_schedule,
-            tgt_prefix,
-            &mut scratch,
-            par,
-            probe,
-        )?;
-
-        let fused = self
-            .fusion
-            .forward(
-                fusion_side(&mut enc_src),
-                fusion_side(&mut enc_tgt),
-                &mut FusionScratch::new(),
-                par,
-                probe,
-            )
-            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
-
-        let up_src = self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)?;
-        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)?;
+        let (enc_src, enc_tgt, up_src, up_tgt) =
+            self.encode_fuse_upsample(src, tgt, options, probe)?;
         if probe.enabled() {
             // The fixtures record the upsampled cell centres once (of the first image side).
             if let Some(up) = [&up_src, &up_tgt].into_iter().find(|u| u.coord.is_none()) {
@@ -244,30 +206,50 @@ impl UniCorrn {
                 ),
             });
         }
-        let par = options.par;
         let probe: &mut dyn Probe = &mut NoProbe;
+        let (_, _, up_src, up_tgt) =
+            self.encode_fuse_upsample(Input::Image(src), Input::Image(tgt), options, probe)?;
+        let forward = self.decode(&up_src, &up_tgt, queries, options, probe)?;
+        let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
+        let backward = self.decode(&up_tgt, &up_src, back_queries.as_ref(), options, probe)?;
+        Ok((forward, backward))
+    }
+
+    /// Both sides through their backbones, the fusion encoder and their upsamplers.
+    fn encode_fuse_upsample(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+    ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
+        let par = options.par;
+        let (src_prefix, tgt_prefix) = (
+            pick(src, "img_src.", "pcd_src."),
+            pick(tgt, "img_tgt.", "pcd_tgt."),
+        );
         let mut vit_scratch = VitScratch::new();
         let mut pt_scratch = PtScratch::new();
         let mut scratch = (&mut vit_scratch, &mut pt_scratch);
-        let schedule = OrderSchedule::Seeded(0);
         let mut enc_src = self.encode(
-            Input::Image(src),
+            src,
             "src",
-            &schedule,
-            "img_src.",
+            &options.src_schedule,
+            src_prefix,
             &mut scratch,
             par,
             probe,
         )?;
         let mut enc_tgt = self.encode(
-            Input::Image(tgt),
+            tgt,
             "tgt",
-            &schedule,
-            "img_tgt.",
+            &options.tgt_schedule,
+            tgt_prefix,
             &mut scratch,
             par,
             probe,
         )?;
+
         let fused = self
             .fusion
             .forward(
@@ -278,12 +260,10 @@ impl UniCorrn {
                 probe,
             )
             .map_err(|e| ModelError::forward("feat_encoder", &e))?;
-        let up_src = self.upsample(&mut enc_src, &fused.src, "src", "img_src.", par, probe)?;
-        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", "img_tgt.", par, probe)?;
-        let forward = self.decode(&up_src, &up_tgt, queries, options, probe)?;
-        let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
-        let backward = self.decode(&up_tgt, &up_src, back_queries.as_ref(), options, probe)?;
-        Ok((forward, backward))
+
+        let up_src = self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)?;
+        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)?;
+        Ok((enc_src, enc_tgt, up_src, up_tgt))
     }
 
     /// The decoder over two upsampled sides: `src` supplies the query descriptors, `tgt` the
