@@ -77,6 +77,10 @@ pub struct CropPair {
     pub img2: Window,
 }
 
+/// What the model returns for one crop pair: per query, the match normalised `(x/w, y/h)`
+/// in the second crop (float32, as the network computes it) and the raw `info`.
+pub type CropPrediction = (Vec<[f32; 2]>, Vec<f32>);
+
 /// The refined matches, one per distinct query that some crop refined, sorted by query y.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FineMatches {
@@ -374,7 +378,8 @@ fn place_axis(lo: f64, hi: f64, window: usize, total: usize) -> usize {
     let lo_i = i128::from((lo - half).floor() as i64);
     let hi_i = i128::from((hi + half).floor() as i64);
     let win = window as i128;
-    // The reference keeps the far edge and moves the near one so the size is exact.
+    // Spec §8.3 says "floors to int"; the code floors both edges, then keeps the far
+    // one and moves the near one so the size is exact. The code is followed.
     let start = lo_i + ((hi_i - lo_i) - win);
     let max_start = total as i128 - win;
     // Shift right if it starts before 0, then left if it ends past the image.
@@ -440,7 +445,7 @@ pub fn greedy_selection(
         // Zero columns: the total is 0 and the loop never starts.
         return Ok(Vec::new());
     }
-    if weights.len() % points != 0 {
+    if !weights.len().is_multiple_of(points) {
         return Err(FineError::WeightShape {
             len: weights.len(),
             points,
@@ -451,22 +456,38 @@ pub fn greedy_selection(
     }
     let mut w = weights.to_vec();
     let target = coverage * pairwise_sum(&column_max(&w, points));
+    // Row sums are cached and a row is re-summed only when the subtraction changed it;
+    // once all weights are ≥ 0, only the chosen row's non-zero columns change anything.
+    let mut sums: Vec<f64> = w.chunks_exact(points).map(pairwise_sum).collect();
     let mut covered = vec![0.0f64; points];
     let mut order = Vec::new();
     while pairwise_sum(&covered) < target {
-        let sums: Vec<f64> = w.chunks_exact(points).map(pairwise_sum).collect();
         let best = argmax(&sums);
         order.push(best);
         if sums[best] == 0.0 {
             break;
         }
-        let chosen = w[best * points..(best + 1) * points].to_vec();
-        for (c, &v) in covered.iter_mut().zip(&chosen) {
-            *c += v;
+        // The first step also clips negative inputs, so it visits every column.
+        let first = order.len() == 1;
+        let chosen: Vec<(usize, f64)> = w[best * points..(best + 1) * points]
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|&(_, v)| first || v != 0.0)
+            .collect();
+        for &(p, v) in &chosen {
+            covered[p] += v;
         }
-        for row in w.chunks_exact_mut(points) {
-            for (x, &v) in row.iter_mut().zip(&chosen) {
-                *x = clip_at_zero(*x - v);
+        for (row, sum) in w.chunks_exact_mut(points).zip(sums.iter_mut()) {
+            let mut changed = false;
+            for &(p, v) in &chosen {
+                let x = clip_at_zero(row[p] - v);
+                // Bit comparison, so a NaN that stays NaN is not a change.
+                changed |= x.to_bits() != row[p].to_bits();
+                row[p] = x;
+            }
+            if changed {
+                *sum = pairwise_sum(row);
             }
         }
     }
@@ -481,7 +502,8 @@ pub fn greedy_selection(
 /// `queries` are first-image pixels; `coarse[i]` is the coarse match of `queries[i]` in
 /// second-image pixels, **already rounded by the caller** as the reference does
 /// (`torch.round`, half to even). `size1`, `size2` and `window` are `(width, height)`.
-/// An empty list means no window holds enough correspondences.
+/// An empty list means no window holds enough correspondences. Like the reference it
+/// holds a dense weight row per scored window: `8 · queries` bytes each.
 ///
 /// # Errors
 /// [`FineError::EmptyWindow`], [`FineError::ImageSmallerThanWindow`],
@@ -603,23 +625,18 @@ pub fn crop(
 /// [`CoarseToFineError::Fine`] for what [`plan_crops`] refuses, malformed images
 /// ([`FineError::ImageData`]), [`FineError::NoCropPair`] when no pair exists,
 /// [`FineError::PredictionCount`]; [`CoarseToFineError::Model`] for a failed model call.
-#[allow(
-    clippy::type_complexity,
-    reason = "the model closure's signature is spelled out so callers see the contract"
-)]
-pub fn coarse_to_fine<E>(
+pub fn coarse_to_fine<E, F>(
     img1: &PlanarImage,
     img2: &PlanarImage,
     queries: &[[f64; 2]],
     coarse: &[[f64; 2]],
     window: (usize, usize),
     options: &FineOptions,
-    model: &mut dyn FnMut(
-        &PlanarImage,
-        &PlanarImage,
-        &[[f64; 2]],
-    ) -> Result<(Vec<[f32; 2]>, Vec<f32>), E>,
-) -> Result<FineMatches, CoarseToFineError<E>> {
+    mut model: F,
+) -> Result<FineMatches, CoarseToFineError<E>>
+where
+    F: FnMut(&PlanarImage, &PlanarImage, &[[f64; 2]]) -> Result<CropPrediction, E>,
+{
     check_image(1, img1)?;
     check_image(2, img2)?;
     let pairs = plan_crops(
@@ -956,7 +973,7 @@ fn check_overlap(overlap: f64) -> Result<(), FineError> {
 fn check_coordinates(what: &'static str, points: &[[f64; 2]]) -> Result<(), FineError> {
     match points
         .iter()
-        .position(|p| p.iter().any(|v| !(v.abs() <= MAX_COORDINATE)))
+        .position(|p| p.iter().any(|v| !v.is_finite() || v.abs() > MAX_COORDINATE))
     {
         Some(index) => Err(FineError::BadCoordinate {
             what,
