@@ -224,7 +224,7 @@ pub fn missing_weights_hint(cache_dir: &Path) -> String {
     };
     format!(
         "no weights given and none cached in `{}`: run `unicorrn download`{resume} \
-         (about 1.3 GB, CC BY-NC-SA 4.0) or pass --weights FILE",
+         (600 M parameters, at least 2.4 GB; CC BY-NC-SA 4.0) or pass --weights FILE",
         cache_dir.display()
     )
 }

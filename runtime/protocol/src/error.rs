@@ -60,11 +60,15 @@ pub enum ErrorCode {
     ModelFailed = 24,
     /// The answer would not fit the server's response buffer. Detail: its length in floats.
     ResponseTooLarge = 25,
+    /// A pipeline option is out of range: a flag the direction does not have, both mode
+    /// flags at once, or a negative / non-finite `cycle_radius` or `voxel_size`.
+    /// Detail: the flags, or the float's bits.
+    BadOption = 26,
 }
 
 impl ErrorCode {
     /// Every code, in wire order.
-    pub const ALL: [Self; 25] = [
+    pub const ALL: [Self; 26] = [
         Self::BadMagic,
         Self::UnsupportedVersion,
         Self::UnknownDirection,
@@ -90,6 +94,7 @@ impl ErrorCode {
         Self::PayloadTooLarge,
         Self::ModelFailed,
         Self::ResponseTooLarge,
+        Self::BadOption,
     ];
 
     /// Decodes a wire value.
@@ -127,6 +132,7 @@ impl ErrorCode {
             Self::PayloadTooLarge => "payload_too_large",
             Self::ModelFailed => "model_failed",
             Self::ResponseTooLarge => "response_too_large",
+            Self::BadOption => "bad_option",
         }
     }
 }

@@ -19,6 +19,13 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"UCRN");
 /// [`ErrorCode::UnsupportedVersion`].
 pub const PROTOCOL_VERSION: u32 = 1;
 
+/// `flags` bit: img2img in cycle mode (both ways, keep queries that come back), or pcd2pcd
+/// with the cycle filter. Dropped queries come back as NaN rows.
+pub const FLAG_CYCLE: u32 = 1;
+
+/// `flags` bit: img2img coarse-to-fine (refined in crops of the full images).
+pub const FLAG_COARSE_TO_FINE: u32 = 2;
+
 /// Sections start at multiples of this many bytes (a cache line), which also keeps every
 /// `f32` section 4-byte aligned.
 pub const SECTION_ALIGN: usize = 64;
@@ -39,8 +46,8 @@ pub struct Section {
     pub len: u64,
 }
 
-/// The request user header (168 bytes). Field-by-field layout: `PROTOCOL.md`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// The request user header (184 bytes). Field-by-field layout: `PROTOCOL.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -58,7 +65,7 @@ pub struct RequestHeader {
     pub direction: u32,
     /// A [`QueryMode`].
     pub query_mode: u32,
-    /// Reserved, must be 0.
+    /// Pipeline options: [`FLAG_CYCLE`], [`FLAG_COARSE_TO_FINE`]; other bits must be 0.
     pub flags: u32,
     /// [`QueryMode::Grid`] only: the grid step (pixels for an image source, every n-th point
     /// for a cloud source); 0 otherwise.
@@ -84,6 +91,13 @@ pub struct RequestHeader {
     /// How long the server may keep the request before starting it, in milliseconds;
     /// 0 means the server's default.
     pub deadline_ms: u32,
+    /// [`FLAG_CYCLE`] only: the cycle radius (network pixels for img2img, source units for
+    /// pcd2pcd); 0 means the official default (1 px, 0.02).
+    pub cycle_radius: f32,
+    /// Voxel size of the clouds' grid in their own units; 0 means the official 0.02.
+    pub voxel_size: f32,
+    /// Seed of the point encoder's serialization-order schedule (as `--seed` locally).
+    pub seed: u64,
     /// Low 64 bits of the client's iceoryx2 listener id, to be woken when the response is
     /// sent; 0 together with `client_listener_hi` means "don't wake me, I poll".
     pub client_listener_lo: u64,

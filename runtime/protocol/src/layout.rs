@@ -51,7 +51,7 @@ pub enum QueryShape {
 }
 
 /// A request's header and the length its payload must have.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RequestLayout {
     /// The header, sections filled in; set `deadline_ms` and the listener id as needed.
     pub header: RequestHeader,

@@ -27,8 +27,8 @@ pub mod validate;
 
 pub use error::{ErrorCode, Field, Violation};
 pub use header::{
-    Direction, MAGIC, PROTOCOL_VERSION, PixelFormat, QueryMode, RequestHeader, ResponseHeader,
-    SECTION_ALIGN, Section, Status,
+    Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, MAGIC, PROTOCOL_VERSION, PixelFormat, QueryMode,
+    RequestHeader, ResponseHeader, SECTION_ALIGN, Section, Status,
 };
 pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
-pub use validate::{ImageView, Limits, Queries, Side, ValidRequest, validate_request};
+pub use validate::{ImageView, Limits, Options, Queries, Side, ValidRequest, validate_request};

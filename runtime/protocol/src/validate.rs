@@ -5,7 +5,9 @@
 //! All arithmetic is done in `u128`, so no count, offset or length can overflow it.
 
 use crate::error::{ErrorCode, Field, Violation};
-use crate::header::{Direction, PixelFormat, QueryMode, RequestHeader, Section};
+use crate::header::{
+    Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, PixelFormat, QueryMode, RequestHeader, Section,
+};
 use crate::{MAGIC, PROTOCOL_VERSION};
 
 /// What a server accepts. Requests past any of these are refused with their own code.
@@ -107,6 +109,50 @@ pub struct ValidRequest<'a> {
     pub row_count: usize,
     /// The client's deadline in milliseconds (0: the server's default).
     pub deadline_ms: u32,
+    /// The pipeline options.
+    pub options: Options,
+}
+
+/// How the server's pipeline should run, from `flags`, `cycle_radius`, `voxel_size`, `seed`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    /// [`FLAG_CYCLE`]: the cycle radius (0: the official default).
+    pub cycle: Option<f32>,
+    /// [`FLAG_COARSE_TO_FINE`].
+    pub coarse_to_fine: bool,
+    /// The clouds' voxel size (0: the official 0.02).
+    pub voxel_size: f32,
+    /// The serialization-order seed.
+    pub seed: u64,
+}
+
+/// The flags valid for the direction, at most one mode, and finite non-negative floats.
+fn check_options(h: &RequestHeader, direction: Direction) -> Result<Options, Violation> {
+    let bad = |detail: u64| Err(Violation::new(ErrorCode::BadOption, Field::Header, detail));
+    let cycle = h.flags & FLAG_CYCLE != 0;
+    let coarse_to_fine = h.flags & FLAG_COARSE_TO_FINE != 0;
+    let allowed = match direction {
+        Direction::Img2Img => !(cycle && coarse_to_fine),
+        Direction::Pcd2Pcd => !coarse_to_fine,
+        Direction::Img2Pcd | Direction::Pcd2Img => !cycle && !coarse_to_fine,
+    };
+    if !allowed {
+        return bad(h.flags.into());
+    }
+    for value in [h.cycle_radius, h.voxel_size] {
+        if !value.is_finite() || value < 0.0 {
+            return bad(value.to_bits().into());
+        }
+    }
+    if !cycle && h.cycle_radius != 0.0 {
+        return bad(h.cycle_radius.to_bits().into());
+    }
+    Ok(Options {
+        cycle: cycle.then_some(h.cycle_radius),
+        coarse_to_fine,
+        voxel_size: h.voxel_size,
+        seed: h.seed,
+    })
 }
 
 impl ValidRequest<'_> {
@@ -177,9 +223,10 @@ pub fn validate_request<'a>(
             h.query_mode.into(),
         );
     };
-    if h.flags != 0 {
+    if h.flags & !(FLAG_CYCLE | FLAG_COARSE_TO_FINE) != 0 {
         return fail(ErrorCode::ReservedFlags, Field::Header, h.flags.into());
     }
+    let options = check_options(h, direction)?;
     let payload_len = payload.len() as u64;
     if payload_len > limits.max_payload_bytes {
         return fail(ErrorCode::PayloadTooLarge, Field::Payload, payload_len);
@@ -293,6 +340,7 @@ pub fn validate_request<'a>(
         queries,
         row_count: row_count as usize,
         deadline_ms: h.deadline_ms,
+        options,
     })
 }
 
@@ -392,7 +440,7 @@ fn check_section(
             section.offset,
         ));
     }
-    if is_f32 && section.offset % 4 != 0 {
+    if is_f32 && !section.offset.is_multiple_of(4) {
         return Err(Violation::new(
             ErrorCode::SectionMisaligned,
             field,

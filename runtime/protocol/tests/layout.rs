@@ -66,7 +66,7 @@ fn check(heading: &str, size: usize, fields: Vec<(String, usize)>) {
 fn request_header_matches_the_document() {
     assert_eq!(align_of::<RequestHeader>(), 8);
     check(
-        "## Request header (168 bytes",
+        "## Request header (184 bytes",
         size_of::<RequestHeader>(),
         offsets!(
             RequestHeader,
@@ -88,6 +88,9 @@ fn request_header_matches_the_document() {
                 target_point_count,
                 query_count,
                 deadline_ms,
+                cycle_radius,
+                voxel_size,
+                seed,
                 client_listener_lo,
                 client_listener_hi,
                 source_image,

@@ -126,7 +126,7 @@ fn hostile_header() -> impl Strategy<Value = RequestHeader> {
                 request_id,
                 direction: d % 5,
                 query_mode: m % 3,
-                flags: f % 2,
+                flags: f % 5,
                 grid_step: g,
                 source_width: v[0],
                 source_height: v[1],
@@ -138,6 +138,13 @@ fn hostile_header() -> impl Strategy<Value = RequestHeader> {
                 target_point_count: v[7],
                 query_count: v[8],
                 deadline_ms: v[9],
+                cycle_radius: f32::from_bits(v[9].rotate_left(7)),
+                voxel_size: if v[8] % 2 == 0 {
+                    0.0
+                } else {
+                    f32::from_bits(v[8])
+                },
+                seed: request_id,
                 client_listener_lo: 0,
                 client_listener_hi: 0,
                 source_image: s[0],
@@ -156,7 +163,7 @@ proptest! {
         if let Ok(valid) = validate_request(&header, payload.bytes(), &Limits::default()) {
             // Whatever passed is inside the payload and consistent with its header.
             prop_assert!(valid.row_count >= 1);
-            prop_assert!(valid.source.len() >= 1 && valid.target.len() >= 1);
+            prop_assert!(!valid.source.is_empty() && !valid.target.is_empty());
             let mut q = [0f32; 3];
             prop_assert!(valid.query(valid.row_count - 1, &mut q).is_some());
             prop_assert!(valid.query(valid.row_count, &mut q).is_none());
@@ -243,7 +250,7 @@ type Rule = fn(&mut RequestHeader, &mut Payload, &mut Limits) -> (bool, (ErrorCo
 
 /// Each entry breaks one rule of a well-formed explicit-query request (when the rule applies
 /// to its shapes) and names the code and field the server must answer with.
-const RULES: [Rule; 24] = [
+const RULES: [Rule; 26] = [
     |h, _, _| {
         h.magic ^= 1;
         (true, (ErrorCode::BadMagic, Field::Header))
@@ -261,8 +268,17 @@ const RULES: [Rule; 24] = [
         (true, (ErrorCode::UnknownQueryMode, Field::Header))
     },
     |h, _, _| {
-        h.flags = 1;
+        h.flags = 4;
         (true, (ErrorCode::ReservedFlags, Field::Header))
+    },
+    // Coarse-to-fine is an img2img mode; cycle and coarse-to-fine exclude each other.
+    |h, _, _| {
+        h.flags = if h.direction == 0 { 3 } else { 2 };
+        (true, (ErrorCode::BadOption, Field::Header))
+    },
+    |h, _, _| {
+        h.voxel_size = -0.5;
+        (true, (ErrorCode::BadOption, Field::Header))
     },
     |_, p, l| {
         l.max_payload_bytes = p.len as u64 - 1;

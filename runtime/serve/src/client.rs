@@ -11,8 +11,8 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use unicorrn_protocol::{
-    Direction, ErrorCode, Field, QueryShape, RequestHeader, ResponseHeader, SideShape, Status,
-    layout_request,
+    Direction, ErrorCode, FLAG_COARSE_TO_FINE, FLAG_CYCLE, Field, QueryShape, RequestHeader,
+    ResponseHeader, SideShape, Status, layout_request,
 };
 
 use crate::service::{
@@ -49,6 +49,19 @@ pub enum QuerySpec<'a> {
     Explicit(&'a [f32]),
     /// A grid with this step over the source (see `PROTOCOL.md`).
     Grid(u32),
+}
+
+/// How the server's pipeline runs each request (the local commands' mode options).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PipelineOptions {
+    /// Cycle mode (img2img) or cycle filter (pcd2pcd) with this radius (0: the official one).
+    pub cycle: Option<f32>,
+    /// img2img coarse-to-fine.
+    pub coarse_to_fine: bool,
+    /// The clouds' voxel size (0: the official 0.02).
+    pub voxel_size: f32,
+    /// The serialization-order seed.
+    pub seed: u64,
 }
 
 /// A successful answer: one row per query.
@@ -122,8 +135,14 @@ impl core::fmt::Display for ClientError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::Connect(e) => write!(f, "cannot connect: {e}"),
-            Self::NoServer => write!(f, "no server is attached to the service (it exited or was killed); reconnect when it is back"),
-            Self::ServerGone => write!(f, "the server went away while the request was pending; reconnect when it is back"),
+            Self::NoServer => write!(
+                f,
+                "no server is attached to the service (it exited or was killed); reconnect when it is back"
+            ),
+            Self::ServerGone => write!(
+                f,
+                "the server went away while the request was pending; reconnect when it is back"
+            ),
             Self::Timeout => write!(f, "no answer within the timeout"),
             Self::Refused(r) => match (r.code, r.field) {
                 (Some(code), Some(field)) => write!(
@@ -153,6 +172,7 @@ pub struct Client {
     wake_server: Notifier<Ipc>,
     wake_me: Listener<Ipc>,
     next_id: u64,
+    options: PipelineOptions,
 }
 
 impl core::fmt::Debug for Client {
@@ -203,7 +223,13 @@ impl Client {
             wake_server,
             wake_me,
             next_id: 1,
+            options: PipelineOptions::default(),
         })
+    }
+
+    /// The pipeline options of every following request.
+    pub fn set_options(&mut self, options: PipelineOptions) {
+        self.options = options;
     }
 
     /// The service name this client talks to.
@@ -287,17 +313,38 @@ impl Client {
         let id = self.next_id;
         self.next_id += 1;
         if let QuerySpec::Explicit(q) = queries {
-            let dims = if matches!(source, Input::Image(_)) { 2 } else { 3 };
+            let dims = if matches!(source, Input::Image(_)) {
+                2
+            } else {
+                3
+            };
             if q.len() % dims != 0 {
                 let message = format!("{} query floats are not a multiple of {dims}", q.len());
                 return Err(ClientError::Input(message));
             }
         }
-        let layout = layout_request(id, shape(source)?, shape(target)?, query_shape(queries, source))
-            .map_err(|v| ClientError::Input(v.to_string()))?;
+        let layout = layout_request(
+            id,
+            shape(source)?,
+            shape(target)?,
+            query_shape(queries, source),
+        )
+        .map_err(|v| ClientError::Input(v.to_string()))?;
         let mut header = layout.header;
-        header.deadline_ms = u32::try_from(timeout.as_millis()).unwrap_or(u32::MAX).max(1);
+        header.deadline_ms = u32::try_from(timeout.as_millis())
+            .unwrap_or(u32::MAX)
+            .max(1);
         header.set_client_listener(self.wake_me.id().value());
+        let o = self.options;
+        header.flags = if o.cycle.is_some() { FLAG_CYCLE } else { 0 }
+            | if o.coarse_to_fine {
+                FLAG_COARSE_TO_FINE
+            } else {
+                0
+            };
+        header.cycle_radius = o.cycle.unwrap_or(0.0);
+        header.voxel_size = o.voxel_size;
+        header.seed = o.seed;
         let pending = self.send_raw(&header, layout.payload_len, |payload| {
             write_payload(payload, &header, source, target, queries);
         })?;
@@ -423,17 +470,14 @@ pub struct Ticket {
 
 impl core::fmt::Debug for Ticket {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("Ticket").field("id", &self.id).finish_non_exhaustive()
+        f.debug_struct("Ticket")
+            .field("id", &self.id)
+            .finish_non_exhaustive()
     }
 }
 
-type Pending = iceoryx2::pending_response::PendingResponse<
-    Ipc,
-    [u8],
-    RequestHeader,
-    [f32],
-    ResponseHeader,
->;
+type Pending =
+    iceoryx2::pending_response::PendingResponse<Ipc, [u8], RequestHeader, [f32], ResponseHeader>;
 
 /// Turns a response into a [`Reply`] or the [`ClientError::Refused`] it stands for.
 fn reply(header: ResponseHeader, payload: &[f32]) -> Result<Reply, ClientError> {
@@ -494,7 +538,11 @@ fn shape(input: Input<'_>) -> Result<SideShape, ClientError> {
 fn query_shape(queries: QuerySpec<'_>, source: Input<'_>) -> QueryShape {
     match queries {
         QuerySpec::Explicit(q) => {
-            let dims = if matches!(source, Input::Image(_)) { 2 } else { 3 };
+            let dims = if matches!(source, Input::Image(_)) {
+                2
+            } else {
+                3
+            };
             QueryShape::Explicit {
                 count: u32::try_from(q.len() / dims).unwrap_or(u32::MAX),
             }
@@ -519,8 +567,16 @@ fn write_payload(
     }
     let (source_section, target_section) = match Direction::from_u32(header.direction) {
         Some(d) => (
-            if d.source_is_image() { header.source_image } else { header.source_points },
-            if d.target_is_image() { header.target_image } else { header.target_points },
+            if d.source_is_image() {
+                header.source_image
+            } else {
+                header.source_points
+            },
+            if d.target_is_image() {
+                header.target_image
+            } else {
+                header.target_points
+            },
         ),
         None => return out.fill(MaybeUninit::new(0)),
     };
@@ -553,11 +609,13 @@ type UninitRequest = iceoryx2::request_mut_uninit::RequestMutUninit<
     [f32],
     ResponseHeader,
 >;
-type Request =
-    iceoryx2::request_mut::RequestMut<Ipc, [u8], RequestHeader, [f32], ResponseHeader>;
+type Request = iceoryx2::request_mut::RequestMut<Ipc, [u8], RequestHeader, [f32], ResponseHeader>;
 
 /// Marks a loaned request as initialised after its filler wrote every byte.
-#[allow(unsafe_code, reason = "the one step from a written loan to a sendable one")]
+#[allow(
+    unsafe_code,
+    reason = "the one step from a written loan to a sendable one"
+)]
 fn assume_written(request: UninitRequest) -> Request {
     // SAFETY: the only callers, `request` and `request_raw`, pass fillers that write every
     // byte of the payload: `write_payload` fills the gaps before, between and after the

@@ -5,6 +5,7 @@
 //! - [`server`]: the loop: WaitSet wake-ups, a bounded queue with `busy` answers, validation,
 //!   the handler on borrowed request sections and a loaned response, SIGINT/SIGTERM;
 //! - [`client`]: the blocking client (`connect`, `match_images`, `locate`, `register`);
+//! - [`model_handler`]: the handler that runs the model's pipelines on the borrowed sections;
 //! - [`echo`]: a model-free handler whose answers tests and benchmarks can check.
 //!
 //! The wire format is `unicorrn-protocol` (`runtime/protocol/PROTOCOL.md`).
@@ -17,10 +18,14 @@
 
 pub mod client;
 pub mod echo;
+pub mod model_handler;
 pub mod server;
 pub mod service;
 
-pub use client::{Client, ClientError, Image, Input, QuerySpec, Refusal, Reply, Ticket};
+pub use client::{
+    Client, ClientError, Image, Input, PipelineOptions, QuerySpec, Refusal, Reply, Ticket,
+};
+pub use model_handler::ModelHandler;
 pub use server::{Handler, ServeStats, Server, ServerConfig};
-pub use service::{Capacity, DEFAULT_SERVICE, MemoryBudget, ServiceNames};
+pub use service::{Capacity, DEFAULT_SERVICE, MemoryBudget, ServiceNames, quiet_iceoryx2_logs};
 pub use unicorrn_protocol as protocol;

@@ -122,7 +122,10 @@ impl Server {
             .max_loaned_responses_per_request(1)
             .create()
             .map_err(|e| {
-                format!("cannot serve {:?} (is another server running?): {e:?}", names.requests)
+                format!(
+                    "cannot serve {:?} (is another server running?): {e:?}",
+                    names.requests
+                )
             })?;
         let wake_me = event_service(&node, &names.wake_server, &capacity, true)?
             .listener_builder()
@@ -252,7 +255,12 @@ impl Server {
             Ok(valid) => valid,
             Err(v) => {
                 stats.invalid += 1;
-                self.refuse(request, arrived, Status::Invalid, Some((v.code, v.field, v.detail)));
+                self.refuse(
+                    request,
+                    arrived,
+                    Status::Invalid,
+                    Some((v.code, v.field, v.detail)),
+                );
                 return;
             }
         };
@@ -265,8 +273,16 @@ impl Server {
             }
             Err((code, message)) => {
                 stats.failed += 1;
-                self.log_line(format_args!("request {} failed: {message}", header.request_id));
-                self.refuse(request, arrived, Status::Failed, Some((code, Field::Response, 0)));
+                self.log_line(format_args!(
+                    "request {} failed: {message}",
+                    header.request_id
+                ));
+                self.refuse(
+                    request,
+                    arrived,
+                    Status::Failed,
+                    Some((code, Field::Response, 0)),
+                );
             }
         }
     }
@@ -284,12 +300,19 @@ impl Server {
             let message = format!("{floats} response floats exceed the response buffer");
             return Err((ErrorCode::ResponseTooLarge, message));
         }
-        let loaned = request
-            .loan_slice_uninit(floats)
-            .map_err(|e| (ErrorCode::ResponseTooLarge, format!("cannot loan the response: {e:?}")))?;
+        let loaned = request.loan_slice_uninit(floats).map_err(|e| {
+            (
+                ErrorCode::ResponseTooLarge,
+                format!("cannot loan the response: {e:?}"),
+            )
+        })?;
         let mut response = loaned.write_from_fn(|_| 0.0);
         let row_floats = valid.direction.row_floats();
-        for (i, row) in response.payload_mut().chunks_exact_mut(row_floats).enumerate() {
+        for (i, row) in response
+            .payload_mut()
+            .chunks_exact_mut(row_floats)
+            .enumerate()
+        {
             valid.query(i, row);
         }
         let started = Instant::now();
@@ -301,7 +324,10 @@ impl Server {
         *response.user_header_mut() = header;
         if let Err(e) = response.send() {
             // The client is gone (killed, or it gave up): nothing to answer.
-            self.log_line(format_args!("request {}: send failed: {e:?}", valid.request_id));
+            self.log_line(format_args!(
+                "request {}: send failed: {e:?}",
+                valid.request_id
+            ));
         }
         self.wake(request.user_header());
         Ok(())
@@ -324,10 +350,16 @@ impl Server {
                 let mut response = loaned.write_from_fn(|_| 0.0);
                 *response.user_header_mut() = response_header;
                 if let Err(e) = response.send() {
-                    self.log_line(format_args!("request {}: send failed: {e:?}", header.request_id));
+                    self.log_line(format_args!(
+                        "request {}: send failed: {e:?}",
+                        header.request_id
+                    ));
                 }
             }
-            Err(e) => self.log_line(format_args!("request {}: loan failed: {e:?}", header.request_id)),
+            Err(e) => self.log_line(format_args!(
+                "request {}: loan failed: {e:?}",
+                header.request_id
+            )),
         }
         self.wake(&header);
         let len = request.payload().len();
@@ -361,13 +393,27 @@ impl Server {
         error: Option<(ErrorCode, Field, u64)>,
     ) {
         let side = |is_image: bool, w: u32, hgt: u32, n: u32| {
-            if is_image { format!("{w}x{hgt}") } else { format!("{n}pts") }
+            if is_image {
+                format!("{w}x{hgt}")
+            } else {
+                format!("{n}pts")
+            }
         };
         let (direction, source, target) = match Direction::from_u32(h.direction) {
             Some(d) => (
                 d.name(),
-                side(d.source_is_image(), h.source_width, h.source_height, h.source_point_count),
-                side(d.target_is_image(), h.target_width, h.target_height, h.target_point_count),
+                side(
+                    d.source_is_image(),
+                    h.source_width,
+                    h.source_height,
+                    h.source_point_count,
+                ),
+                side(
+                    d.target_is_image(),
+                    h.target_width,
+                    h.target_height,
+                    h.target_point_count,
+                ),
             ),
             None => ("?", "?".to_owned(), "?".to_owned()),
         };
@@ -405,7 +451,11 @@ impl Server {
         }
         self.log_line(format_args!(
             "shutting down: {} ok, {} invalid, {} busy, {} past deadline, {} failed, {} dropped",
-            stats.ok, stats.invalid, stats.busy, stats.deadline_exceeded, stats.failed,
+            stats.ok,
+            stats.invalid,
+            stats.busy,
+            stats.deadline_exceeded,
+            stats.failed,
             stats.shutting_down
         ));
     }

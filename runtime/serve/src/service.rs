@@ -14,7 +14,8 @@ use unicorrn_protocol::{Limits, RequestHeader, ResponseHeader};
 pub type Ipc = ipc::Service;
 
 /// The request-response service: `[u8]` requests, `[f32]` responses, our two headers.
-pub type RequestResponse = request_response::PortFactory<Ipc, [u8], RequestHeader, [f32], ResponseHeader>;
+pub type RequestResponse =
+    request_response::PortFactory<Ipc, [u8], RequestHeader, [f32], ResponseHeader>;
 
 /// The name `unicorrn serve` and `unicorrn request` use when `--service` is not given.
 pub const DEFAULT_SERVICE: &str = "unicorrn";
@@ -118,7 +119,8 @@ pub struct MemoryBudget {
 impl MemoryBudget {
     /// The server's response segment in bytes.
     pub fn server_bytes(&self) -> usize {
-        self.response_chunks.saturating_mul(self.response_chunk_bytes)
+        self.response_chunks
+            .saturating_mul(self.response_chunk_bytes)
     }
 
     /// One client's request segment at its largest.
@@ -152,6 +154,12 @@ impl fmt::Display for MemoryBudget {
             mib(self.total_bytes()),
         )
     }
+}
+
+/// Keeps iceoryx2 to errors (it warns at every start that it runs on its built-in config)
+/// unless `IOX2_LOG_LEVEL` says otherwise. For binaries; it sets a process-wide level.
+pub fn quiet_iceoryx2_logs() {
+    set_log_level_from_env_or(LogLevel::Error);
 }
 
 /// `unicorrn-<role>:<service>`, so `iox2 node list` (and the fault tests) can tell whose a

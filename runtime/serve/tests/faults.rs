@@ -1,7 +1,11 @@
 //! Faults and load with real processes: many clients at once, hostile headers, a full queue,
 //! a client killed mid-request, a server killed and restarted.
 
-#![allow(clippy::std_instead_of_core, clippy::std_instead_of_alloc, reason = "tests")]
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "tests"
+)]
 
 mod common;
 
@@ -31,7 +35,9 @@ struct Pair {
 impl Pair {
     fn new(salt: u8) -> Self {
         Self {
-            rgb: (0..16 * 8 * 3).map(|i| (i as u8).wrapping_mul(7) ^ salt).collect(),
+            rgb: (0..16 * 8 * 3)
+                .map(|i| (i as u8).wrapping_mul(7) ^ salt)
+                .collect(),
             cloud: (0..20).map(|i| [i as f32, f32::from(salt), -1.0]).collect(),
             queries: vec![1.0, 2.0, 15.0, 7.5, 0.0, 8.0],
         }
@@ -46,7 +52,10 @@ impl Pair {
     }
 
     fn confidence(&self) -> f32 {
-        echo::confidence(echo::digest(&self.rgb), echo::digest(bytemuck::cast_slice(&self.cloud)))
+        echo::confidence(
+            echo::digest(&self.rgb),
+            echo::digest(bytemuck::cast_slice(&self.cloud)),
+        )
     }
 
     fn send(&self, client: &mut Client) -> Result<unicorrn_serve::Ticket, ClientError> {
@@ -62,7 +71,10 @@ impl Pair {
     fn raw(&self) -> (RequestHeader, Vec<u8>) {
         let layout = layout_request(
             900,
-            SideShape::Image { width: 16, height: 8 },
+            SideShape::Image {
+                width: 16,
+                height: 8,
+            },
             SideShape::Cloud { points: 20 },
             QueryShape::Explicit { count: 3 },
         )
@@ -103,7 +115,9 @@ fn sixteen_concurrent_clients_each_get_their_own_correct_answers() {
     let mut server = ServerProcess::start(&service, &dir, &["--queue", "16"]);
     // Every client's inputs differ (seed), and each checks every row against the echo of
     // its own inputs: a response delivered to the wrong client fails that client.
-    let clients: Vec<_> = (0..16).map(|seed| spawn_client(&service, seed, 6)).collect();
+    let clients: Vec<_> = (0..16)
+        .map(|seed| spawn_client(&service, seed, 6))
+        .collect();
     for (seed, client) in clients.into_iter().enumerate() {
         let out = client.wait_with_output().expect("client ran");
         let stdout = String::from_utf8_lossy(&out.stdout);
@@ -113,10 +127,19 @@ fn sixteen_concurrent_clients_each_get_their_own_correct_answers() {
             String::from_utf8_lossy(&out.stderr),
             server.log()
         );
-        assert_eq!(stdout.lines().filter(|l| l.starts_with("ok ")).count(), 6, "client {seed}");
+        assert_eq!(
+            stdout.lines().filter(|l| l.starts_with("ok ")).count(),
+            6,
+            "client {seed}"
+        );
     }
     assert!(server.is_running());
-    assert_eq!(server.log().matches(" ok compute=").count(), 96, "{}", server.log());
+    assert_eq!(
+        server.log().matches(" ok compute=").count(),
+        96,
+        "{}",
+        server.log()
+    );
 }
 
 #[test]
@@ -128,25 +151,85 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
     let pair = Pair::new(3);
     type Edit = fn(&mut RequestHeader, &mut Vec<u8>);
     let cases: [(&str, Edit, ErrorCode, Field); 10] = [
-        ("points past the payload", |h, _| h.target_point_count = 1_000, ErrorCode::SectionOutOfBounds, Field::TargetPoints),
-        ("a section past the payload", |h, _| h.queries.offset = 1 << 40, ErrorCode::SectionOutOfBounds, Field::Queries),
-        ("an overflowing offset", |h, _| h.source_image.offset = u64::MAX, ErrorCode::SectionOutOfBounds, Field::SourceImage),
-        ("zero width", |h, _| h.source_width = 0, ErrorCode::ZeroImageSize, Field::SourceImage),
-        ("a huge image", |h, _| { h.source_width = u32::MAX; h.source_height = u32::MAX }, ErrorCode::ImageTooLarge, Field::SourceImage),
-        ("a huge query count", |h, _| h.query_count = u32::MAX, ErrorCode::TooManyQueries, Field::Queries),
-        ("the wrong version", |h, _| h.version = 7, ErrorCode::UnsupportedVersion, Field::Header),
-        ("not our magic", |h, _| h.magic = 0, ErrorCode::BadMagic, Field::Header),
-        ("a NaN point", |h, p| {
-            let at = h.target_points.offset as usize + 5 * 4;
-            p[at..at + 4].copy_from_slice(&f32::NAN.to_ne_bytes());
-        }, ErrorCode::NonFinitePoint, Field::TargetPoints),
-        ("overlapping sections", |h, _| h.queries.offset = h.target_points.offset, ErrorCode::SectionsOverlap, Field::Queries),
+        (
+            "points past the payload",
+            |h, _| {
+                h.target_point_count = 1_000;
+                h.target_points.len = 12_000
+            },
+            ErrorCode::SectionOutOfBounds,
+            Field::TargetPoints,
+        ),
+        (
+            "a section past the payload",
+            |h, _| h.queries.offset = 1 << 40,
+            ErrorCode::SectionOutOfBounds,
+            Field::Queries,
+        ),
+        (
+            "an overflowing offset",
+            |h, _| h.source_image.offset = u64::MAX,
+            ErrorCode::SectionOutOfBounds,
+            Field::SourceImage,
+        ),
+        (
+            "zero width",
+            |h, _| h.source_width = 0,
+            ErrorCode::ZeroImageSize,
+            Field::SourceImage,
+        ),
+        (
+            "a huge image",
+            |h, _| {
+                h.source_width = u32::MAX;
+                h.source_height = u32::MAX
+            },
+            ErrorCode::ImageTooLarge,
+            Field::SourceImage,
+        ),
+        (
+            "a huge query count",
+            |h, _| h.query_count = u32::MAX,
+            ErrorCode::TooManyQueries,
+            Field::Queries,
+        ),
+        (
+            "the wrong version",
+            |h, _| h.version = 7,
+            ErrorCode::UnsupportedVersion,
+            Field::Header,
+        ),
+        (
+            "not our magic",
+            |h, _| h.magic = 0,
+            ErrorCode::BadMagic,
+            Field::Header,
+        ),
+        (
+            "a NaN point",
+            |h, p| {
+                let at = h.target_points.offset as usize + 5 * 4;
+                p[at..at + 4].copy_from_slice(&f32::NAN.to_ne_bytes());
+            },
+            ErrorCode::NonFinitePoint,
+            Field::TargetPoints,
+        ),
+        (
+            "overlapping sections",
+            |h, _| h.queries.offset = h.target_points.offset,
+            ErrorCode::SectionsOverlap,
+            Field::Queries,
+        ),
     ];
     for (what, edit, code, field) in cases {
         let (mut header, mut payload) = pair.raw();
         edit(&mut header, &mut payload);
         let r = refusal(client.request_raw(&header, &payload, LONG));
-        assert_eq!((r.status, r.code, r.field), (Status::Invalid, Some(code), Some(field)), "{what}");
+        assert_eq!(
+            (r.status, r.code, r.field),
+            (Status::Invalid, Some(code), Some(field)),
+            "{what}"
+        );
         assert!(server.is_running(), "the server died on {what}");
     }
     // An empty payload with a header that claims sections.
@@ -155,7 +238,10 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
     assert_eq!(r.code, Some(ErrorCode::SectionOutOfBounds));
     // And a good request still gets its answer.
     let (header, payload) = pair.raw();
-    assert_echo(&pair, &client.request_raw(&header, &payload, LONG).expect("valid"));
+    assert_echo(
+        &pair,
+        &client.request_raw(&header, &payload, LONG).expect("valid"),
+    );
     let ticket = pair.send(&mut client).expect("send");
     assert_echo(&pair, &client.receive(ticket).expect("valid"));
     assert!(server.is_running());
@@ -165,7 +251,11 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
 fn a_full_queue_answers_busy_and_loses_nothing() {
     let service = unique_service("busy");
     let dir = scratch(&service);
-    let server = ServerProcess::start(&service, &dir, &["--queue", "2", "--gate", dir.to_str().expect("utf-8")]);
+    let server = ServerProcess::start(
+        &service,
+        &dir,
+        &["--queue", "2", "--gate", dir.to_str().expect("utf-8")],
+    );
     let pair = Pair::new(9);
     let mut clients: Vec<Client> = (0..5).map(|_| connect(&service)).collect();
     // The first request is held inside the handler…
@@ -205,7 +295,11 @@ fn dead_clients(service: &str) -> usize {
     let mut dead = 0;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::Dead(view) = state {
-            if view.details().as_ref().is_some_and(|d| d.name().as_str() == name) {
+            if view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == name)
+            {
                 dead += 1;
             }
         }
@@ -218,8 +312,11 @@ fn dead_clients(service: &str) -> usize {
 fn a_client_killed_mid_request_leaves_the_server_serving_and_is_reclaimed() {
     let service = unique_service("sigkill");
     let dir = scratch(&service);
-    let mut server = ServerProcess::start(&service, &dir, &["--gate", dir.to_str().expect("utf-8")]);
-    let mut victims: Vec<_> = (0..3).map(|seed| spawn_client(&service, seed, 50)).collect();
+    let mut server =
+        ServerProcess::start(&service, &dir, &["--gate", dir.to_str().expect("utf-8")]);
+    let mut victims: Vec<_> = (0..3)
+        .map(|seed| spawn_client(&service, seed, 50))
+        .collect();
     // One victim's request is inside the handler; SIGKILL all three mid-request.
     wait_for_file(&dir.join("started-1"), LONG);
     for victim in &mut victims {
@@ -230,15 +327,26 @@ fn a_client_killed_mid_request_leaves_the_server_serving_and_is_reclaimed() {
     // The server's housekeeping (or any new node) reclaims the dead clients' resources.
     let started = std::time::Instant::now();
     while dead_clients(&service) > 0 {
-        assert!(started.elapsed() < LONG, "dead clients never reclaimed: {}", server.log());
+        assert!(
+            started.elapsed() < LONG,
+            "dead clients never reclaimed: {}",
+            server.log()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(server.is_running(), "{}", server.log());
     // All 16 client slots are usable again.
-    let clients: Vec<_> = (10..26).map(|seed| spawn_client(&service, seed, 2)).collect();
+    let clients: Vec<_> = (10..26)
+        .map(|seed| spawn_client(&service, seed, 2))
+        .collect();
     for client in clients {
         let out = client.wait_with_output().expect("client ran");
-        assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), server.log());
+        assert!(
+            out.status.success(),
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            server.log()
+        );
     }
     assert!(server.is_running());
 }
@@ -261,5 +369,8 @@ fn a_killed_server_gives_a_clear_error_and_clients_reconnect_to_its_successor() 
     let _second = ServerProcess::start(&service, &dir, &[]);
     let mut client = connect(&service);
     let ticket = pair.send(&mut client).expect("send");
-    assert_echo(&pair, &client.receive(ticket).expect("the restarted server"));
+    assert_echo(
+        &pair,
+        &client.receive(ticket).expect("the restarted server"),
+    );
 }

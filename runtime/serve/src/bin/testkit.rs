@@ -6,12 +6,14 @@
 //! unicorrn-serve-testkit server SERVICE [--queue N] [--gate DIR] [--validate-only] [--quiet]
 //! unicorrn-serve-testkit client SERVICE SEED REQUESTS
 //! unicorrn-serve-testkit bare-server SERVICE RESPONSE_FLOATS
+//! unicorrn-serve-testkit model-server SERVICE CONFIG WEIGHTS [--quiet]
 //! ```
 //! `server` runs the echo handler (or none with `--validate-only`) and prints `ready`. With
 //! `--gate DIR` every request first creates `DIR/started-<n>` (n counts from 1) and waits for
 //! `DIR/open`. `client` sends REQUESTS checked requests of every direction built from SEED and
 //! prints `ok <k>` per answer. `bare-server` is the plain iceoryx2 ping-pong the benchmark
-//! compares against: no headers, no validation, same services and QoS.
+//! compares against: no headers, no validation, same services and QoS. `model-server` runs
+//! the model handler.
 #![allow(
     clippy::std_instead_of_core,
     clippy::std_instead_of_alloc,
@@ -27,13 +29,13 @@ use iceoryx2::prelude::*;
 use unicorrn_serve::{Client, Image, Input, QuerySpec, Server, ServerConfig, echo};
 
 fn main() -> ExitCode {
-    // iceoryx2 warns that it runs on its built-in config; say only what matters.
-    set_log_level_from_env_or(LogLevel::Error);
+    unicorrn_serve::quiet_iceoryx2_logs();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("server") => server(&args[1..]),
         Some("client") => client(&args[1..]),
         Some("bare-server") => bare_server(&args[1..]),
+        Some("model-server") => model_server(&args[1..]),
         _ => Err("usage: unicorrn-serve-testkit server|client|bare-server …".to_owned()),
     };
     match result {
@@ -46,7 +48,9 @@ fn main() -> ExitCode {
 }
 
 fn arg<'a>(args: &'a [String], i: usize, what: &str) -> Result<&'a str, String> {
-    args.get(i).map(String::as_str).ok_or(format!("missing {what}"))
+    args.get(i)
+        .map(String::as_str)
+        .ok_or(format!("missing {what}"))
 }
 
 fn option(args: &[String], name: &str) -> Option<String> {
@@ -108,7 +112,9 @@ impl Inputs {
     fn new(seed: u64, k: u64) -> Self {
         let mix = |i: u64| (i.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ seed.wrapping_mul(31) ^ k) >> 7;
         let rgb = |salt: u64| -> Vec<u8> {
-            (0..u64::from(W * H * 3)).map(|i| mix(i + salt) as u8).collect()
+            (0..u64::from(W * H * 3))
+                .map(|i| mix(i + salt) as u8)
+                .collect()
         };
         let cloud = |n: u64, salt: u64| -> Vec<[f32; 3]> {
             (0..n)
@@ -123,7 +129,10 @@ impl Inputs {
         let queries = (0..12u64)
             .flat_map(|i| {
                 if source_is_image {
-                    vec![(mix(i) % u64::from(W)) as f32, (mix(i + 99) % u64::from(H)) as f32]
+                    vec![
+                        (mix(i) % u64::from(W)) as f32,
+                        (mix(i + 99) % u64::from(H)) as f32,
+                    ]
                 } else {
                     vec![(mix(i) % 100) as f32 / 10.0, 1.5, -(i as f32)]
                 }
@@ -161,7 +170,11 @@ impl Inputs {
     }
 
     fn query_spec(&self) -> QuerySpec<'_> {
-        if self.grid { QuerySpec::Grid(5) } else { QuerySpec::Explicit(&self.queries) }
+        if self.grid {
+            QuerySpec::Grid(5)
+        } else {
+            QuerySpec::Explicit(&self.queries)
+        }
     }
 }
 
@@ -175,15 +188,25 @@ fn bytes_of(input: Input<'_>) -> &[u8] {
 fn client(args: &[String]) -> Result<(), String> {
     let service = arg(args, 0, "SERVICE")?;
     let seed: u64 = arg(args, 1, "SEED")?.parse().map_err(|_| "bad SEED")?;
-    let requests: u64 = arg(args, 2, "REQUESTS")?.parse().map_err(|_| "bad REQUESTS")?;
+    let requests: u64 = arg(args, 2, "REQUESTS")?
+        .parse()
+        .map_err(|_| "bad REQUESTS")?;
     let mut client = Client::connect(service).map_err(|e| e.to_string())?;
     for k in 0..requests {
         let inputs = Inputs::new(seed, k);
         let (source, target) = inputs.sides();
         let reply = client
-            .request(source, target, inputs.query_spec(), Duration::from_secs(120))
+            .request(
+                source,
+                target,
+                inputs.query_spec(),
+                Duration::from_secs(120),
+            )
             .map_err(|e| format!("request {k}: {e}"))?;
-        let conf = echo::confidence(echo::digest(bytes_of(source)), echo::digest(bytes_of(target)));
+        let conf = echo::confidence(
+            echo::digest(bytes_of(source)),
+            echo::digest(bytes_of(target)),
+        );
         let source_dims = if inputs.direction < 2 { 2 } else { 3 };
         let expected_rows = match inputs.query_spec() {
             QuerySpec::Explicit(q) => q.len() / source_dims,
@@ -193,7 +216,10 @@ fn client(args: &[String]) -> Result<(), String> {
             },
         };
         if reply.len() != expected_rows {
-            return Err(format!("request {k}: {} rows, expected {expected_rows}", reply.len()));
+            return Err(format!(
+                "request {k}: {} rows, expected {expected_rows}",
+                reply.len()
+            ));
         }
         let mut expected = vec![0f32; reply.row_floats() - source_dims];
         for i in 0..reply.len() {
@@ -202,12 +228,18 @@ fn client(args: &[String]) -> Result<(), String> {
                 (QuerySpec::Explicit(q), _) => q[i * source_dims..(i + 1) * source_dims].to_vec(),
                 (QuerySpec::Grid(step), Input::Image(_)) => {
                     let columns = (W / step) as usize;
-                    vec![((i % columns) * step as usize) as f32, ((i / columns) * step as usize) as f32]
+                    vec![
+                        ((i % columns) * step as usize) as f32,
+                        ((i / columns) * step as usize) as f32,
+                    ]
                 }
                 (QuerySpec::Grid(step), Input::Cloud(points)) => points[i * step as usize].to_vec(),
             };
             echo::answer_row(&want_query, conf, &mut expected);
-            if query != want_query.as_slice() || matched != &expected[..matched.len()] || confidence != conf {
+            if query != want_query.as_slice()
+                || matched != &expected[..matched.len()]
+                || confidence != conf
+            {
                 return Err(format!(
                     "request {k} row {i}: got {query:?} {matched:?} {confidence}, expected {want_query:?} {expected:?}"
                 ));
@@ -219,15 +251,37 @@ fn client(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// The model handler with a config and weights (the tiny fixture model in tests).
+fn model_server(args: &[String]) -> Result<(), String> {
+    let service = arg(args, 0, "SERVICE")?;
+    let config = PathBuf::from(arg(args, 1, "CONFIG")?);
+    let weights = PathBuf::from(arg(args, 2, "WEIGHTS")?);
+    let threads = std::env::var("UNICORRN_SERVE_THREADS")
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
+    let handler = unicorrn_serve::ModelHandler::load(&config, &weights, threads, 1024)?;
+    let mut server_config = ServerConfig::new(service);
+    server_config.log = !args.iter().any(|a| a == "--quiet");
+    let server = Server::start(server_config)?;
+    ready();
+    server.run(|request, rows| handler.handle(request, rows))?;
+    Ok(())
+}
+
 /// The plain iceoryx2 ping-pong: `[u8]` in, `RESPONSE_FLOATS` zeros out, the same event
 /// wake-ups (a broadcast: the benchmark has one client), no headers, no validation.
 fn bare_server(args: &[String]) -> Result<(), String> {
     let service = arg(args, 0, "SERVICE")?;
-    let floats: usize = arg(args, 1, "RESPONSE_FLOATS")?.parse().map_err(|_| "bad RESPONSE_FLOATS")?;
+    let floats: usize = arg(args, 1, "RESPONSE_FLOATS")?
+        .parse()
+        .map_err(|_| "bad RESPONSE_FLOATS")?;
     fn fail(what: &'static str) -> impl Fn(&dyn core::fmt::Debug) -> String {
         move |e| format!("{what}: {e:?}")
     }
-    let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| fail("node")(&e))?;
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| fail("node")(&e))?;
     let name = |s: &str| ServiceName::new(s).map_err(|e| fail("name")(&e));
     let rr = node
         .service_builder(&name(service)?)
@@ -257,10 +311,20 @@ fn bare_server(args: &[String]) -> Result<(), String> {
             .open_or_create()
             .map_err(|e| fail("event")(&e))
     };
-    let listener = event("wake-server")?.listener_builder().create().map_err(|e| fail("listener")(&e))?;
-    let notifier = event("wake-client")?.notifier_builder().create().map_err(|e| fail("notifier")(&e))?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| fail("waitset")(&e))?;
-    let _guard = waitset.attach_notification(&listener).map_err(|e| fail("attach")(&e))?;
+    let listener = event("wake-server")?
+        .listener_builder()
+        .create()
+        .map_err(|e| fail("listener")(&e))?;
+    let notifier = event("wake-client")?
+        .notifier_builder()
+        .create()
+        .map_err(|e| fail("notifier")(&e))?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| fail("waitset")(&e))?;
+    let _guard = waitset
+        .attach_notification(&listener)
+        .map_err(|e| fail("attach")(&e))?;
     ready();
     waitset
         .wait_and_process(|_| {
