@@ -40,6 +40,10 @@ pub enum Command {
     Info(InfoArgs),
     /// Run a parity fixture directory in reference mode and print the error table.
     Parity(ParityArgs),
+    /// Serve the model to local processes over iceoryx2 shared memory.
+    Serve(crate::serve::ServeArgs),
+    /// Send match/locate/register to a running `unicorrn serve`.
+    Request(crate::serve::RequestArgs),
 }
 
 /// Where and how results are written.

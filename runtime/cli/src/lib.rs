@@ -2,13 +2,14 @@
 //! [`run`]; the tests call the same functions.
 //!
 //! * [`args`]: the grammar (clap derive) — `match`, `locate`, `register`, `solve`,
-//!   `convert`, `download`, `info`, `parity`.
+//!   `convert`, `download`, `info`, `parity`, `serve`, `request`.
 //! * [`run`](mod@run): the commands; [`model`]: which config and weights; [`inputs`]:
 //!   images, clouds and query files; [`progress`]: spinners on stderr.
 //! * Results: [`report`] (the JSON document, poses), [`output`] (JSON / CSV / NPY match
 //!   tables), [`viz`] (PNG pictures and coloured PLY).
 //! * [`download`] (the released checkpoint, resumable), [`parity`] (fixture directories),
-//!   [`solve`] (poses from correspondence files), [`yaml`] (the official config format).
+//!   [`solve`] (poses from correspondence files), [`yaml`] (the official config format),
+//!   [`serve`](mod@serve) (the shared-memory server and its command-line client).
 //! * [`CliError`]: the message and the exit code (1 failure, 2 usage).
 #![deny(unsafe_code)]
 #![allow(
@@ -27,6 +28,7 @@ pub mod parity;
 pub mod progress;
 pub mod report;
 pub mod run;
+pub mod serve;
 pub mod solve;
 pub mod viz;
 pub mod yaml;

@@ -48,6 +48,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Download(a) => run_download(&ctx, &a),
         Command::Info(a) => run_info(&ctx, &a),
         Command::Parity(a) => parity::run(&a.dir, verbosity),
+        Command::Serve(a) => crate::serve::run_serve(&ctx, &a),
+        Command::Request(a) => crate::serve::run_request(&ctx, &a),
     }
 }
 

@@ -3,7 +3,7 @@
 //!
 //! Inputs: the tiny fixture directory (`UNICORRN_FIXTURE_DIR`, default
 //! `shared/fixtures/tiny` next to the repository) and the sample assets
-//! (`UNICORRN_ASSETS_DIR`, default `shared/assets`). A missing input fails the test with
+//! (`UNICORRN_ASSETS_DIR`, default the repository's `tests/assets`). A missing input fails the test with
 //! its path; nothing is skipped.
 
 #![allow(
@@ -71,10 +71,10 @@ fn fixture_dir() -> PathBuf {
 fn assets_dir() -> PathBuf {
     input_dir(
         "UNICORRN_ASSETS_DIR",
-        "../../../shared/assets",
+        "../../tests/assets",
         &[
-            "image_a.png",
-            "image_b.png",
+            "image_a.jpg",
+            "image_b.jpg",
             "modelnet_pair/src.ply",
             "modelnet_pair/tgt.ply",
             "modelnet_pair/queries.npy",
@@ -648,7 +648,7 @@ fn parity_fails_and_names_the_tensors_when_a_weight_is_perturbed() {
 
 fn photos() -> (PathBuf, PathBuf) {
     let a = assets_dir();
-    (a.join("image_a.png"), a.join("image_b.png"))
+    (a.join("image_a.jpg"), a.join("image_b.jpg"))
 }
 
 fn modelnet(name: &str) -> PathBuf {
@@ -659,7 +659,7 @@ fn modelnet(name: &str) -> PathBuf {
 fn match_modes_write_well_formed_results() {
     let (a, b) = photos();
     let w = weights();
-    let (wa, ha) = (1600, 1180);
+    let (wa, ha) = (640, 472);
     let base = with(
         &["--quiet", "--threads", "1", "match", s(&a), s(&b)],
         &tiny(&w),
@@ -704,7 +704,7 @@ fn locate_and_register_write_well_formed_results() {
         &with(&["locate", s(&a), s(&src), "--grid", "128"], &tiny(&w)),
     ));
     assert_eq!(fwd["direction"], "img2pcd");
-    let n = (1600 / 128) * (1180 / 128);
+    let n = (640 / 128) * (472 / 128);
     assert_eq!(check_doc(&fwd, 2, 3, n).len(), n);
     let rev = ok_json(&with(
         &run,
@@ -859,7 +859,7 @@ fn csv_and_npy_hold_the_json_numbers() {
         (
             with(&["match", s(&a), s(&b), "--grid", "200"], &tiny(&w)),
             "index,query_x,query_y,match_x,match_y,confidence",
-            (1600 / 200) * (1180 / 200),
+            (640 / 200) * (472 / 200),
         ),
         (
             with(
@@ -898,7 +898,7 @@ fn csv_and_npy_hold_the_json_numbers() {
 #[test]
 fn viz_writes_a_png_and_a_ply() {
     let tmp = TempDir::new("viz");
-    // Images of different sizes: the 400 × 295 fixture image left of the 1554 × 1036 photo.
+    // Images of different sizes: the 400 × 295 fixture image left of the 640 × 427 photo.
     let (pa, _) = fixture_pngs(&tmp);
     let (_, pb) = photos();
     let w = weights();
@@ -912,7 +912,7 @@ fn viz_writes_a_png_and_a_ply() {
         ),
     ));
     let picture = decode(&png);
-    assert_eq!((picture.width, picture.height), (400 + 1554, 1036));
+    assert_eq!((picture.width, picture.height), (400 + 640, 427));
     let ply = tmp.path("viz.ply");
     let (src, tgt) = (modelnet("src.ply"), modelnet("tgt.ply"));
     let doc = ok_json(&with(
@@ -1418,4 +1418,135 @@ fn solve_rigid_recovers_the_modelnet_transform() {
     let offset = dist(json_v3(&doc["translation"]), t);
     println!("modelnet: rotation error {angle:.4}°, translation error {offset:.2e}");
     assert!(angle < 0.1 && offset < 1e-3, "{doc}");
+}
+
+// ---------------------------------------------------------------------------------------
+// 8. serve and request
+
+/// A `unicorrn serve` child on a service name of its own, interrupted (SIGINT) on drop.
+struct Server(std::process::Child);
+
+impl Server {
+    fn start(service: &str) -> Self {
+        let w = weights();
+        let child = Command::new(env!("CARGO_BIN_EXE_unicorrn"))
+            .args(["--threads", "1", "serve", "--service", service])
+            .args(tiny(&w))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn unicorrn serve");
+        Self(child)
+    }
+
+    /// SIGINT, then the exit status and stderr (graceful shutdown).
+    fn stop(mut self) -> (std::process::ExitStatus, String) {
+        let pid = self.0.id().to_string();
+        let _ = Command::new("kill").args(["-INT", &pid]).status();
+        let status = self.0.wait().expect("wait for the server");
+        let mut err = String::new();
+        if let Some(mut e) = self.0.stderr.take() {
+            let _ = e.read_to_string(&mut err);
+        }
+        std::mem::forget(self);
+        (status, err)
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `request` retried until the server answers (it may still be loading).
+fn request_json(args: &[&str]) -> Value {
+    for _ in 0..100 {
+        let out = unicorrn(args);
+        if out.status.success() {
+            return serde_json::from_slice(&out.stdout).expect("request prints JSON");
+        }
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{}", describe(args, &out));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    panic!("no answer: {}", describe(args, &unicorrn(args)));
+}
+
+fn matches_of(doc: &Value) -> Vec<(u64, Vec<f64>, Vec<f64>, f64)> {
+    doc["matches"]
+        .as_array()
+        .expect("matches")
+        .iter()
+        .map(|m| {
+            let v = |k: &str| -> Vec<f64> {
+                m[k].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            };
+            (
+                m["index"].as_u64().unwrap(),
+                v("query"),
+                v("match"),
+                m["confidence"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn served_requests_print_what_the_local_commands_print() {
+    let service = format!("unicorrn-cli-test-{}", std::process::id());
+    let server = Server::start(&service);
+    let (a, b) = photos();
+    let (src, tgt) = (modelnet("src.ply"), modelnet("tgt.ply"));
+    let w = weights();
+    let local = ["--quiet", "--threads", "1"];
+    let remote = ["--quiet", "request", "--service", service.as_str()];
+    let cases: [Vec<&str>; 3] = [
+        vec!["match", s(&a), s(&b), "--grid", "64"],
+        vec!["locate", s(&a), s(&src), "--grid", "64"],
+        vec![
+            "register",
+            s(&src),
+            s(&tgt),
+            "--max-queries",
+            "100",
+            "--no-cycle",
+        ],
+    ];
+    for case in &cases {
+        let served = request_json(&with(&remote, case));
+        let here = ok_json(&with(&local, &with(case, &tiny(&w))));
+        for key in [
+            "command",
+            "direction",
+            "num_matches",
+            "query_space",
+            "match_space",
+        ] {
+            assert_eq!(served[key], here[key], "{case:?}: `{key}`");
+        }
+        assert!(
+            served["served"].is_object(),
+            "{case:?}: no `served` section"
+        );
+        assert_eq!(
+            matches_of(&served),
+            matches_of(&here),
+            "{case:?}: matches differ"
+        );
+    }
+    let (status, log) = server.stop();
+    assert!(
+        status.success(),
+        "the server did not shut down cleanly: {status:?}\n{log}"
+    );
+    assert!(
+        log.contains("shutting down") && log.contains("3 ok"),
+        "{log}"
+    );
 }

@@ -410,8 +410,8 @@ impl Client {
 
     /// The second half of [`request`](Self::request): sleeps on the listener until the
     /// answer arrives, the server dies, or the ticket's timeout (counted from the send)
-    /// passes. Checks liveness every [`LIVENESS_CHECK`], reclaiming dead nodes so that a
-    /// killed server shows up as a closed connection.
+    /// passes. Checks every 100 ms that a server is still attached, reclaiming
+    /// dead nodes so that a killed server drops out of the count.
     ///
     /// # Errors
     /// As [`request`](Self::request), after the send.
@@ -435,21 +435,22 @@ impl Client {
                 }
                 return reply(header, response.payload());
             }
-            if !pending.is_connected() {
+            // Liveness from the service's server count, not from `is_connected`: that is also
+            // false before the server has taken the request and right after it answered.
+            let elapsed = started.elapsed();
+            let timed_out = elapsed >= timeout;
+            if (checks > 0 || timed_out) && self.server_gone() {
+                // It may have answered just before it left.
+                if let Ok(Some(response)) = pending.receive() {
+                    let header = *response.user_header();
+                    if header.request_id == id {
+                        return reply(header, response.payload());
+                    }
+                }
                 return Err(ClientError::ServerGone);
             }
-            let elapsed = started.elapsed();
-            if elapsed >= timeout {
-                let _ = self.node.try_cleanup_dead_nodes();
-                if !pending.is_connected()
-                    || self.requests.dynamic_config().number_of_servers() == 0
-                {
-                    return Err(ClientError::ServerGone);
-                }
+            if timed_out {
                 return Err(ClientError::Timeout);
-            }
-            if checks > 0 {
-                let _ = self.node.try_cleanup_dead_nodes();
             }
             checks += 1;
             let slice = (timeout - elapsed).min(LIVENESS_CHECK);
@@ -473,6 +474,15 @@ impl core::fmt::Debug for Ticket {
         f.debug_struct("Ticket")
             .field("id", &self.id)
             .finish_non_exhaustive()
+    }
+}
+
+impl Client {
+    /// `true` when no server is attached, after reclaiming dead nodes (a killed server's
+    /// port counts until someone does).
+    fn server_gone(&self) -> bool {
+        let _ = self.node.try_cleanup_dead_nodes();
+        self.requests.dynamic_config().number_of_servers() == 0
     }
 }
 

@@ -294,14 +294,13 @@ fn dead_clients(service: &str) -> usize {
     let name = format!("unicorrn-client:{service}");
     let mut dead = 0;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(view) = state {
-            if view
+        if let NodeState::Dead(view) = state
+            && view
                 .details()
                 .as_ref()
                 .is_some_and(|d| d.name().as_str() == name)
-            {
-                dead += 1;
-            }
+        {
+            dead += 1;
         }
         CallbackProgression::Continue
     });

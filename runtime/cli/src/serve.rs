@@ -1,0 +1,465 @@
+//! `unicorrn serve` (the model behind an iceoryx2 shared-memory service) and
+//! `unicorrn request match|locate|register` (the same commands answered by a running server,
+//! printing the same document, so a served result can be compared with a local one).
+
+use std::time::{Duration, Instant};
+
+use clap::{Args, Subcommand};
+use serde_json::{Value, json};
+use unicorrn_geometry::RansacOptions;
+use unicorrn_pipeline::{
+    CloudRole, Coords, MatchSet, PreparedCloud, camera_pose, prepare_cloud, relative_pose,
+    rigid_pose,
+};
+use unicorrn_serve::protocol::Limits;
+use unicorrn_serve::{
+    Capacity, Client, DEFAULT_SERVICE, Image, Input, ModelHandler, PipelineOptions, QuerySpec,
+    Reply, Server, ServerConfig,
+};
+
+use crate::args::{LocateArgs, MatchArgs, MatchMode, RegisterArgs};
+use crate::inputs::{QueryFile, read_cloud, read_image, read_queries};
+use crate::model::{ModelArgs, load};
+use crate::progress::Verbosity;
+use crate::report::{emit, pose_json, relative_pose_json, result_json};
+use crate::run::{Context, parse_intrinsics};
+use crate::{CliError, viz};
+
+/// `unicorrn serve`.
+#[derive(Args, Debug)]
+pub struct ServeArgs {
+    /// The service name clients connect to (`unicorrn request --service NAME`).
+    #[arg(long, value_name = "NAME", default_value = DEFAULT_SERVICE)]
+    pub service: String,
+    /// Clients connected at once (fixes the shared memory; printed at start).
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    pub max_clients: usize,
+    /// Requests accepted and not yet answered; more are answered `busy`.
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    pub queue: usize,
+    /// How long a request may wait in the queue when it names no deadline, in milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 10_000)]
+    pub deadline_ms: u64,
+    /// Largest request payload in MiB.
+    #[arg(long, value_name = "MIB", default_value_t = 64)]
+    pub max_request_mib: u64,
+    /// Most queries per request.
+    #[arg(long, value_name = "N", default_value_t = 65_536)]
+    pub max_queries: u32,
+    /// Queries decoded at a time (bounds memory).
+    #[arg(long, value_name = "N", default_value_t = 1024)]
+    pub query_chunk: usize,
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// `unicorrn request`.
+#[derive(Args, Debug)]
+pub struct RequestArgs {
+    /// The service name of the server (`unicorrn serve --service NAME`).
+    #[arg(long, value_name = "NAME", default_value = DEFAULT_SERVICE, global = true)]
+    pub service: String,
+    /// Seconds to wait for the answer (also the request's deadline in the server's queue).
+    #[arg(long, value_name = "S", default_value_t = 60.0, global = true)]
+    pub timeout: f64,
+    /// The command to run on the server.
+    #[command(subcommand)]
+    pub command: RequestCommand,
+}
+
+/// The commands a server answers, with the local commands' inputs and options (the model
+/// options are the server's and are ignored here).
+#[derive(Subcommand, Debug)]
+pub enum RequestCommand {
+    /// 2D↔2D, as `unicorrn match`.
+    Match(MatchArgs),
+    /// 2D→3D (or 3D→2D with `--reverse`), as `unicorrn locate`.
+    Locate(LocateArgs),
+    /// 3D↔3D, as `unicorrn register`.
+    Register(RegisterArgs),
+}
+
+/// Loads the model once and serves until SIGINT or SIGTERM.
+///
+/// # Errors
+/// [`CliError`] when the model cannot be loaded or the services cannot be created (another
+/// server already serves the name).
+pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
+    unicorrn_serve::quiet_iceoryx2_logs();
+    let m = load(&args.model, ctx.verbosity)?;
+    let network = m
+        .config
+        .image_size()
+        .map_err(|e| CliError::new(format!("config {}: {e}", m.config_name)))?;
+    let handler = ModelHandler::new(m.model, network, ctx.threads, args.query_chunk);
+    let limits = Limits {
+        max_payload_bytes: args.max_request_mib.saturating_mul(1 << 20),
+        max_queries: args.max_queries,
+        ..Limits::default()
+    };
+    let config = ServerConfig {
+        service: args.service.clone(),
+        capacity: Capacity {
+            max_clients: args.max_clients,
+            limits,
+        },
+        queue_capacity: args.queue,
+        default_deadline: Duration::from_millis(args.deadline_ms),
+        log: ctx.verbosity == Verbosity::Normal,
+    };
+    let server = Server::start(config).map_err(CliError::new)?;
+    eprintln!(
+        "serving {} on {:?} ({} clients, queue {}, {} threads)",
+        m.config_name, args.service, args.max_clients, args.queue, ctx.threads
+    );
+    eprintln!("{}", server.budget());
+    let stats = server
+        .run(|request, rows| handler.handle(request, rows))
+        .map_err(CliError::new)?;
+    eprintln!("served {} requests", stats.ok);
+    Ok(())
+}
+
+/// Sends one `match`, `locate` or `register` to a running server and writes the result as
+/// the local command would.
+///
+/// # Errors
+/// [`CliError`] for unreadable inputs, no server, a refusal (naming the broken rule) or a
+/// timeout.
+pub fn run_request(ctx: &Context, args: &RequestArgs) -> Result<(), CliError> {
+    unicorrn_serve::quiet_iceoryx2_logs();
+    if !(args.timeout.is_finite() && args.timeout > 0.0) {
+        return Err(CliError::usage(
+            "--timeout must be a positive number of seconds",
+        ));
+    }
+    let timeout = Duration::from_secs_f64(args.timeout);
+    let mut client = Client::connect(&args.service).map_err(|e| CliError::new(e.to_string()))?;
+    match &args.command {
+        RequestCommand::Match(a) => request_match(ctx, &mut client, a, timeout),
+        RequestCommand::Locate(a) => request_locate(ctx, &mut client, a, timeout),
+        RequestCommand::Register(a) => request_register(ctx, &mut client, a, timeout),
+    }
+}
+
+fn say(ctx: &Context, line: impl AsRef<str>) {
+    if ctx.verbosity == Verbosity::Normal {
+        eprintln!("{}", line.as_ref());
+    }
+}
+
+fn served_json(client: &Client, reply: &Reply) -> Value {
+    json!({
+        "service": client.service(),
+        "queue_us": reply.header.queue_us,
+        "compute_us": reply.header.compute_us,
+    })
+}
+
+fn image_json(path: &std::path::Path, width: usize, height: usize) -> Value {
+    json!({ "file": path.display().to_string(), "width": width, "height": height })
+}
+
+fn cloud_json(path: &std::path::Path, cloud: &PreparedCloud) -> Value {
+    json!({
+        "file": path.display().to_string(),
+        "points": cloud.len(),
+        "centroid": cloud.meta.centroid,
+        "length": cloud.meta.length,
+    })
+}
+
+/// Query pixels of a query file, flattened as the protocol carries them.
+fn pixel_queries(path: &std::path::Path) -> Result<Vec<f32>, CliError> {
+    match read_queries(path)? {
+        QueryFile::Pixels(q) => Ok(q.to_f64().iter().flatten().map(|&v| v as f32).collect()),
+        QueryFile::Points(_) => Err(CliError::new(format!(
+            "queries {}: rows of 3 values, but this side is an image (expected x,y)",
+            path.display()
+        ))),
+    }
+}
+
+fn point_queries(path: &std::path::Path) -> Result<Vec<[f32; 3]>, CliError> {
+    match read_queries(path)? {
+        QueryFile::Points(q) => Ok(q),
+        QueryFile::Pixels(_) => Err(CliError::new(format!(
+            "queries {}: rows of 2 values, but this side is a point cloud (expected x,y,z)",
+            path.display()
+        ))),
+    }
+}
+
+/// At most `max` of `points`, evenly spaced in order, as the local commands pick them.
+fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
+    if max == 0 {
+        return Err(CliError::usage("--max-queries must be at least 1"));
+    }
+    if points.len() <= max {
+        return Ok(points.to_vec());
+    }
+    Ok((0..max).map(|i| points[i * points.len() / max]).collect())
+}
+
+/// The served rows as the match set the local pipeline returns: rows with a NaN
+/// confidence are the queries the pipeline dropped.
+fn match_set(reply: &Reply) -> MatchSet {
+    let kept: Vec<usize> = (0..reply.len())
+        .filter(|&i| reply.row(i).is_some_and(|(_, _, c)| !c.is_nan()))
+        .collect();
+    let rows: Vec<(&[f32], &[f32], f32)> = kept.iter().filter_map(|&i| reply.row(i)).collect();
+    MatchSet {
+        queries: coords(reply.header.source_dims, rows.iter().map(|r| r.0)),
+        matches: coords(reply.header.target_dims, rows.iter().map(|r| r.1)),
+        confidence: rows.iter().map(|r| r.2).collect(),
+        index: kept,
+    }
+}
+
+/// Rows of `dims` floats: pixels (2) or points (3), as the response header says.
+fn coords<'a>(dims: u32, rows: impl Iterator<Item = &'a [f32]>) -> Coords {
+    let wide = |r: &[f32], i: usize| r.get(i).map_or(f64::NAN, |&v| f64::from(v));
+    if dims == 2 {
+        Coords::Pixels(rows.map(|r| [wide(r, 0), wide(r, 1)]).collect())
+    } else {
+        Coords::Points(rows.map(|r| [wide(r, 0), wide(r, 1), wide(r, 2)]).collect())
+    }
+}
+
+fn refused(e: unicorrn_serve::ClientError) -> CliError {
+    CliError::new(e.to_string())
+}
+
+fn write_viz_png(
+    path: &std::path::Path,
+    image: Result<unicorrn_model::RgbImage, viz::VizError>,
+) -> Result<(), CliError> {
+    let image = image.map_err(|e| CliError::new(format!("--viz: {e}")))?;
+    viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
+}
+
+/// An image as the client sends it (its pixels borrowed, not copied).
+fn view(img: &unicorrn_model::RgbImage) -> Result<Image<'_>, CliError> {
+    let size = |v: usize| u32::try_from(v).map_err(|_| CliError::new(format!("image side {v}")));
+    Ok(Image {
+        width: size(img.width)?,
+        height: size(img.height)?,
+        rgb: &img.data,
+    })
+}
+
+fn request_match(
+    ctx: &Context,
+    client: &mut Client,
+    a: &MatchArgs,
+    timeout: Duration,
+) -> Result<(), CliError> {
+    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
+    let queries = a.queries.as_deref().map(pixel_queries).transpose()?;
+    let (mode, options) = match a.mode {
+        MatchMode::Coarse => ("coarse", PipelineOptions::default()),
+        MatchMode::CoarseToFine => (
+            "coarse-to-fine",
+            PipelineOptions {
+                coarse_to_fine: true,
+                ..PipelineOptions::default()
+            },
+        ),
+        // Served cycle mode takes explicit queries or a grid over image A itself (the local
+        // default grids the network image).
+        MatchMode::Cycle => (
+            "cycle",
+            PipelineOptions {
+                cycle: Some(a.cycle_radius as f32),
+                ..PipelineOptions::default()
+            },
+        ),
+    };
+    client.set_options(PipelineOptions {
+        seed: a.run.seed,
+        ..options
+    });
+    let default_grid = if a.mode == MatchMode::Cycle { 8 } else { 32 };
+    let spec = match &queries {
+        Some(q) => QuerySpec::Explicit(q),
+        None => QuerySpec::Grid(a.grid.unwrap_or(default_grid) as u32),
+    };
+    let started = Instant::now();
+    let reply = client
+        .match_images(view(&img_a)?, view(&img_b)?, spec, timeout)
+        .map_err(refused)?;
+    let elapsed = started.elapsed();
+    let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
+    let mut header = json!({
+        "command": "match",
+        "direction": "img2img",
+        "mode": mode,
+        "source": image_json(&a.image_a, img_a.width, img_a.height),
+        "target": image_json(&a.image_b, img_b.width, img_b.height),
+        "served": served_json(client, &reply),
+        "seconds": elapsed.as_secs_f64(),
+    });
+    if let Some(k) = &intrinsics {
+        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+        header["pose"] = match relative_pose(&set, k, &ransac) {
+            Ok(e) => relative_pose_json(&e),
+            Err(e) => json!({ "error": e.to_string() }),
+        };
+    }
+    let doc = result_json(header, &set)?;
+    if let Some(path) = &a.out.viz {
+        write_viz_png(path, viz::side_by_side(&img_a, &img_b, &set, 1000))?;
+    }
+    say(ctx, format!("{} matches", set.len()));
+    emit(&a.out, &doc, &set)
+}
+
+fn request_locate(
+    ctx: &Context,
+    client: &mut Client,
+    a: &LocateArgs,
+    timeout: Duration,
+) -> Result<(), CliError> {
+    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    let image = read_image(&a.image)?;
+    let points = read_cloud(&a.cloud)?;
+    // Only for the document's cloud fields; the server prepares its own copy.
+    let cloud = prepare_cloud("point cloud", &points, CloudRole::Localisation, a.grid_size)
+        .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
+    client.set_options(PipelineOptions {
+        seed: a.run.seed,
+        voxel_size: a.grid_size as f32,
+        ..PipelineOptions::default()
+    });
+    let view = view(&image)?;
+    let started = Instant::now();
+    let (reply, direction) = if a.reverse {
+        let queries = match &a.queries {
+            Some(p) => point_queries(p)?,
+            None => evenly(&points, a.max_queries)?,
+        };
+        let flat: Vec<f32> = queries.iter().flatten().copied().collect();
+        let reply = client
+            .request(
+                Input::Cloud(&points),
+                Input::Image(view),
+                QuerySpec::Explicit(&flat),
+                timeout,
+            )
+            .map_err(refused)?;
+        (reply, "pcd2img")
+    } else {
+        let queries = a.queries.as_deref().map(pixel_queries).transpose()?;
+        let spec = match &queries {
+            Some(q) => QuerySpec::Explicit(q),
+            None => QuerySpec::Grid(a.grid.unwrap_or(32) as u32),
+        };
+        (
+            client
+                .locate(view, &points, spec, timeout)
+                .map_err(refused)?,
+            "img2pcd",
+        )
+    };
+    let elapsed = started.elapsed();
+    let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
+    let (source, target) = if a.reverse {
+        (
+            cloud_json(&a.cloud, &cloud),
+            image_json(&a.image, image.width, image.height),
+        )
+    } else {
+        (
+            image_json(&a.image, image.width, image.height),
+            cloud_json(&a.cloud, &cloud),
+        )
+    };
+    let mut header = json!({
+        "command": "locate",
+        "direction": direction,
+        "source": source,
+        "target": target,
+        "served": served_json(client, &reply),
+        "seconds": elapsed.as_secs_f64(),
+    });
+    if let Some(k) = &intrinsics {
+        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+        header["pose"] = match camera_pose(&set, k, &ransac) {
+            Ok(e) => pose_json("camera from cloud: x_cam = R X + t", &e),
+            Err(e) => json!({ "error": e.to_string() }),
+        };
+    }
+    let doc = result_json(header, &set)?;
+    if let Some(path) = &a.out.viz {
+        write_viz_png(path, viz::matches_on_image(&image, &set))?;
+    }
+    say(ctx, format!("{} matches", set.len()));
+    emit(&a.out, &doc, &set)
+}
+
+fn request_register(
+    ctx: &Context,
+    client: &mut Client,
+    a: &RegisterArgs,
+    timeout: Duration,
+) -> Result<(), CliError> {
+    let src_points = read_cloud(&a.source)?;
+    let tgt_points = read_cloud(&a.target)?;
+    let prepared = |what: &'static str, p: &[[f32; 3]], path: &std::path::Path| {
+        prepare_cloud(what, p, CloudRole::Registration, a.grid_size)
+            .map_err(|e| CliError::new(format!("{}: {e}", path.display())))
+    };
+    let src = prepared("source cloud", &src_points, &a.source)?;
+    let tgt = prepared("target cloud", &tgt_points, &a.target)?;
+    let queries = match &a.queries {
+        Some(p) => point_queries(p)?,
+        None => evenly(&src_points, a.max_queries)?,
+    };
+    let cycle = (!a.no_cycle).then_some(a.cycle_radius);
+    client.set_options(PipelineOptions {
+        seed: a.run.seed,
+        voxel_size: a.grid_size as f32,
+        cycle: cycle.map(|r| r as f32),
+        ..PipelineOptions::default()
+    });
+    let flat: Vec<f32> = queries.iter().flatten().copied().collect();
+    let started = Instant::now();
+    let reply = client
+        .register(
+            &src_points,
+            &tgt_points,
+            QuerySpec::Explicit(&flat),
+            timeout,
+        )
+        .map_err(refused)?;
+    let elapsed = started.elapsed();
+    let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
+    let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+    let pose = match rigid_pose(&set, &ransac) {
+        Ok(e) => pose_json("target from source: x_tgt = R x_src + t", &e),
+        Err(e) => json!({ "error": e.to_string() }),
+    };
+    let header = json!({
+        "command": "register",
+        "direction": "pcd2pcd",
+        "cycle_radius": cycle,
+        "source": cloud_json(&a.source, &src),
+        "target": cloud_json(&a.target, &tgt),
+        "served": served_json(client, &reply),
+        "seconds": elapsed.as_secs_f64(),
+        "pose": pose,
+    });
+    let doc = result_json(header, &set)?;
+    if let Some(path) = &a.out.viz {
+        let wide =
+            |p: &[[f32; 3]]| -> Vec<[f64; 3]> { p.iter().map(|q| q.map(f64::from)).collect() };
+        let ply = viz::coloured_ply(&wide(&src_points), &wide(&tgt_points), &set)
+            .map_err(|e| CliError::new(format!("--viz: {e}")))?;
+        std::fs::write(path, ply)
+            .map_err(|e| CliError::new(format!("--viz: cannot write {}: {e}", path.display())))?;
+    }
+    say(ctx, format!("{} matches", set.len()));
+    emit(&a.out, &doc, &set)
+}

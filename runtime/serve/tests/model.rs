@@ -1,0 +1,197 @@
+//! The model served over shared memory answers exactly what the same pipeline answers locally,
+//! in every direction (tiny fixture model: `UNICORRN_FIXTURE_DIR`, else `shared/fixtures/tiny`
+//! next to the repository).
+
+#![allow(
+    clippy::std_instead_of_core,
+    clippy::std_instead_of_alloc,
+    reason = "tests"
+)]
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::{TESTKIT, scratch, unique_service};
+use unicorrn_model::ForwardOptions;
+use unicorrn_pipeline::{
+    CloudRole, Coords, GRID_SIZE, MatchSet, Queries2d, grid_queries, locate, locate_reverse,
+    match_coarse, match_cycle, prepare_cloud, prepare_image, register,
+};
+use unicorrn_ptv3::OrderSchedule;
+use unicorrn_serve::{Client, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply};
+use unicorrn_tensor::Par;
+
+fn fixture_dir() -> PathBuf {
+    std::env::var_os("UNICORRN_FIXTURE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/tiny")
+        })
+}
+
+/// Two cores on the test machine: the server and the local run use the same thread count,
+/// so their reductions run in the same order.
+const THREADS: usize = 2;
+
+fn local_options(seed: u64) -> ForwardOptions {
+    ForwardOptions {
+        par: Par::threads(THREADS),
+        query_chunk: 1024,
+        src_schedule: OrderSchedule::Seeded(seed),
+        tgt_schedule: OrderSchedule::Seeded(seed.wrapping_add(1)),
+        ..ForwardOptions::default()
+    }
+}
+
+/// Every kept row of the reply equals the local match set (dropped rows are NaN).
+fn assert_same(reply: &Reply, local: &MatchSet, what: &str) {
+    let matched = |k: usize| -> Vec<f32> {
+        match &local.matches {
+            Coords::Pixels(p) => p[k].iter().map(|&v| v as f32).collect(),
+            Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
+        }
+    };
+    let kept: Vec<usize> = (0..reply.len())
+        .filter(|&i| reply.row(i).is_some_and(|(_, _, c)| !c.is_nan()))
+        .collect();
+    assert_eq!(kept, local.index, "{what}: kept queries");
+    for (k, &i) in local.index.iter().enumerate() {
+        let (_, m, c) = reply.row(i).expect("kept row");
+        assert_eq!(m, matched(k).as_slice(), "{what}: match of query {i}");
+        assert_eq!(c, local.confidence[k], "{what}: confidence of query {i}");
+    }
+}
+
+#[test]
+fn served_answers_equal_local_pipelines_in_every_direction() {
+    let dir = fixture_dir();
+    let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
+    let service = unique_service("model");
+    let scratch_dir = scratch(&service);
+    let log = scratch_dir.join("server.log");
+    let mut child = Command::new(TESTKIT)
+        .args(["model-server", &service])
+        .arg(&config)
+        .arg(&weights)
+        .env("UNICORRN_SERVE_THREADS", THREADS.to_string())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("testkit runs");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().expect("piped")),
+        &mut line,
+    )
+    .expect("ready");
+    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+
+    let local = ModelHandler::load(&config, &weights, THREADS, 1024).expect("tiny model");
+    let net = (128, 96);
+    let model = local.model();
+    let (w, h) = (160u32, 120u32);
+    let rgb_a: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37) % 251) as u8).collect();
+    let rgb_b: Vec<u8> = (0..w * h * 3).map(|i| ((i * 11 + 5) % 253) as u8).collect();
+    let cloud_a: Vec<[f32; 3]> = (0..300)
+        .map(|i| {
+            let t = i as f32 * 0.05;
+            [t.sin(), t.cos(), 0.01 * i as f32]
+        })
+        .collect();
+    let cloud_b: Vec<[f32; 3]> = cloud_a
+        .iter()
+        .map(|p| [p[0] + 0.1, p[1] - 0.05, p[2] * 1.1])
+        .collect();
+    let image_a = Image {
+        width: w,
+        height: h,
+        rgb: &rgb_a,
+    };
+    let image_b = Image {
+        width: w,
+        height: h,
+        rgb: &rgb_b,
+    };
+    let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
+    let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
+    let ca = prepare_cloud("a", &cloud_a, CloudRole::Localisation, GRID_SIZE).expect("cloud a");
+    let ra = prepare_cloud("a", &cloud_a, CloudRole::Registration, GRID_SIZE).expect("cloud a");
+    let rb = prepare_cloud("b", &cloud_b, CloudRole::Registration, GRID_SIZE).expect("cloud b");
+    let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
+    let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
+    let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
+    let timeout = Duration::from_secs(120);
+    let mut client = Client::connect(&service).expect("connect");
+
+    let seed = 5;
+    client.set_options(PipelineOptions {
+        seed,
+        ..PipelineOptions::default()
+    });
+    let o = local_options(seed);
+
+    // img2img on the official grid.
+    let reply = client
+        .match_images(image_a, image_b, QuerySpec::Grid(32), timeout)
+        .expect("img2img");
+    let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
+    assert_same(
+        &reply,
+        &match_coarse(model, &pa, &pb, &grid, &o).expect("local"),
+        "img2img",
+    );
+
+    // img2pcd with explicit pixels.
+    let reply = client
+        .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
+        .expect("img2pcd");
+    let cb = prepare_cloud("b", &cloud_b, CloudRole::Localisation, GRID_SIZE).expect("cloud b");
+    assert_same(
+        &reply,
+        &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
+        "img2pcd",
+    );
+
+    // pcd2img with explicit points.
+    let flat: Vec<f32> = point_q.iter().flatten().copied().collect();
+    let reply = client
+        .request(
+            Input::Cloud(&cloud_a),
+            Input::Image(image_b),
+            QuerySpec::Explicit(&flat),
+            timeout,
+        )
+        .expect("pcd2img");
+    let local_set = locate_reverse(model, &ca, &pb, &point_q, &o).expect("local");
+    assert_same(&reply, &local_set, "pcd2img");
+
+    // pcd2pcd with the cycle filter, queries every 25th source point.
+    client.set_options(PipelineOptions {
+        seed,
+        cycle: Some(0.5),
+        ..PipelineOptions::default()
+    });
+    let reply = client
+        .register(&cloud_a, &cloud_b, QuerySpec::Grid(25), timeout)
+        .expect("pcd2pcd");
+    let local_set = register(model, &ra, &rb, &point_q, Some(0.5), &o).expect("local");
+    assert_same(&reply, &local_set, "pcd2pcd cycle");
+
+    // img2img cycle mode with explicit queries.
+    client.set_options(PipelineOptions {
+        seed,
+        cycle: Some(0.0),
+        ..PipelineOptions::default()
+    });
+    let reply = client
+        .match_images(image_a, image_b, QuerySpec::Explicit(&pixel_q), timeout)
+        .expect("img2img cycle");
+    let local_set = match_cycle(model, &pa, &pb, Some(&pixel_local), 8, 1.0, &o).expect("local");
+    assert_same(&reply, &local_set, "img2img cycle");
+
+    let _ = child.kill();
+    let _ = child.wait();
+}
