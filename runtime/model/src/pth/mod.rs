@@ -276,7 +276,11 @@ impl PthCheckpoint {
 
     fn from_storage(file: Arc<dyn Storage>) -> Result<Self, PthError> {
         let bytes = file.bytes();
-        let entries = zip::entries(bytes)?;
+        let listed = zip::entries(bytes)?;
+        let entries: BTreeMap<String, std::ops::Range<usize>> = listed
+            .iter()
+            .map(|(name, e)| (name.clone(), e.data.clone()))
+            .collect();
         let pkl_name = entries
             .keys()
             .find(|n| n.ends_with("/data.pkl") || *n == "data.pkl")
@@ -296,6 +300,7 @@ impl PthCheckpoint {
             .ok_or_else(|| PthError::Zip {
                 problem: "data.pkl outside the file".into(),
             })?;
+        zip::verify(bytes, &pkl_name, &listed[&pkl_name])?;
         let root = pickle::load(pkl)?;
         let Value::Dict(top) = root else {
             return Err(PthError::Layout {
@@ -321,6 +326,7 @@ impl PthCheckpoint {
         };
         let mut stripped_module_prefix = false;
         let mut out = BTreeMap::new();
+        let mut storages = std::collections::BTreeSet::new();
         for (k, v) in state {
             let Value::Str(key) = k else {
                 return Err(PthError::Layout {
@@ -341,11 +347,18 @@ impl PthCheckpoint {
                 });
             };
             let entry = validate(&key, &t, &entries, prefix)?;
+            storages.insert(format!("{prefix}data/{}", t.key));
             if out.insert(key.clone(), entry).is_some() {
                 return Err(PthError::Tensor {
                     key,
                     problem: "appears twice (with and without `module.`?)".into(),
                 });
+            }
+        }
+        // Only the storages the model uses are read (never the optimizer state's).
+        for name in &storages {
+            if let Some(e) = listed.get(name) {
+                zip::verify(bytes, name, e)?;
             }
         }
         Ok(Self {

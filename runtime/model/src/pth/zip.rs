@@ -3,8 +3,9 @@
 //! `torch.save` writes every entry uncompressed (method 0), so a reader needs no inflate: an
 //! entry is a byte range of the file. Compressed or encrypted entries are refused by name;
 //! zip64 records (archives or entries past 4 GiB, as a LARGE checkpoint with its optimizer
-//! state would be) are followed. Every entry's CRC-32 is checked (`torch.save` writes them):
-//! a flipped bit inside a tensor's data would otherwise load as a wrong weight.
+//! state would be) are followed. Each entry's CRC-32 (`torch.save` writes them) is checked by
+//! [`verify`] for the entries a reader uses: a flipped bit inside a tensor's data would
+//! otherwise load as a wrong weight, and the optimizer state is never read.
 
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -103,8 +104,17 @@ fn zip64_fields(extra: &[u8], fields: &mut [(&mut usize, bool)]) -> Result<(), P
     Err(zip_err("saturated entry sizes without a zip64 extra field"))
 }
 
-/// Every entry's name and the byte range of its (stored) data in `file`.
-pub(crate) fn entries(file: &[u8]) -> Result<BTreeMap<String, Range<usize>>, PthError> {
+/// One stored entry: where its data is, and the CRC-32 the directory records for it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct ZipEntry {
+    /// Byte range of the data in the file.
+    pub(crate) data: Range<usize>,
+    /// The directory's CRC-32 of the data.
+    pub(crate) crc: u32,
+}
+
+/// Every entry's name, the byte range of its (stored) data in `file` and its CRC-32.
+pub(crate) fn entries(file: &[u8]) -> Result<BTreeMap<String, ZipEntry>, PthError> {
     let eocd = find_eocd(file)?;
     let (count, dir_size, dir_start) = directory(file, eocd)?;
     let dir_end = dir_start
@@ -159,16 +169,29 @@ pub(crate) fn entries(file: &[u8]) -> Result<BTreeMap<String, Range<usize>>, Pth
             )));
         }
         let data = local_data(file, local, size, &name)?;
-        let actual = crc32(&file[data.clone()]);
-        if actual != crc {
-            return Err(zip_err(format!(
-                "entry `{name}` is corrupt: CRC-32 {actual:08x}, the directory says {crc:08x}"
-            )));
-        }
-        out.insert(name.clone(), data);
+        out.insert(name.clone(), ZipEntry { data, crc });
         at += 46 + name_len + extra_len + comment_len;
     }
     Ok(out)
+}
+
+/// Checks entry `name`'s data against its CRC-32.
+///
+/// # Errors
+/// [`PthError::Zip`] naming the entry when the data does not match.
+pub(crate) fn verify(file: &[u8], name: &str, entry: &ZipEntry) -> Result<(), PthError> {
+    let data = file
+        .get(entry.data.clone())
+        .ok_or_else(|| zip_err(format!("entry `{name}` runs past the end of the file")))?;
+    let actual = crc32(data);
+    if actual == entry.crc {
+        Ok(())
+    } else {
+        Err(zip_err(format!(
+            "entry `{name}` is corrupt: CRC-32 {actual:08x}, the directory says {:08x}",
+            entry.crc
+        )))
+    }
 }
 
 /// The CRC-32 tables of the zip polynomial (reflected 0xEDB88320), for slicing by 8.
@@ -325,7 +348,8 @@ mod tests {
         for zip64 in [false, true] {
             let z = archive("a/data.pkl", b"hello", zip64, 0);
             let e = entries(&z).unwrap();
-            assert_eq!(&z[e["a/data.pkl"].clone()], b"hello", "zip64 {zip64}");
+            assert_eq!(&z[e["a/data.pkl"].data.clone()], b"hello", "zip64 {zip64}");
+            verify(&z, "a/data.pkl", &e["a/data.pkl"]).unwrap();
         }
     }
 
@@ -356,7 +380,8 @@ mod tests {
         let mut z = archive("a/data/0", b"some tensor bytes", false, 0);
         let at = 30 + "a/data/0".len() + 3;
         z[at] ^= 0x10;
-        let Err(PthError::Zip { problem }) = entries(&z) else {
+        let e = entries(&z).unwrap();
+        let Err(PthError::Zip { problem }) = verify(&z, "a/data/0", &e["a/data/0"]) else {
             panic!("a flipped data byte was accepted");
         };
         assert!(
