@@ -7,6 +7,10 @@ use crate::{MatMut, MatRef, Par, TensorError};
 #[cfg(feature = "std")]
 const PARALLEL_MIN_FLOPS: usize = 1 << 24;
 
+/// Thread slabs start on multiples of this many rows or columns.
+#[cfg(feature = "std")]
+const SLAB_ALIGN: usize = 16;
+
 fn check(
     x: &MatRef<'_>,
     weight: &MatRef<'_>,
@@ -30,14 +34,11 @@ pub fn linear(
     x: MatRef<'_>,
     weight: MatRef<'_>,
     bias: Option<&[f32]>,
-    mut out: MatMut<'_>,
+    out: MatMut<'_>,
     par: Par,
 ) -> Result<(), TensorError> {
     check(&x, &weight, bias, &out)?;
-    matmul_transposed(x, weight, out.reborrow(), false, par);
-    if let Some(b) = bias {
-        add_bias(out, b);
-    }
+    matmul_transposed(x, weight, bias, out, false, par);
     Ok(())
 }
 
@@ -49,14 +50,11 @@ pub fn linear_add(
     x: MatRef<'_>,
     weight: MatRef<'_>,
     bias: Option<&[f32]>,
-    mut out: MatMut<'_>,
+    out: MatMut<'_>,
     par: Par,
 ) -> Result<(), TensorError> {
     check(&x, &weight, bias, &out)?;
-    matmul_transposed(x, weight, out.reborrow(), true, par);
-    if let Some(b) = bias {
-        add_bias(out, b);
-    }
+    matmul_transposed(x, weight, bias, out, true, par);
     Ok(())
 }
 
@@ -104,11 +102,6 @@ fn matmul_plain(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>, accumulate: b
     }
     #[cfg(feature = "std")]
     {
-        let flops = a.rows() * a.cols() * b.cols();
-        let par = match par {
-            Par::Threads(n) if flops >= PARALLEL_MIN_FLOPS => faer::Par::Rayon(n),
-            _ => faer::Par::Seq,
-        };
         let (as_, a_stride) = a.raw_parts();
         let (bs, b_stride) = b.raw_parts();
         let (rows, cols) = (out.rows(), out.cols());
@@ -116,12 +109,7 @@ fn matmul_plain(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>, accumulate: b
         let lhs = faer::MatRef::from_row_major_slice_with_stride(as_, a.rows(), a.cols(), a_stride);
         let rhs = faer::MatRef::from_row_major_slice_with_stride(bs, b.rows(), b.cols(), b_stride);
         let dst = row_major_mut(os, rows, cols, o_stride);
-        let accum = if accumulate {
-            faer::Accum::Add
-        } else {
-            faer::Accum::Replace
-        };
-        faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0f32, par);
+        faer_matmul(dst, lhs, rhs, None, accumulate, par);
     }
     #[cfg(not(feature = "std"))]
     {
@@ -153,6 +141,92 @@ pub(crate) fn portable_matmul(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>,
     }
 }
 
+/// `dst (+)= lhs · rhs`, then `+ bias` on every row, on up to `par` threads.
+///
+/// The threads do not share one faer matmul: `dst` is cut into one slab per thread along
+/// its longer side (output features for a projection, tokens for a thin output) and each
+/// slab is an independent sequential faer matmul on a rayon worker. faer's own parallel
+/// matmul deals small tiles to its threads through spinning barriers: at the ViT-L shapes
+/// on a busy two-core machine those burn CPU while the other thread is descheduled, and
+/// two sequential halves did 5–30 % more work per CPU-second, at the same speed when the
+/// machine is idle (`cargo bench -p unicorrn-tensor --bench vit_shapes`). Every output
+/// element still sums its products in the same order as the sequential call, so the result
+/// does not depend on the thread count. Each thread adds the bias to its own slab.
+#[cfg(feature = "std")]
+fn faer_matmul(
+    dst: faer::MatMut<'_, f32>,
+    lhs: faer::MatRef<'_, f32>,
+    rhs: faer::MatRef<'_, f32>,
+    bias: Option<&[f32]>,
+    accumulate: bool,
+    par: Par,
+) {
+    let multiply_adds = dst.nrows() * dst.ncols() * lhs.ncols();
+    let threads = if multiply_adds >= PARALLEL_MIN_FLOPS {
+        par.degree()
+    } else {
+        1
+    };
+    slabs(dst, lhs, rhs, bias, accumulate, threads);
+}
+
+/// Splits `dst` into `parts` slabs of about equal size and multiplies them in parallel.
+#[cfg(feature = "std")]
+fn slabs(
+    mut dst: faer::MatMut<'_, f32>,
+    lhs: faer::MatRef<'_, f32>,
+    rhs: faer::MatRef<'_, f32>,
+    bias: Option<&[f32]>,
+    accumulate: bool,
+    parts: usize,
+) {
+    let long_side = dst.nrows().max(dst.ncols());
+    // Slab edges on multiples of 16 rows/columns keep faer's micro-tiles whole.
+    let parts = parts.min(long_side / SLAB_ALIGN).max(1);
+    if parts == 1 {
+        let accum = if accumulate {
+            faer::Accum::Add
+        } else {
+            faer::Accum::Replace
+        };
+        faer::linalg::matmul::matmul(dst.as_mut(), accum, lhs, rhs, 1.0f32, faer::Par::Seq);
+        if let Some(bias) = bias {
+            for row in dst.row_iter_mut() {
+                let row = row
+                    .try_as_row_major_mut()
+                    .expect("row-major outputs have contiguous rows");
+                for (o, b) in row.as_slice_mut().iter_mut().zip(bias) {
+                    *o += *b;
+                }
+            }
+        }
+        return;
+    }
+    let first = parts / 2;
+    let cut = (long_side * first / parts)
+        .next_multiple_of(SLAB_ALIGN)
+        .min(long_side);
+    if dst.ncols() >= dst.nrows() {
+        let (d0, d1) = dst.split_at_col_mut(cut);
+        let (r0, r1) = rhs.split_at_col(cut);
+        let (b0, b1) = match bias {
+            Some(b) => (Some(&b[..cut]), Some(&b[cut..])),
+            None => (None, None),
+        };
+        rayon::join(
+            || slabs(d0, lhs, r0, b0, accumulate, first),
+            || slabs(d1, lhs, r1, b1, accumulate, parts - first),
+        );
+    } else {
+        let (d0, d1) = dst.split_at_row_mut(cut);
+        let (l0, l1) = lhs.split_at_row(cut);
+        rayon::join(
+            || slabs(d0, l0, rhs, bias, accumulate, first),
+            || slabs(d1, l1, rhs, bias, accumulate, parts - first),
+        );
+    }
+}
+
 /// A faer view of a row-major buffer, built as the transpose of a column-major one:
 /// faer 0.24.4's `from_row_major_slice_with_stride_mut` swaps the two strides.
 #[cfg(feature = "std")]
@@ -174,10 +248,11 @@ fn add_bias(mut out: MatMut<'_>, bias: &[f32]) {
     }
 }
 
-/// `out (+)= x · wᵀ`, shapes already checked.
+/// `out (+)= x · wᵀ + bias`, shapes already checked.
 fn matmul_transposed(
     x: MatRef<'_>,
     w: MatRef<'_>,
+    bias: Option<&[f32]>,
     mut out: MatMut<'_>,
     accumulate: bool,
     par: Par,
@@ -189,34 +264,31 @@ fn matmul_transposed(
         if !accumulate {
             out.fill(0.0);
         }
+        if let Some(b) = bias {
+            add_bias(out, b);
+        }
         return;
     }
     #[cfg(feature = "std")]
     {
-        let flops = x.rows() * x.cols() * w.rows();
-        let par = match par {
-            Par::Threads(n) if flops >= PARALLEL_MIN_FLOPS => faer::Par::Rayon(n),
-            _ => faer::Par::Seq,
-        };
         let (xs, x_stride) = x.raw_parts();
         let (ws, w_stride) = w.raw_parts();
         let (rows, cols) = (out.rows(), out.cols());
         let (os, o_stride) = out.raw_parts_mut();
         let lhs = faer::MatRef::from_row_major_slice_with_stride(xs, x.rows(), x.cols(), x_stride);
+        // `Wᵀ` as a view: no copy; faer packs it as it packs any operand.
         let rhs = faer::MatRef::from_row_major_slice_with_stride(ws, w.rows(), w.cols(), w_stride)
             .transpose();
         let dst = row_major_mut(os, rows, cols, o_stride);
-        let accum = if accumulate {
-            faer::Accum::Add
-        } else {
-            faer::Accum::Replace
-        };
-        faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0f32, par);
+        faer_matmul(dst, lhs, rhs, bias, accumulate, par);
     }
     #[cfg(not(feature = "std"))]
     {
         let _ = par;
-        portable_matmul_transposed(x, w, out, accumulate);
+        portable_matmul_transposed(x, w, out.reborrow(), accumulate);
+        if let Some(b) = bias {
+            add_bias(out, b);
+        }
     }
 }
 
@@ -291,6 +363,66 @@ mod tests {
         let mut plain_portable = Mat::zeros(2, 2);
         portable_matmul(xv, wtv, plain_portable.as_mut(), false);
         assert_eq!(plain_portable, portable);
+    }
+
+    fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
+        let mut s = seed;
+        let data = (0..rows * cols)
+            .map(|_| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect();
+        Mat::from_vec(data, rows, cols).unwrap()
+    }
+
+    /// Above the parallel threshold the product is split into per-thread slabs — by output
+    /// columns when the output is wide, by rows when it is tall — and each element must
+    /// come out bit for bit as on one thread, into strided outputs and when accumulating.
+    #[test]
+    fn thread_slabs_give_the_sequential_result_exactly() {
+        let two = Par::threads(2);
+        // (tokens, in, out): wide (256 columns split), tall (1400 rows split), uneven.
+        for (n, k, m) in [(96, 1024, 256), (1400, 200, 64), (333, 530, 121)] {
+            assert!(
+                n * k * m >= PARALLEL_MIN_FLOPS,
+                "{n}x{k}x{m} must take the slab path"
+            );
+            let x = filled(n, k, 1);
+            let w = filled(m, k, 2);
+            let b = filled(1, m, 3);
+            let mut seq = Mat::zeros(n, m);
+            let mut par = Mat::zeros(n, m);
+            linear(
+                x.as_ref(),
+                w.as_ref(),
+                Some(b.data()),
+                seq.as_mut(),
+                Par::Seq,
+            )
+            .unwrap();
+            linear(x.as_ref(), w.as_ref(), Some(b.data()), par.as_mut(), two).unwrap();
+            assert_eq!(seq, par, "linear {n}x{k}x{m}");
+            // Accumulating into the middle columns of a wider matrix.
+            let start = filled(n, m + 7, 4);
+            let (mut seq_acc, mut par_acc) = (start.clone(), start);
+            for (acc, p) in [(&mut seq_acc, Par::Seq), (&mut par_acc, two)] {
+                let mut acc = acc.as_mut();
+                let cols = acc.columns_mut(3, m).unwrap();
+                linear_add(x.as_ref(), w.as_ref(), None, cols, p).unwrap();
+            }
+            assert_eq!(seq_acc, par_acc, "linear_add {n}x{k}x{m}");
+            let wt = filled(k, m, 5);
+            let (mut seq_mm, mut par_mm) = (Mat::zeros(n, m), Mat::zeros(n, m));
+            matmul(x.as_ref(), wt.as_ref(), seq_mm.as_mut(), Par::Seq).unwrap();
+            matmul(x.as_ref(), wt.as_ref(), par_mm.as_mut(), two).unwrap();
+            assert_eq!(seq_mm, par_mm, "matmul {n}x{k}x{m}");
+            let mut portable = Mat::zeros(n, m);
+            portable_matmul(x.as_ref(), wt.as_ref(), portable.as_mut(), false);
+            for (a, b) in portable.data().iter().zip(par_mm.data()) {
+                assert!((a - b).abs() < 1e-3, "matmul {n}x{k}x{m}: {a} vs {b}");
+            }
+        }
     }
 
     #[test]

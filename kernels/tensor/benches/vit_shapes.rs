@@ -1,0 +1,183 @@
+//! `linear` at the ViT-L shapes (768 or 1536 tokens), against faer's `matmul` called
+//! directly on the same operands — with its own two-thread parallelism, and with the weight
+//! pre-transposed to column-major (the layout faer's kernel reads without packing) — to see
+//! what the wrapper and its thread split cost or gain.
+//!
+//! `cargo bench -p unicorrn-tensor --bench vit_shapes` (prints GFLOP/s; no criterion).
+//! `VIT_SHAPES_SECS` sets the seconds spent per case (default 0.6), `VIT_SHAPES_ROWS` the
+//! token counts (default `768,1536`; `0` for none). It also times the element-wise work of
+//! a block (GELU, the attention's `exp`, LayerNorm) on one thread.
+
+use std::time::Instant;
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef};
+use unicorrn_tensor::{Mat, Par, gelu_inplace, layer_norm_inplace, linear, math};
+
+fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
+    let mut m = Mat::zeros(rows, cols);
+    let mut s = seed;
+    for v in m.data_mut() {
+        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        *v = (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
+    }
+    m
+}
+
+/// Fastest of the runs of `f` filling about `secs` seconds.
+fn best_secs(secs: f64, mut f: impl FnMut()) -> f64 {
+    f();
+    let start = Instant::now();
+    let mut best = f64::INFINITY;
+    while best.is_infinite() || start.elapsed().as_secs_f64() < secs {
+        let t = Instant::now();
+        f();
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best
+}
+
+/// CPU seconds used by this process's live threads, from `/proc/self/task/*/schedstat`
+/// (nanoseconds on a CPU; rayon's workers live for the whole process).
+fn cpu_seconds() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0.0;
+    };
+    let mut ns = 0u64;
+    for task in tasks.flatten() {
+        let stat = std::fs::read_to_string(task.path().join("schedstat")).unwrap_or_default();
+        ns += stat
+            .split_whitespace()
+            .next()
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0);
+    }
+    ns as f64 * 1e-9
+}
+
+fn transposed(m: &Mat) -> Mat {
+    let mut t = Mat::zeros(m.cols(), m.rows());
+    for i in 0..m.rows() {
+        for (j, &v) in m.as_ref().row(i).iter().enumerate() {
+            t.as_mut().row_mut(j)[i] = v;
+        }
+    }
+    t
+}
+
+fn main() {
+    let secs: f64 = std::env::var("VIT_SHAPES_SECS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.6);
+    let rows: Vec<usize> = std::env::var("VIT_SHAPES_ROWS")
+        .unwrap_or_else(|_| "768,1536".into())
+        .split(',')
+        .filter_map(|v| v.parse().ok())
+        .filter(|&n| n > 0)
+        .collect();
+    let shapes = [
+        ("qkv", 1024, 3072),
+        ("proj", 1024, 1024),
+        ("fc1", 1024, 4096),
+        ("fc2", 4096, 1024),
+    ];
+    let names = [
+        "ours seq",
+        "ours 2t",
+        "faer 2t",
+        "faer Wt seq",
+        "faer Wt 2t",
+    ];
+    // The element-wise work of one ViT-L block on one image, one thread (as the block runs it).
+    let mut hidden = filled(768, 4096, 7);
+    let gelu = best_secs(secs, || {
+        for i in 0..hidden.rows() {
+            gelu_inplace(hidden.row_mut(i));
+        }
+    });
+    let mut logits = filled(768, 768, 8);
+    let exp = best_secs(secs, || math::exp_inplace(logits.data_mut()));
+    let mut tokens = filled(768, 1024, 9);
+    let (lw, lb) = (vec![1.0; 1024], vec![0.0; 1024]);
+    let norm = best_secs(secs, || {
+        layer_norm_inplace(tokens.as_mut(), &lw, &lb, 1e-6).expect("shapes agree")
+    });
+    println!(
+        "one thread: GELU 768x4096 {:.2} ms ({:.0} M/s); exp 768x768 {:.2} ms ({:.0} M/s); \
+         LayerNorm 768x1024 {:.2} ms",
+        gelu * 1e3,
+        768.0 * 4096.0 / gelu / 1e6,
+        exp * 1e3,
+        768.0 * 768.0 / exp / 1e6,
+        norm * 1e3
+    );
+    println!(
+        "per image pair (48 blocks): GELU {:.2} s, attention exp (x16 heads) {:.2} s, \
+         LayerNorm (x2) {:.2} s",
+        48.0 * gelu,
+        48.0 * 16.0 * exp,
+        96.0 * norm
+    );
+    println!("GFLOP/s, best wall (GFLOP per CPU-second); variants run round-robin");
+    println!("{:>22} {}", "", names.map(|n| format!("{n:>18}")).join(""));
+    for &n in &rows {
+        for &(name, k, m) in &shapes {
+            let x = filled(n, k, 1);
+            let w = filled(m, k, 2);
+            let wt = transposed(&w);
+            let b = vec![0.1; m];
+            let mut out = Mat::zeros(n, m);
+            let flops = 2.0 * (n * k * m) as f64;
+            let two = faer::Par::rayon(2);
+            let variant = |v: usize, out: &mut Mat| match v {
+                0 | 1 => {
+                    let par = if v == 0 { Par::Seq } else { Par::threads(2) };
+                    linear(x.as_ref(), w.as_ref(), Some(&b), out.as_mut(), par)
+                        .expect("shapes agree");
+                }
+                2 => {
+                    // What `linear` did before: faer's own parallel matmul.
+                    let dst = MatMut::from_column_major_slice_mut(out.data_mut(), m, n);
+                    let rhs = MatRef::from_column_major_slice(x.data(), k, n);
+                    let lhs = MatRef::from_column_major_slice(w.data(), k, m).transpose();
+                    matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, two);
+                }
+                _ => {
+                    let dst = MatMut::from_column_major_slice_mut(out.data_mut(), m, n);
+                    let rhs = MatRef::from_column_major_slice(x.data(), k, n);
+                    let lhs = MatRef::from_column_major_slice(wt.data(), m, k);
+                    let par = if v == 3 { faer::Par::Seq } else { two };
+                    matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, par);
+                }
+            };
+            let mut best = vec![f64::INFINITY; names.len()];
+            let mut cpu = vec![0.0; names.len()];
+            let mut count = vec![0usize; names.len()];
+            for v in 0..names.len() {
+                variant(v, &mut out);
+            }
+            let start = Instant::now();
+            while start.elapsed().as_secs_f64() < secs * names.len() as f64 || count[0] < 3 {
+                for v in 0..names.len() {
+                    let c0 = cpu_seconds();
+                    let t = Instant::now();
+                    variant(v, &mut out);
+                    best[v] = best[v].min(t.elapsed().as_secs_f64());
+                    cpu[v] += cpu_seconds() - c0;
+                    count[v] += 1;
+                }
+            }
+            let cells: Vec<String> = (0..names.len())
+                .map(|v| {
+                    format!(
+                        "{:>9.0} ({:>4.0}/c)",
+                        flops / best[v] / 1e9,
+                        flops * count[v] as f64 / cpu[v] / 1e9
+                    )
+                })
+                .collect();
+            println!("{:>22} {}", format!("{name} {n}x{k}x{m}"), cells.join(""));
+        }
+    }
+}
