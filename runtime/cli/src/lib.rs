@@ -1,5 +1,5 @@
 //! The `unicorrn` command line as a library: the binary parses the arguments and calls
-//! [`run`]; the tests call the same functions.
+//! [`run()`]; the tests call the same functions.
 //!
 //! * [`args`]: the grammar (clap derive) — `match`, `locate`, `register`, `solve`,
 //!   `convert`, `download`, `info`, `parity`, `serve`, `request`.
