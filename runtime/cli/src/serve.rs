@@ -107,11 +107,18 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         queue_capacity: args.queue,
         default_deadline: Duration::from_millis(args.deadline_ms),
         log: ctx.verbosity == Verbosity::Normal,
+        network_size: Some(handler.network_size()),
     };
     let server = Server::start(config).map_err(CliError::new)?;
     eprintln!(
-        "serving {} on {:?} ({} clients, queue {}, {} threads)",
-        m.config_name, args.service, args.max_clients, args.queue, ctx.threads
+        "serving {} on {:?} (network image {}x{}, {} clients, queue {}, {} threads)",
+        m.config_name,
+        args.service,
+        network.0,
+        network.1,
+        args.max_clients,
+        args.queue,
+        ctx.threads
     );
     eprintln!("{}", server.budget());
     let stats = server
@@ -267,8 +274,7 @@ fn request_match(
                 ..PipelineOptions::default()
             },
         ),
-        // Served cycle mode takes explicit queries or a grid over image A itself (the local
-        // default grids the network image).
+        // Served cycle mode lays a grid on the server's network image, as the local one does.
         MatchMode::Cycle => (
             "cycle",
             PipelineOptions {

@@ -1506,8 +1506,29 @@ fn served_requests_print_what_the_local_commands_print() {
     let w = weights();
     let local = ["--quiet", "--threads", "1"];
     let remote = ["--quiet", "request", "--service", service.as_str()];
-    let cases: [Vec<&str>; 3] = [
+    // Cycle mode on its default grid (8 px of the network image) and register with its cycle
+    // filter: the served pipeline lays out the same queries as the local one. The tiny model's
+    // round trips are far off, so the radii are wide enough to keep some queries, not all.
+    let cases: [Vec<&str>; 5] = [
         vec!["match", s(&a), s(&b), "--grid", "64"],
+        vec![
+            "match",
+            s(&a),
+            s(&b),
+            "--mode",
+            "cycle",
+            "--cycle-radius",
+            "160",
+        ],
+        vec![
+            "register",
+            s(&src),
+            s(&tgt),
+            "--max-queries",
+            "100",
+            "--cycle-radius",
+            "2",
+        ],
         vec!["locate", s(&a), s(&src), "--grid", "64"],
         vec![
             "register",
@@ -1521,6 +1542,11 @@ fn served_requests_print_what_the_local_commands_print() {
     for case in &cases {
         let served = request_json(&with(&remote, case));
         let here = ok_json(&with(&local, &with(case, &tiny(&w))));
+        // Equal empty results would prove nothing.
+        assert!(
+            here["num_matches"].as_u64() > Some(0),
+            "{case:?}: no matches"
+        );
         for key in [
             "command",
             "direction",
@@ -1546,7 +1572,7 @@ fn served_requests_print_what_the_local_commands_print() {
         "the server did not shut down cleanly: {status:?}\n{log}"
     );
     assert!(
-        log.contains("shutting down") && log.contains("3 ok"),
+        log.contains("shutting down") && log.contains("5 ok"),
         "{log}"
     );
 }

@@ -9,7 +9,8 @@
 //!   feature), and the enumerations stored in them;
 //! - [`layout`]: the client's half, from input shapes to a header and a payload length;
 //! - [`validate`]: the server's half, every count, offset and length checked against the
-//!   payload and the server's [`Limits`] before anything is read, then the sections borrowed;
+//!   payload and the server's [`Limits`] without reading it, then the sections borrowed; the
+//!   value rules (finite points and queries) are left to the handler that reads them;
 //! - [`error`]: one [`ErrorCode`] per broken rule, with the [`Field`] it is in.
 //!
 //! `PROTOCOL.md` next to this crate documents the layout byte by byte, for C, C++ and Python
@@ -31,4 +32,6 @@ pub use header::{
     RequestHeader, ResponseHeader, SECTION_ALIGN, Section, Status,
 };
 pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
-pub use validate::{ImageView, Limits, Options, Queries, Side, ValidRequest, validate_request};
+pub use validate::{
+    ImageView, Limits, Options, Queries, Side, ValidRequest, first_non_finite, validate_request,
+};

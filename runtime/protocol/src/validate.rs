@@ -1,5 +1,15 @@
-//! Checking a request header against its payload and the server's limits, before any section is
-//! read, and handing out the sections as borrowed slices of the payload.
+//! Checking a request header against its payload and the server's limits, and handing out the
+//! sections as borrowed slices of the payload.
+//!
+//! Two stages, so that answering costs no pass over the data of its own:
+//!
+//! - [`validate_request`] is *structural*: every count, offset, length, size, alignment,
+//!   overlap, limit and version, everything that decides what may be read. It reads the header
+//!   only, never a byte of the payload, so its cost does not grow with the request.
+//! - the *value* rules (finite points, finite queries, pixel queries inside the image) are
+//!   checked by the handler where it reads the data anyway: [`first_non_finite`],
+//!   [`ValidRequest::check_queries`], or all of them at once with
+//!   [`ValidRequest::check_values`]. Their codes are the same.
 //!
 //! The checks run in the order `PROTOCOL.md` lists them; the first broken rule is reported.
 //! All arithmetic is done in `u128`, so no count, offset or length can overflow it.
@@ -60,7 +70,7 @@ pub struct ImageView<'a> {
 pub enum Side<'a> {
     /// An image.
     Image(ImageView<'a>),
-    /// A cloud: `x, y, z` triples, all finite.
+    /// A cloud: `x, y, z` triples, not yet checked finite (see [`first_non_finite`]).
     Cloud(&'a [f32]),
 }
 
@@ -82,13 +92,24 @@ impl Side<'_> {
 /// Where the queries of a validated request come from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Queries<'a> {
-    /// Given by the client: 2 floats (pixels) or 3 (points) per query, all finite, pixel
-    /// queries inside the image.
+    /// Given by the client: 2 floats (pixels) or 3 (points) per query, not yet checked
+    /// finite or inside the image (see [`ValidRequest::check_queries`]).
     Explicit(&'a [f32]),
     /// A grid over the source with this step.
     Grid {
         /// Pixels between grid points, or points between picked points.
         step: u32,
+    },
+    /// img2img cycle mode on a grid, at a server that knows its network image size: the
+    /// official grid laid on the network image, as the local `match --mode cycle` lays it
+    /// (see [`ValidRequest::on_network_grid`]).
+    NetworkGrid {
+        /// Network pixels between grid points.
+        step: u32,
+        /// The network image's width in pixels.
+        width: u32,
+        /// The network image's height in pixels.
+        height: u32,
     },
 }
 
@@ -182,13 +203,126 @@ impl ValidRequest<'_> {
                 let p = i * step as usize;
                 out.copy_from_slice(points.get(p * 3..p * 3 + 3)?);
             }
+            (
+                Queries::NetworkGrid {
+                    step,
+                    width,
+                    height,
+                },
+                Side::Image(image),
+            ) => {
+                let columns = (width / step) as usize;
+                let (row, column) = (i / columns, i % columns);
+                // Network pixels scaled to the source image and truncated, in f32 with the
+                // scale rounded from f64: the model's `upscale_int_queries`.
+                let scale =
+                    |image: u32, network: u32| (f64::from(image) / f64::from(network)) as f32;
+                let (sx, sy) = (scale(image.width, width), scale(image.height, height));
+                out[0] = ((column * step as usize) as f32 * sx) as i32 as f32;
+                out[1] = ((row * step as usize) as f32 * sy) as i32 as f32;
+            }
+            (Queries::NetworkGrid { .. }, Side::Cloud(_)) => return None,
         }
         Some(())
+    }
+
+    /// img2img cycle mode in grid mode: lays the grid on the server's network image
+    /// (`width × height`) instead of the source image, as the local `match --mode cycle`
+    /// does, and recounts the rows. Any other request is returned unchanged.
+    ///
+    /// # Errors
+    /// [`ErrorCode::NoQueries`] when the step is coarser than the network image,
+    /// [`ErrorCode::TooManyQueries`] past `limits`.
+    pub fn on_network_grid(
+        self,
+        (width, height): (u32, u32),
+        limits: &Limits,
+    ) -> Result<Self, Violation> {
+        let Queries::Grid { step } = self.queries else {
+            return Ok(self);
+        };
+        if self.direction != Direction::Img2Img || self.options.cycle.is_none() {
+            return Ok(self);
+        }
+        // The step is ≥ 1 (validated).
+        let count = u64::from(width / step) * u64::from(height / step);
+        if count == 0 {
+            let v = Violation::new(ErrorCode::NoQueries, Field::Queries, step);
+            return Err(v);
+        }
+        if count > u64::from(limits.max_queries) {
+            let v = Violation::new(ErrorCode::TooManyQueries, Field::Queries, count);
+            return Err(v);
+        }
+        Ok(Self {
+            queries: Queries::NetworkGrid {
+                step,
+                width,
+                height,
+            },
+            // At most max_queries, a u32.
+            row_count: count as usize,
+            ..self
+        })
+    }
+
+    /// The value rules of the queries: every explicit coordinate finite
+    /// ([`ErrorCode::NonFiniteQuery`], detail: the float's index), then every pixel query
+    /// inside `[0, W] × [0, H]` ([`ErrorCode::QueryOutsideImage`], detail: the query's
+    /// index). Grid queries pass by construction.
+    ///
+    /// # Errors
+    /// The first broken rule.
+    pub fn check_queries(&self) -> Result<(), Violation> {
+        let Queries::Explicit(q) = self.queries else {
+            return Ok(());
+        };
+        if let Some(i) = first_non_finite(q) {
+            return Err(Violation::new(ErrorCode::NonFiniteQuery, Field::Queries, i));
+        }
+        if let Side::Image(image) = self.source {
+            let (w, h) = (image.width as f32, image.height as f32);
+            let outside = q
+                .chunks_exact(2)
+                .position(|xy| !(0.0..=w).contains(&xy[0]) || !(0.0..=h).contains(&xy[1]));
+            if let Some(i) = outside {
+                return Err(Violation::new(
+                    ErrorCode::QueryOutsideImage,
+                    Field::Queries,
+                    i,
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every value rule in the documented order: source points, target points
+    /// ([`ErrorCode::NonFinitePoint`], detail: the float's index), then
+    /// [`check_queries`](Self::check_queries). One pass over every point: for a handler that
+    /// does not read them anyway.
+    ///
+    /// # Errors
+    /// The first broken rule.
+    pub fn check_values(&self) -> Result<(), Violation> {
+        for (side, field) in [
+            (self.source, Field::SourcePoints),
+            (self.target, Field::TargetPoints),
+        ] {
+            if let Side::Cloud(points) = side
+                && let Some(i) = first_non_finite(points)
+            {
+                return Err(Violation::new(ErrorCode::NonFinitePoint, field, i));
+            }
+        }
+        self.check_queries()
     }
 }
 
 /// Checks `header` against a payload of `payload.len()` bytes and `limits`, then borrows the
 /// sections from `payload`. See `PROTOCOL.md` for the rules and their order.
+///
+/// Structural only: no byte of the payload is read. The value rules are the handler's
+/// ([`ValidRequest::check_values`]).
 ///
 /// # Errors
 /// The first rule broken, as a [`Violation`] naming its code, field and offending value.
@@ -314,22 +448,7 @@ pub fn validate_request<'a>(
     let source_side = source.borrow(payload)?;
     let target_side = target.borrow(payload)?;
     let queries = match mode {
-        QueryMode::Explicit => {
-            let q = floats(payload, h.queries, Field::Queries)?;
-            if let Some(i) = first_non_finite(q) {
-                return fail(ErrorCode::NonFiniteQuery, Field::Queries, i as u64);
-            }
-            if let Side::Image(image) = source_side {
-                let (w, hgt) = (image.width as f32, image.height as f32);
-                let outside = q
-                    .chunks_exact(2)
-                    .position(|xy| !(0.0..=w).contains(&xy[0]) || !(0.0..=hgt).contains(&xy[1]));
-                if let Some(i) = outside {
-                    return fail(ErrorCode::QueryOutsideImage, Field::Queries, i as u64);
-                }
-            }
-            Queries::Explicit(q)
-        }
+        QueryMode::Explicit => Queries::Explicit(floats(payload, h.queries, Field::Queries)?),
         QueryMode::Grid => Queries::Grid { step: h.grid_step },
     };
     Ok(ValidRequest {
@@ -415,10 +534,6 @@ impl SideHeader {
             }))
         } else {
             let points = floats(payload, self.points, self.points_field)?;
-            if let Some(i) = first_non_finite(points) {
-                let code = ErrorCode::NonFinitePoint;
-                return Err(Violation::new(code, self.points_field, i as u64));
-            }
             Ok(Side::Cloud(points))
         }
     }
@@ -500,9 +615,10 @@ fn floats(payload: &[u8], section: Section, field: Field) -> Result<&[f32], Viol
         .map_err(|_| Violation::new(ErrorCode::SectionMisaligned, field, section.offset))
 }
 
-/// Index of the first NaN or infinity. Scans in blocks without early exit inside a block, so
-/// the common all-finite case vectorises.
-fn first_non_finite(values: &[f32]) -> Option<usize> {
+/// Index of the first NaN or infinity: the value rule of points and queries
+/// ([`ErrorCode::NonFinitePoint`], [`ErrorCode::NonFiniteQuery`], detail: this index). Scans
+/// in blocks without early exit inside a block, so the common all-finite case vectorises.
+pub fn first_non_finite(values: &[f32]) -> Option<usize> {
     const BLOCK: usize = 256;
     values
         .chunks(BLOCK)

@@ -1,5 +1,6 @@
 //! Validation properties: hostile headers never panic, well-formed requests pass and borrow
-//! exactly what the client wrote, and every broken rule maps to its own code.
+//! exactly what the client wrote, every broken rule maps to its own code, and the structural
+//! stage leaves the value rules to the handler.
 
 use proptest::prelude::*;
 use unicorrn_protocol::{
@@ -167,6 +168,8 @@ proptest! {
             let mut q = [0f32; 3];
             prop_assert!(valid.query(valid.row_count - 1, &mut q).is_some());
             prop_assert!(valid.query(valid.row_count, &mut q).is_none());
+            // The value rules read what passed: no panic either.
+            let _ = valid.check_values();
         }
     }
 
@@ -240,7 +243,8 @@ proptest! {
             // This rule does not apply to these shapes (e.g. an image rule on two clouds).
             return Ok(());
         }
-        let got = validate_request(&h, payload.bytes(), &limits);
+        // Structural validation, then the value rules a handler applies.
+        let got = validate_request(&h, payload.bytes(), &limits).and_then(|v| v.check_values());
         let got = got.err().map(|v| (v.code, v.field));
         prop_assert_eq!(got, Some(expected), "rule {}", rule);
     }
@@ -425,7 +429,10 @@ fn the_offending_value_is_reported() {
     );
     let s = h.source_points;
     payload.floats_mut(s)[37] = f32::NAN;
-    let v = validate_request(&h, payload.bytes(), &Limits::default()).expect_err("a NaN point");
+    let v = validate_request(&h, payload.bytes(), &Limits::default())
+        .expect("structurally sound")
+        .check_values()
+        .expect_err("a NaN point");
     assert_eq!(
         (v.code, v.field, v.detail),
         (ErrorCode::NonFinitePoint, Field::SourcePoints, 37)
@@ -434,4 +441,100 @@ fn the_offending_value_is_reported() {
     h.version = 9;
     let v = validate_request(&h, payload.bytes(), &Limits::default()).expect_err("version 9");
     assert_eq!((v.code, v.detail), (ErrorCode::UnsupportedVersion, 9));
+}
+
+#[test]
+fn structural_validation_leaves_the_values_to_the_handler() {
+    let (h, mut payload) = well_formed(
+        SideShape::Image {
+            width: 20,
+            height: 10,
+        },
+        SideShape::Cloud { points: 30 },
+        QueryShape::Explicit { count: 4 },
+        0,
+    );
+    let limits = Limits::default();
+    payload.floats_mut(h.target_points)[7] = f32::INFINITY;
+    payload.floats_mut(h.queries)[3] = 10.5;
+    // A NaN point and a query below the image pass the structural stage…
+    let valid = validate_request(&h, payload.bytes(), &limits).expect("structurally sound");
+    // …and the value rules name them, points first.
+    let v = valid.check_values().expect_err("an infinite point");
+    assert_eq!(
+        (v.code, v.field, v.detail),
+        (ErrorCode::NonFinitePoint, Field::TargetPoints, 7)
+    );
+    let v = valid
+        .check_queries()
+        .expect_err("query 1 has y = 10.5 > 10");
+    assert_eq!(
+        (v.code, v.field, v.detail),
+        (ErrorCode::QueryOutsideImage, Field::Queries, 1)
+    );
+    payload.floats_mut(h.queries)[2] = f32::NAN;
+    let valid = validate_request(&h, payload.bytes(), &limits).expect("structurally sound");
+    let v = valid.check_queries().expect_err("a NaN query");
+    assert_eq!((v.code, v.detail), (ErrorCode::NonFiniteQuery, 2));
+}
+
+#[test]
+fn a_cycle_grid_is_laid_on_the_network_image() {
+    let (mut h, payload) = well_formed(
+        SideShape::Image {
+            width: 30,
+            height: 20,
+        },
+        SideShape::Image {
+            width: 30,
+            height: 20,
+        },
+        QueryShape::Grid { step: 4 },
+        0,
+    );
+    let limits = Limits::default();
+    let plain = validate_request(&h, payload.bytes(), &limits).expect("well formed");
+    // Without the cycle flag the grid stays on the source image: (30 / 4) · (20 / 4).
+    let unchanged = plain.on_network_grid((16, 12), &limits).expect("no change");
+    assert_eq!(
+        (unchanged.row_count, unchanged.queries),
+        (35, plain.queries)
+    );
+    h.flags = unicorrn_protocol::FLAG_CYCLE;
+    let cycle = validate_request(&h, payload.bytes(), &limits).expect("well formed");
+    let net = cycle
+        .on_network_grid((16, 12), &limits)
+        .expect("16 × 12 has a 4-px grid");
+    // (16 / 4) · (12 / 4) network points, scaled by 30/16 and 20/12 and truncated.
+    assert_eq!(net.row_count, 12);
+    let mut q = [0f32; 2];
+    let all: Vec<[f32; 2]> = (0..12)
+        .map(|i| {
+            net.query(i, &mut q).expect("in range");
+            q
+        })
+        .collect();
+    let expected: Vec<[f32; 2]> = (0..3)
+        .flat_map(|row| {
+            (0..4).map(move |col| {
+                let x = (col * 4) as f32 * (30.0f64 / 16.0) as f32;
+                let y = (row * 4) as f32 * (20.0f64 / 12.0) as f32;
+                [x.trunc(), y.trunc()]
+            })
+        })
+        .collect();
+    assert_eq!(all, expected);
+    assert!(net.query(12, &mut q).is_none());
+    let v = cycle
+        .on_network_grid((3, 12), &limits)
+        .expect_err("3 px wide, step 4");
+    assert_eq!((v.code, v.detail), (ErrorCode::NoQueries, 4));
+    let tight = Limits {
+        max_queries: 11,
+        ..limits
+    };
+    let v = cycle
+        .on_network_grid((16, 12), &tight)
+        .expect_err("12 > 11");
+    assert_eq!((v.code, v.detail), (ErrorCode::TooManyQueries, 12));
 }

@@ -1,6 +1,7 @@
-//! Round trip of a request the server only validates and answers (no forward), against a bare
-//! iceoryx2 ping-pong of the same payload and response sizes, both across processes on this
-//! machine. Requests to the two servers alternate, so both see the same machine load.
+//! Round trip of a request the server only validates (structurally: nothing of the payload is
+//! read) and answers (no forward), against a bare iceoryx2 ping-pong of the same payload and
+//! response sizes, both across processes on this machine. Requests to the two servers
+//! alternate, so both see the same machine load.
 //!
 //! Both sides do the same work outside the protocol: the client copies its inputs into the
 //! loaned request once, the server loans a response of the same number of floats, both wake
@@ -52,7 +53,8 @@ const CASES: [Case; 3] = [
         points: 0,
         iterations: 150,
     },
-    // A 1280x960 frame against 360 k map points: 8.01 MB, every point checked finite.
+    // A 1280x960 frame against 360 k map points: 8.01 MB. Validation is structural, so none
+    // of the points is read (the handler checks them finite where it reads them).
     Case {
         name: "8 MB img2pcd (1280x960 + 360k points)",
         width: 1280,

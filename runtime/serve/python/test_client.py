@@ -2,6 +2,7 @@
 (`unicorrn-serve-testkit server NAME`); run by `runtime/serve/tests/python_client.rs`.
 
     python test_client.py --service NAME
+    python test_client.py --service NAME --expect-server-gone   # the server is killed mid-request
 
 Every answer is checked row by row against the echo rule (runtime/serve/src/echo.rs):
 match coordinate j = query[j mod source_dims] + j + 1, confidence from the byte digests.
@@ -14,7 +15,8 @@ import struct
 import sys
 
 from unicorrn_client import (
-    Cloud, Image, Refused, RequestHeader, Section, UnicorrnClient, MAGIC, PROTOCOL_VERSION,
+    Cloud, Image, Refused, RequestHeader, Section, ServerGone, UnicorrnClient, MAGIC,
+    PROTOCOL_VERSION,
 )
 
 
@@ -40,8 +42,11 @@ def check_rows(rows, queries, source_dims, target_dims, conf, what):
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--service", required=True)
+    parser.add_argument("--expect-server-gone", action="store_true")
     args = parser.parse_args()
     client = UnicorrnClient(args.service)
+    if args.expect_server_gone:
+        return expect_server_gone(client)
     checks = 0
 
     # img2pcd with explicit pixel queries (a keyframe against a local map).
@@ -96,13 +101,28 @@ def main() -> int:
     nan = struct.pack("3f", float("nan"), 0, 0)
     e = refused(lambda h: None, lambda s: [s[0], (64, nan + s[1][1][12:]), s[2]])
     assert (e.code, e.field, e.detail) == ("non_finite_point", "target_points", 0), e
-    checks += 4
+    inf = struct.pack("3f", 0, 0, float("inf"))
+    e = refused(lambda h: None, lambda s: [s[0], s[1], (128, inf)])
+    assert (e.code, e.field, e.detail) == ("non_finite_query", "queries", 2), e
+    checks += 5
 
     rows = client.locate(Image(w, h, rgb), Cloud(cloud), queries=[1.0, 2.0])
     check_rows(rows, [(1.0, 2.0)], 2, 3, confidence(rgb, cloud.tobytes()), "after hostile")
     checks += 1
     print(f"python client: {checks} checks passed")
     return 0
+
+
+def expect_server_gone(client) -> int:
+    """One request to a server that is killed while it holds it (the test's gate): the client
+    must say `ServerGone`, well before its 60 s timeout."""
+    cloud = array.array("f", [float(i) for i in range(30)])
+    try:
+        client.register(Cloud(cloud), Cloud(cloud), grid_step=3, timeout=60.0)
+    except ServerGone as e:
+        print(f"server gone reported: {e}")
+        return 0
+    raise AssertionError("a killed server's request was answered")
 
 
 if __name__ == "__main__":

@@ -119,7 +119,12 @@ class Refused(Exception):
 
 
 class ServerGone(Exception):
-    """No server is attached, or it died while the request was pending."""
+    """No server is attached, or it died while the request was pending.
+
+    A killed server cannot remove itself from the service; the client reclaims its dead node
+    (`Node.try_cleanup_dead_nodes`, as the Rust client does) before it counts the servers, so a
+    SIGKILL is reported within one liveness check (0.1 s), not only after the timeout.
+    """
 
 
 def _as_bytes(data) -> memoryview:
@@ -229,7 +234,7 @@ class UnicorrnClient:
     def request_raw(self, header: RequestHeader, length: int, sections, timeout: float) -> List[Row]:
         """Sends `header` with a payload of `length` bytes holding `(offset, data)` sections
         (zeros elsewhere): the hook for hand-made or hostile requests."""
-        if self.service.dynamic_config.number_of_servers == 0:
+        if self._server_gone():
             raise ServerGone("no server is attached to the service")
         header.deadline_ms = max(1, int(timeout * 1000))
         listener_id = self.listener.id.value
@@ -271,7 +276,7 @@ class UnicorrnClient:
                     response.delete()
             # Liveness from the server count: `is_connected` is also false before the server
             # has taken the request and right after it answered.
-            if checks > 0 and self.service.dynamic_config.number_of_servers == 0:
+            if checks > 0 and self._server_gone():
                 if pending.has_response:
                     continue
                 raise ServerGone("the server went away while the request was pending")
@@ -280,6 +285,13 @@ class UnicorrnClient:
             if left <= 0:
                 raise TimeoutError(f"no answer within {timeout} s")
             self.listener.timed_wait(iox2.Duration.from_secs_f64(min(left, 0.1)))
+
+
+    def _server_gone(self) -> bool:
+        """`True` when no live server is attached: dead nodes (a killed server's) are
+        reclaimed first, or the service would still count them."""
+        self.node.try_cleanup_dead_nodes()
+        return self.service.dynamic_config.number_of_servers == 0
 
 
 def _rows(header: ResponseHeader, address: int) -> List[Row]:

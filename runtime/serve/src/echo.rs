@@ -4,8 +4,11 @@
 //!
 //! Row `i` (query `q`, `s` = source dims): match coordinate `j` is `q[j mod s] + j + 1`, and the
 //! confidence is [`confidence`] of the two sides' byte digests.
+//!
+//! Like the model handler, it checks the protocol's value rules where it reads the data: the
+//! points in the pass that digests them, the queries before it answers.
 
-use unicorrn_protocol::{Side, ValidRequest};
+use unicorrn_protocol::{ErrorCode, Field, Side, ValidRequest, Violation};
 
 /// Wrapping sum of the bytes, modulo 2^32: cheap, and changes with any byte.
 pub fn digest(bytes: &[u8]) -> u32 {
@@ -41,12 +44,35 @@ pub fn answer_row(query: &[f32], confidence_value: f32, out: &mut [f32]) {
     *conf = confidence_value;
 }
 
-/// The echo handler: fills every row's match and confidence (the server wrote the queries).
+/// [`side_digest`] and the finite-points rule in one pass over the side.
 ///
 /// # Errors
-/// Never; the signature is the server's handler signature.
-pub fn handle(request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), String> {
-    let conf = confidence(side_digest(&request.source), side_digest(&request.target));
+/// [`ErrorCode::NonFinitePoint`] in `field` with the index of the first NaN or infinite float.
+pub fn checked_side_digest(side: &Side<'_>, field: Field) -> Result<u32, Violation> {
+    let Side::Cloud(points) = side else {
+        return Ok(side_digest(side));
+    };
+    let mut sum = 0u32;
+    for (i, v) in points.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Violation::new(ErrorCode::NonFinitePoint, field, i));
+        }
+        sum = sum.wrapping_add(digest(&v.to_ne_bytes()));
+    }
+    Ok(sum)
+}
+
+/// The echo handler: checks the points as it digests them and the queries, then fills every
+/// row's match and confidence (the server wrote the queries).
+///
+/// # Errors
+/// The first value rule the request breaks (non-finite point, non-finite query, query outside
+/// the image), with the code, field and detail validation used to report.
+pub fn handle(request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), Violation> {
+    let source = checked_side_digest(&request.source, Field::SourcePoints)?;
+    let target = checked_side_digest(&request.target, Field::TargetPoints)?;
+    request.check_queries()?;
+    let conf = confidence(source, target);
     let dims = request.direction.source_dims();
     for row in rows.chunks_exact_mut(request.direction.row_floats()) {
         let (query, rest) = row.split_at_mut(dims);

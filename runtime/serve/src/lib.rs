@@ -6,7 +6,8 @@
 //!   the handler on borrowed request sections and a loaned response, SIGINT/SIGTERM;
 //! - [`client`]: the blocking client (`connect`, `match_images`, `locate`, `register`);
 //! - [`model_handler`]: the handler that runs the model's pipelines on the borrowed sections;
-//! - [`echo`]: a model-free handler whose answers tests and benchmarks can check.
+//! - [`echo`]: a model-free handler whose answers tests and benchmarks can check (and which
+//!   checks the value rules in its one pass over the data).
 //!
 //! The wire format is `unicorrn-protocol` (`runtime/protocol/PROTOCOL.md`).
 #![deny(unsafe_code)]
@@ -26,6 +27,6 @@ pub use client::{
     Client, ClientError, Image, Input, PipelineOptions, QuerySpec, Refusal, Reply, Ticket,
 };
 pub use model_handler::ModelHandler;
-pub use server::{Handler, ServeStats, Server, ServerConfig};
+pub use server::{Handler, HandlerError, ServeStats, Server, ServerConfig};
 pub use service::{Capacity, DEFAULT_SERVICE, MemoryBudget, ServiceNames, quiet_iceoryx2_logs};
 pub use unicorrn_protocol as protocol;

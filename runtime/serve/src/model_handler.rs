@@ -4,6 +4,11 @@
 //!
 //! Rows stay one per query: a query the pipeline drops (the cycle check) keeps its row with a
 //! NaN match and confidence, so clients can tell which queries survived.
+//!
+//! The protocol's value rules are checked here, in the passes that read the data anyway: a
+//! cloud the pipeline's `prepare_cloud` refuses for a non-finite point is answered
+//! `non_finite_point` with the float's index, and the queries are checked where they become
+//! the pipeline's queries.
 
 use unicorrn_model::{ForwardOptions, UniCorrn};
 use unicorrn_pipeline::{
@@ -11,9 +16,13 @@ use unicorrn_pipeline::{
     locate_reverse, match_coarse, match_coarse_to_fine, match_cycle, prepare_cloud, prepare_image,
     register,
 };
-use unicorrn_protocol::{Direction, Queries, Side, ValidRequest};
+use unicorrn_protocol::{
+    Direction, ErrorCode, Field, Queries, Side, ValidRequest, Violation, first_non_finite,
+};
 use unicorrn_ptv3::OrderSchedule;
 use unicorrn_tensor::Par;
+
+use crate::server::HandlerError;
 
 /// The official cycle radius of 2D↔2D matching, in network pixels (the CLI's default).
 const CYCLE_RADIUS_PX: f64 = 1.0;
@@ -81,12 +90,23 @@ impl ModelHandler {
         &self.model
     }
 
+    /// The network image size `(width, height)`, for [`ServerConfig::network_size`]
+    /// (img2img cycle grids are laid on it).
+    ///
+    /// [`ServerConfig::network_size`]: crate::ServerConfig::network_size
+    pub fn network_size(&self) -> (u32, u32) {
+        let side = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
+        (side(self.network.0), side(self.network.1))
+    }
+
     /// Runs the request's pipeline and fills the match and confidence columns of `rows`
     /// (the server wrote the query columns).
     ///
     /// # Errors
-    /// The pipeline's message (a cloud of one point, a model refusal…).
-    pub fn handle(&self, request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), String> {
+    /// [`HandlerError::Invalid`] for a value rule met while reading the request (a
+    /// non-finite point or query, a query outside the image); [`HandlerError::Failed`] with
+    /// the pipeline's message otherwise (a cloud of one point, a model refusal…).
+    pub fn handle(&self, request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), HandlerError> {
         let seed = request.options.seed;
         let forward = ForwardOptions {
             par: Par::threads(self.threads),
@@ -100,7 +120,7 @@ impl ModelHandler {
             _ => GRID_SIZE,
         };
         let set = self.run(request, &forward, voxel)?;
-        write_rows(request, &set, rows)
+        Ok(write_rows(request, &set, rows)?)
     }
 
     fn run(
@@ -108,7 +128,7 @@ impl ModelHandler {
         request: &ValidRequest<'_>,
         forward: &ForwardOptions,
         voxel: f64,
-    ) -> Result<MatchSet, String> {
+    ) -> Result<MatchSet, HandlerError> {
         let image = |side: &Side<'_>, what: &str| match side {
             Side::Image(view) => prepare_image(
                 view.width as usize,
@@ -127,13 +147,25 @@ impl ModelHandler {
             }
         }
         let m = &self.model;
-        let pipeline = |e: unicorrn_pipeline::PipelineError| e.to_string();
+        let pipeline = |e: unicorrn_pipeline::PipelineError| HandlerError::Failed(e.to_string());
         match request.direction {
             Direction::Img2Img => {
                 let a = image(&request.source, "source")?;
                 let b = image(&request.target, "target")?;
-                let queries = pixel_queries(request)?;
                 let options = request.options;
+                if let (Some(r), Queries::NetworkGrid { step, .. }) =
+                    (options.cycle, request.queries)
+                {
+                    // The official grid on the network image, laid by the pipeline itself.
+                    let radius = if r > 0.0 {
+                        f64::from(r)
+                    } else {
+                        CYCLE_RADIUS_PX
+                    };
+                    return match_cycle(m, &a, &b, None, step as usize, radius, forward)
+                        .map_err(pipeline);
+                }
+                let queries = pixel_queries(request)?;
                 match (options.cycle, options.coarse_to_fine) {
                     (Some(r), _) => {
                         let radius = if r > 0.0 {
@@ -141,8 +173,8 @@ impl ModelHandler {
                         } else {
                             CYCLE_RADIUS_PX
                         };
-                        // The queries are explicit (the protocol's grid), so the network grid
-                        // step (8) is unused.
+                        // Explicit queries (or a grid on image A at a server without a network
+                        // size), so the network grid step is unused.
                         match_cycle(m, &a, &b, Some(&queries), 8, radius, forward)
                     }
                     (None, true) => {
@@ -156,23 +188,23 @@ impl ModelHandler {
                 let a = image(&request.source, "source")?;
                 let cloud = points(&request.target, "target")?;
                 let b = prepare_cloud("target cloud", cloud, CloudRole::Localisation, voxel)
-                    .map_err(pipeline)?;
+                    .map_err(refused(cloud, Field::TargetPoints))?;
                 locate(m, &a, &b, &pixel_queries(request)?, forward).map_err(pipeline)
             }
             Direction::Pcd2Img => {
                 let cloud = points(&request.source, "source")?;
                 let a = prepare_cloud("source cloud", cloud, CloudRole::Localisation, voxel)
-                    .map_err(pipeline)?;
+                    .map_err(refused(cloud, Field::SourcePoints))?;
                 let b = image(&request.target, "target")?;
-                locate_reverse(m, &a, &b, &point_queries(request), forward).map_err(pipeline)
+                locate_reverse(m, &a, &b, &point_queries(request)?, forward).map_err(pipeline)
             }
             Direction::Pcd2Pcd => {
                 let src = points(&request.source, "source")?;
                 let tgt = points(&request.target, "target")?;
                 let a = prepare_cloud("source cloud", src, CloudRole::Registration, voxel)
-                    .map_err(pipeline)?;
+                    .map_err(refused(src, Field::SourcePoints))?;
                 let b = prepare_cloud("target cloud", tgt, CloudRole::Registration, voxel)
-                    .map_err(pipeline)?;
+                    .map_err(refused(tgt, Field::TargetPoints))?;
                 let cycle = request.options.cycle.map(|r| {
                     if r > 0.0 {
                         f64::from(r)
@@ -180,16 +212,31 @@ impl ModelHandler {
                         CYCLE_RADIUS_3D
                     }
                 });
-                register(m, &a, &b, &point_queries(request), cycle, forward).map_err(pipeline)
+                register(m, &a, &b, &point_queries(request)?, cycle, forward).map_err(pipeline)
             }
         }
     }
 }
 
+/// Maps a `prepare_cloud` refusal: a cloud with a NaN or infinite coordinate breaks the
+/// protocol's finite-points rule (answered `non_finite_point`, detail the float's index, as
+/// validation used to); anything else is the pipeline's message. The scan runs only on this
+/// error path: `prepare_cloud` already read every point.
+fn refused(
+    points: &[[f32; 3]],
+    field: Field,
+) -> impl FnOnce(unicorrn_pipeline::PipelineError) -> HandlerError + '_ {
+    move |e| match first_non_finite(points.as_flattened()) {
+        Some(i) => Violation::new(ErrorCode::NonFinitePoint, field, i).into(),
+        None => HandlerError::Failed(e.to_string()),
+    }
+}
+
 /// Pixel queries as the local commands build them: the official integer grid, integer
 /// queries when every coordinate is a whole number (as an integer query file), sub-pixel
-/// otherwise.
-fn pixel_queries(request: &ValidRequest<'_>) -> Result<Queries2d, String> {
+/// otherwise. Explicit queries are checked finite and inside the image first.
+fn pixel_queries(request: &ValidRequest<'_>) -> Result<Queries2d, HandlerError> {
+    request.check_queries()?;
     match (request.queries, request.source) {
         (Queries::Grid { step }, Side::Image(view)) => {
             let (w, h) = (view.width as usize, view.height as usize);
@@ -209,21 +256,25 @@ fn pixel_queries(request: &ValidRequest<'_>) -> Result<Queries2d, String> {
                 ))
             }
         }
-        (Queries::Grid { .. }, Side::Cloud(_)) => {
-            Err("pixel queries asked of a cloud source".to_owned())
+        (Queries::NetworkGrid { .. }, _) | (Queries::Grid { .. }, Side::Cloud(_)) => {
+            Err(HandlerError::Failed(
+                "pixel queries asked of a cloud source, or a network grid outside cycle mode"
+                    .into(),
+            ))
         }
     }
 }
 
-/// Point queries: explicit, or every `step`-th source point.
-fn point_queries(request: &ValidRequest<'_>) -> Vec<[f32; 3]> {
+/// Point queries: explicit (checked finite first), or every `step`-th source point.
+fn point_queries(request: &ValidRequest<'_>) -> Result<Vec<[f32; 3]>, HandlerError> {
+    request.check_queries()?;
     let mut q = [0f32; 3];
-    (0..request.row_count)
+    Ok((0..request.row_count)
         .filter_map(|i| {
             request.query(i, &mut q)?;
             Some(q)
         })
-        .collect()
+        .collect())
 }
 
 /// Writes each kept match into its query's row; rows of dropped queries get NaN.

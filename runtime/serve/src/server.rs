@@ -1,7 +1,8 @@
 //! The server loop: sleep on a WaitSet until a client's wake-up (or the housekeeping tick),
 //! take every request that arrived into a bounded queue (answering `busy` past it), and answer
-//! them one by one: validate the header against the payload, hand the borrowed sections and a
-//! loaned response slice to the handler, send, wake the client.
+//! them one by one: validate the header against the payload (structurally: nothing of the
+//! payload is read), hand the borrowed sections and a loaned response slice to the handler,
+//! which checks the values as it reads them, send, wake the client.
 //!
 //! One thread, no copies: the handler reads the request straight out of the client's shared
 //! memory and writes straight into the server's. SIGINT/SIGTERM end the wait; whatever is
@@ -17,7 +18,7 @@ use iceoryx2::port::server::Server as ServerPort;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use unicorrn_protocol::{
-    Direction, ErrorCode, Field, RequestHeader, ResponseHeader, Status, ValidRequest,
+    Direction, ErrorCode, Field, RequestHeader, ResponseHeader, Status, ValidRequest, Violation,
     validate_request,
 };
 
@@ -45,6 +46,10 @@ pub struct ServerConfig {
     pub default_deadline: Duration,
     /// One line per request on stderr.
     pub log: bool,
+    /// The model's network image size `(width, height)`: img2img cycle requests on a grid
+    /// get the official grid laid on it, as the local `match --mode cycle` does. `None` (a
+    /// model-free server) keeps every grid on the source image.
+    pub network_size: Option<(u32, u32)>,
 }
 
 impl ServerConfig {
@@ -56,15 +61,55 @@ impl ServerConfig {
             queue_capacity: 16,
             default_deadline: Duration::from_secs(10),
             log: true,
+            network_size: None,
         }
     }
 }
 
-/// What a handler gets: the validated request (sections borrowed from shared memory) and the
-/// response rows (`row_count · row_floats` floats in the loaned response, the query columns
-/// already written). It fills each row's match and confidence, or refuses with a message.
-pub trait Handler: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), String> {}
-impl<F: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), String>> Handler for F {}
+/// What a handler gets: the structurally validated request (sections borrowed from shared
+/// memory) and the response rows (`row_count · row_floats` floats in the loaned response, the
+/// query columns already written). It fills each row's match and confidence, checking the
+/// value rules on what it reads, or refuses.
+pub trait Handler: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), HandlerError> {}
+impl<F: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), HandlerError>> Handler for F {}
+
+/// Why a handler did not answer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum HandlerError {
+    /// A value rule (a non-finite point or query, a query outside the image) met while
+    /// reading the request: answered `invalid` with the rule's code, field and detail.
+    Invalid(Violation),
+    /// The model refused a valid request: answered `failed` / `model_failed`; the message
+    /// goes to the log.
+    Failed(String),
+}
+
+impl From<Violation> for HandlerError {
+    fn from(v: Violation) -> Self {
+        Self::Invalid(v)
+    }
+}
+
+impl From<String> for HandlerError {
+    fn from(message: String) -> Self {
+        Self::Failed(message)
+    }
+}
+
+impl core::fmt::Display for HandlerError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Invalid(v) => v.fmt(f),
+            Self::Failed(message) => f.write_str(message),
+        }
+    }
+}
+
+/// How `run_handler` failed: a value rule, or the response / model.
+enum Refused {
+    Invalid(Violation),
+    Failed(ErrorCode, String),
+}
 
 /// Counts per outcome, for the shutdown line.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -251,7 +296,13 @@ impl Server {
             return;
         }
         let limits = &self.config.capacity.limits;
-        let valid = match validate_request(&header, request.payload(), limits) {
+        let checked = validate_request(&header, request.payload(), limits).and_then(|valid| {
+            match self.config.network_size {
+                Some(network) => valid.on_network_grid(network, limits),
+                None => Ok(valid),
+            }
+        });
+        let valid = match checked {
             Ok(valid) => valid,
             Err(v) => {
                 stats.invalid += 1;
@@ -271,7 +322,16 @@ impl Server {
                 let len = request.payload().len();
                 self.finish(&header, len, arrived, Status::Ok, started.elapsed(), None);
             }
-            Err((code, message)) => {
+            Err(Refused::Invalid(v)) => {
+                stats.invalid += 1;
+                self.refuse(
+                    request,
+                    arrived,
+                    Status::Invalid,
+                    Some((v.code, v.field, v.detail)),
+                );
+            }
+            Err(Refused::Failed(code, message)) => {
                 stats.failed += 1;
                 self.log_line(format_args!(
                     "request {} failed: {message}",
@@ -294,14 +354,14 @@ impl Server {
         valid: &ValidRequest<'_>,
         arrived: Instant,
         handler: &mut impl Handler,
-    ) -> Result<(), (ErrorCode, String)> {
+    ) -> Result<(), Refused> {
         let floats = valid.response_floats();
         if floats > self.config.capacity.limits.max_response_floats() {
             let message = format!("{floats} response floats exceed the response buffer");
-            return Err((ErrorCode::ResponseTooLarge, message));
+            return Err(Refused::Failed(ErrorCode::ResponseTooLarge, message));
         }
         let loaned = request.loan_slice_uninit(floats).map_err(|e| {
-            (
+            Refused::Failed(
                 ErrorCode::ResponseTooLarge,
                 format!("cannot loan the response: {e:?}"),
             )
@@ -316,7 +376,10 @@ impl Server {
             valid.query(i, row);
         }
         let started = Instant::now();
-        handler(valid, response.payload_mut()).map_err(|e| (ErrorCode::ModelFailed, e))?;
+        handler(valid, response.payload_mut()).map_err(|e| match e {
+            HandlerError::Invalid(v) => Refused::Invalid(v),
+            HandlerError::Failed(message) => Refused::Failed(ErrorCode::ModelFailed, message),
+        })?;
         let rows = u32::try_from(valid.row_count).unwrap_or(u32::MAX);
         let mut header = ResponseHeader::ok(valid.request_id, valid.direction, rows);
         header.queue_us = micros(started.duration_since(arrived));

@@ -150,7 +150,9 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
     let mut client = connect(&service);
     let pair = Pair::new(3);
     type Edit = fn(&mut RequestHeader, &mut Vec<u8>);
-    let cases: [(&str, Edit, ErrorCode, Field); 10] = [
+    // Structural rules come from validation, value rules (the last three kinds) from the echo
+    // handler's pass over the data: the codes are the same either way.
+    let cases: [(&str, Edit, ErrorCode, Field); 12] = [
         (
             "points past the payload",
             |h, _| {
@@ -215,6 +217,24 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
             Field::TargetPoints,
         ),
         (
+            "an infinite query",
+            |h, p| {
+                let at = h.queries.offset as usize + 3 * 4;
+                p[at..at + 4].copy_from_slice(&f32::NEG_INFINITY.to_ne_bytes());
+            },
+            ErrorCode::NonFiniteQuery,
+            Field::Queries,
+        ),
+        (
+            "a query right of the image",
+            |h, p| {
+                let at = h.queries.offset as usize + 4 * 4;
+                p[at..at + 4].copy_from_slice(&16.5f32.to_ne_bytes());
+            },
+            ErrorCode::QueryOutsideImage,
+            Field::Queries,
+        ),
+        (
             "overlapping sections",
             |h, _| h.queries.offset = h.target_points.offset,
             ErrorCode::SectionsOverlap,
@@ -231,6 +251,39 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
             "{what}"
         );
         assert!(server.is_running(), "the server died on {what}");
+    }
+    // The value rules name the offending float (points, queries) or query, as before.
+    let (h, _) = pair.raw();
+    let value_cases = [
+        (
+            h.target_points.offset + 7 * 4,
+            f32::NAN,
+            ErrorCode::NonFinitePoint,
+            7,
+        ),
+        (
+            h.queries.offset + 5 * 4,
+            f32::INFINITY,
+            ErrorCode::NonFiniteQuery,
+            5,
+        ),
+        (
+            h.queries.offset + 3 * 4,
+            -0.5,
+            ErrorCode::QueryOutsideImage,
+            1,
+        ),
+    ];
+    for (at, value, code, detail) in value_cases {
+        let (header, mut payload) = pair.raw();
+        let at = at as usize;
+        payload[at..at + 4].copy_from_slice(&value.to_ne_bytes());
+        let r = refusal(client.request_raw(&header, &payload, LONG));
+        assert_eq!(
+            (r.code, r.detail),
+            (Some(code), detail),
+            "{value} at byte {at}"
+        );
     }
     // An empty payload with a header that claims sections.
     let (header, _) = pair.raw();

@@ -1,6 +1,7 @@
 //! The model served over shared memory answers exactly what the same pipeline answers locally,
 //! in every direction (tiny fixture model: `UNICORRN_FIXTURE_DIR`, else `shared/fixtures/tiny`
-//! next to the repository).
+//! next to the repository), and refuses hostile values with their protocol codes while it
+//! keeps serving.
 
 #![allow(
     clippy::std_instead_of_core,
@@ -21,7 +22,10 @@ use unicorrn_pipeline::{
     match_coarse, match_cycle, prepare_cloud, prepare_image, register,
 };
 use unicorrn_ptv3::OrderSchedule;
-use unicorrn_serve::{Client, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply};
+use unicorrn_serve::protocol::{ErrorCode, Field, Status};
+use unicorrn_serve::{
+    Client, ClientError, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply,
+};
 use unicorrn_tensor::Par;
 
 fn fixture_dir() -> PathBuf {
@@ -54,12 +58,19 @@ fn assert_same(reply: &Reply, local: &MatchSet, what: &str) {
             Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
         }
     };
+    let query = |k: usize| -> Vec<f32> {
+        match &local.queries {
+            Coords::Pixels(p) => p[k].iter().map(|&v| v as f32).collect(),
+            Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
+        }
+    };
     let kept: Vec<usize> = (0..reply.len())
         .filter(|&i| reply.row(i).is_some_and(|(_, _, c)| !c.is_nan()))
         .collect();
     assert_eq!(kept, local.index, "{what}: kept queries");
     for (k, &i) in local.index.iter().enumerate() {
-        let (_, m, c) = reply.row(i).expect("kept row");
+        let (q, m, c) = reply.row(i).expect("kept row");
+        assert_eq!(q, query(k).as_slice(), "{what}: query {i}");
         assert_eq!(m, matched(k).as_slice(), "{what}: match of query {i}");
         assert_eq!(c, local.confidence[k], "{what}: confidence of query {i}");
     }
@@ -191,6 +202,97 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2img cycle");
     let local_set = match_cycle(model, &pa, &pb, Some(&pixel_local), 8, 1.0, &o).expect("local");
     assert_same(&reply, &local_set, "img2img cycle");
+
+    // img2img cycle mode on a grid: the official grid on the network image, as locally. The
+    // tiny model's round trips are far off: a radius of 160 network pixels keeps some of them.
+    client.set_options(PipelineOptions {
+        seed,
+        cycle: Some(160.0),
+        ..PipelineOptions::default()
+    });
+    let reply = client
+        .match_images(image_a, image_b, QuerySpec::Grid(8), timeout)
+        .expect("img2img cycle grid");
+    assert_eq!(
+        reply.len(),
+        (128 / 8) * (96 / 8),
+        "one row per network grid point"
+    );
+    let local_set = match_cycle(model, &pa, &pb, None, 8, 160.0, &o).expect("local");
+    let kept = local_set.index.len();
+    assert!(
+        0 < kept && kept < reply.len(),
+        "{kept} kept: the test needs both kinds"
+    );
+    assert_same(&reply, &local_set, "img2img cycle grid");
+
+    // Hostile values: the handler's pass over the data refuses them with the codes and
+    // details validation used to give, and the server keeps serving.
+    client.set_options(PipelineOptions {
+        seed,
+        ..PipelineOptions::default()
+    });
+    let refused = |result: Result<Reply, ClientError>| match result {
+        Err(ClientError::Refused(r)) => (r.status, r.code, r.field, r.detail),
+        other => panic!("expected a refusal, got {other:?}"),
+    };
+    let mut nan_cloud = cloud_b.clone();
+    nan_cloud[10][1] = f32::NAN;
+    let got = refused(client.locate(image_a, &nan_cloud, QuerySpec::Grid(32), timeout));
+    let want = (
+        Status::Invalid,
+        Some(ErrorCode::NonFinitePoint),
+        Some(Field::TargetPoints),
+        31,
+    );
+    assert_eq!(got, want, "img2pcd NaN point");
+    let mut inf_cloud = cloud_a.clone();
+    inf_cloud[3][2] = f32::INFINITY;
+    let got = refused(client.register(&inf_cloud, &cloud_b, QuerySpec::Grid(25), timeout));
+    let want = (
+        Status::Invalid,
+        Some(ErrorCode::NonFinitePoint),
+        Some(Field::SourcePoints),
+        11,
+    );
+    assert_eq!(got, want, "pcd2pcd infinite point");
+    let mut nan_queries = flat.clone();
+    nan_queries[4] = f32::NAN;
+    let got = refused(client.request(
+        Input::Cloud(&cloud_a),
+        Input::Image(image_b),
+        QuerySpec::Explicit(&nan_queries),
+        timeout,
+    ));
+    let want = (
+        Status::Invalid,
+        Some(ErrorCode::NonFiniteQuery),
+        Some(Field::Queries),
+        4,
+    );
+    assert_eq!(got, want, "pcd2img NaN query");
+    let outside = [3.0, 4.0, 160.5, 60.0];
+    let got = refused(client.locate(image_a, &cloud_b, QuerySpec::Explicit(&outside), timeout));
+    let want = (
+        Status::Invalid,
+        Some(ErrorCode::QueryOutsideImage),
+        Some(Field::Queries),
+        1,
+    );
+    assert_eq!(got, want, "img2pcd query outside the image");
+    let got =
+        refused(client.match_images(image_a, image_b, QuerySpec::Explicit(&outside), timeout));
+    assert_eq!(got, want, "img2img query outside the image");
+    assert!(matches!(child.try_wait(), Ok(None)), "the server died");
+    // And a good request still gets the local answer.
+    let reply = client
+        .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
+        .expect("img2pcd after the refusals");
+    assert_same(
+        &reply,
+        &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
+        "img2pcd after the refusals",
+    );
 
     let _ = child.kill();
     let _ = child.wait();

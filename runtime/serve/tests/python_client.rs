@@ -1,10 +1,10 @@
 //! The Python client (`python/unicorrn_client.py`, on the PyPI `iceoryx2` package) against a
 //! real server: `python/test_client.py` checks every row of its answers and the error codes
-//! of hostile requests.
+//! of hostile requests, and that a server killed mid-request is reported as gone.
 //!
 //! The interpreter is `$UNICORRN_PYTHON` (`.ci/run` points it at the virtual environment it
 //! creates with `iceoryx2` installed), else `python3`. Without an interpreter that can import
-//! `iceoryx2` the test is skipped with a message, unless `UNICORRN_REQUIRE_PYTHON=1` (set by
+//! `iceoryx2` the tests are skipped with a message, unless `UNICORRN_REQUIRE_PYTHON=1` (set by
 //! CI) makes that a failure.
 
 #![allow(
@@ -16,12 +16,13 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
-use common::{ServerProcess, scratch, unique_service};
+use common::{ServerProcess, scratch, unique_service, wait_for_file};
 
-#[test]
-fn the_python_client_gets_checked_answers_and_error_codes() {
+/// The interpreter to test with, or `None` (skip) when it cannot import `iceoryx2`.
+fn python() -> Option<String> {
     let python = std::env::var("UNICORRN_PYTHON").unwrap_or_else(|_| "python3".to_owned());
     let required = std::env::var("UNICORRN_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
     let importable = Command::new(&python)
@@ -36,14 +37,25 @@ fn the_python_client_gets_checked_answers_and_error_codes() {
         eprintln!(
             "skipped: {python} cannot import iceoryx2 (set UNICORRN_PYTHON to a venv with it)"
         );
-        return;
+        return None;
     }
+    Some(python)
+}
+
+fn script() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("python/test_client.py")
+}
+
+#[test]
+fn the_python_client_gets_checked_answers_and_error_codes() {
+    let Some(python) = python() else {
+        return;
+    };
     let service = unique_service("python");
     let dir = scratch(&service);
     let mut server = ServerProcess::start(&service, &dir, &[]);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/test_client.py");
     let out = Command::new(&python)
-        .arg(&script)
+        .arg(script())
         .args(["--service", &service])
         .output()
         .expect("python runs");
@@ -56,4 +68,36 @@ fn the_python_client_gets_checked_answers_and_error_codes() {
     );
     assert!(stdout.contains("checks passed"), "{stdout}");
     assert!(server.is_running());
+}
+
+/// The server holds the Python client's request (the gate) and is SIGKILLed: the client
+/// reclaims the dead node itself and says `ServerGone` instead of waiting out its 60 s
+/// timeout (no other process is there to clean up).
+#[test]
+fn the_python_client_reports_a_killed_server() {
+    let Some(python) = python() else {
+        return;
+    };
+    let service = unique_service("python-kill");
+    let dir = scratch(&service);
+    let gate = dir.join("gate");
+    std::fs::create_dir_all(&gate).expect("gate dir");
+    let gate_arg = gate.to_str().expect("a UTF-8 temp path");
+    let mut server = ServerProcess::start(&service, &dir, &["--gate", gate_arg]);
+    let client = Command::new(&python)
+        .arg(script())
+        .args(["--service", &service, "--expect-server-gone"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python runs");
+    wait_for_file(&gate.join("started-1"), Duration::from_secs(60));
+    server.kill();
+    let out = client.wait_with_output().expect("python ran");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("server gone reported"),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -85,9 +85,10 @@ fn server(args: &[String]) -> Result<(), String> {
             }
         }
         if validate_only {
+            // Structural validation only: nothing of the payload is read.
             Ok(())
         } else {
-            echo::handle(request, rows)
+            Ok(echo::handle(request, rows)?)
         }
     })?;
     Ok(())
@@ -263,6 +264,7 @@ fn model_server(args: &[String]) -> Result<(), String> {
     let handler = unicorrn_serve::ModelHandler::load(&config, &weights, threads, 1024)?;
     let mut server_config = ServerConfig::new(service);
     server_config.log = !args.iter().any(|a| a == "--quiet");
+    server_config.network_size = Some(handler.network_size());
     let server = Server::start(server_config)?;
     ready();
     server.run(|request, rows| handler.handle(request, rows))?;
