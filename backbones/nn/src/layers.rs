@@ -177,9 +177,12 @@ impl Mlp {
     ) -> Result<(), TensorError> {
         let mut h = scratch_mat(hidden, x.rows(), self.hidden())?;
         self.fc1.forward(x, h.reborrow(), par)?;
-        for i in 0..h.rows() {
-            gelu_inplace(h.row_mut(i));
-        }
+        // GELU is a tenth of a block's time on one thread: spread its rows over `par`.
+        unicorrn_tensor::par_rows(par, h.reborrow(), |mut rows| {
+            for i in 0..rows.rows() {
+                gelu_inplace(rows.row_mut(i));
+            }
+        });
         self.fc2.forward_add(h.as_ref(), out, par)
     }
 

@@ -90,14 +90,22 @@ fn main() {
         "faer Wt 2t",
     ];
     // The element-wise work of one ViT-L block on one image, one thread (as the block runs it).
-    let mut hidden = filled(768, 4096, 7);
+    // In-place ops start from the same input every run (repeated GELU would drift to zero and
+    // repeated exp saturate); the copy is part of the time, as it is small next to the op.
+    let hidden_input = filled(768, 4096, 7);
+    let mut hidden = hidden_input.clone();
     let gelu = best_secs(secs, || {
+        hidden.data_mut().copy_from_slice(hidden_input.data());
         for i in 0..hidden.rows() {
             gelu_inplace(hidden.row_mut(i));
         }
     });
-    let mut logits = filled(768, 768, 8);
-    let exp = best_secs(secs, || math::exp_inplace(logits.data_mut()));
+    let logits_input = filled(768, 768, 8);
+    let mut logits = logits_input.clone();
+    let exp = best_secs(secs, || {
+        logits.data_mut().copy_from_slice(logits_input.data());
+        math::exp_inplace(logits.data_mut())
+    });
     let mut tokens = filled(768, 1024, 9);
     let (lw, lb) = (vec![1.0; 1024], vec![0.0; 1024]);
     let norm = best_secs(secs, || {

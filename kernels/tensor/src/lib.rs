@@ -11,7 +11,7 @@
 //! * [`linear`], [`matmul`], [`layer_norm`], [`gelu_inplace`], [`softmax_inplace`]: dense ops.
 //! * [`grid_sample_bilinear_border`]: bilinear sampling of a feature map.
 //! * [`math`]: the one place transcendental functions come from (`libm`, or `std` where faster).
-//! * [`Par`]: how many threads an op may use.
+//! * [`Par`]: how many threads an op may use; [`par_rows`] splits element-wise work by rows.
 //!
 //! # Features
 //! * `std` (default): `linear` runs on faer's matmul (AVX-512 kernels chosen at run time) and
@@ -29,6 +29,7 @@ mod linear;
 pub mod math;
 mod norm;
 mod par;
+mod par_rows;
 mod sample;
 mod softmax;
 mod view;
@@ -38,6 +39,7 @@ pub use error::TensorError;
 pub use linear::{linear, linear_add, matmul, matmul_add};
 pub use norm::{layer_norm, layer_norm_inplace};
 pub use par::Par;
+pub use par_rows::par_rows;
 pub use sample::{FeatureMapRef, grid_sample_bilinear_border};
 pub use softmax::softmax_inplace;
 pub use view::{Mat, MatMut, MatRef};

@@ -102,20 +102,62 @@ pub fn erf(x: f32) -> f32 {
 }
 
 /// `e^x` for every element, in a branch-free loop the compiler vectorises (a Cephes-style
-/// degree-6 polynomial after range reduction by `ln 2`; within 2 ulp of `expf`).
+/// degree-6 polynomial after range reduction by `ln 2`; within 2 ulp of `expf`). With `std`
+/// on an AVX2+FMA CPU the loop runs 8 lanes wide with fused multiply-adds (dispatched at run
+/// time through pulp); elsewhere it is compiled for the baseline target.
 ///
 /// Results below the smallest normal f32 are flushed to exactly 0 (`x < −87.33`), so no
 /// subnormal number — which costs a micro-code assist per operation on x86 — ever leaves
 /// it; `x > 88.72` saturates to about `f32::MAX`. NaN input gives an unspecified finite
 /// value: callers validate their inputs.
 pub fn exp_inplace(values: &mut [f32]) {
-    for v in values {
-        *v = exp_fast(*v);
-    }
+    vectorized(values, exp_slice::<true>, exp_slice::<false>);
 }
 
 #[inline(always)]
-fn exp_fast(x: f32) -> f32 {
+fn exp_slice<const FMA: bool>(values: &mut [f32]) {
+    for v in values {
+        *v = exp_fast::<FMA>(*v);
+    }
+}
+
+/// Runs `fused(args)` compiled for AVX2 + FMA when the CPU has them (pulp's `V3`, detected
+/// at run time: the crate is built for baseline x86-64 and must never need
+/// `target-cpu=native`), else `plain(args)`, compiled for the baseline target. Callers pass
+/// the same kernel twice, with [`mul_add`]'s `FMA` flag set for `fused` where it uses it, so
+/// the two agree to rounding.
+///
+/// The kernels are plain scalar loops over slices: inside `fused` the compiler vectorises
+/// them 8 f32 lanes wide. `pulp`'s safe dispatch keeps the crate free of `unsafe`.
+#[inline(always)]
+pub(crate) fn vectorized<A, R>(
+    args: A,
+    fused: impl FnOnce(A) -> R,
+    plain: impl FnOnce(A) -> R,
+) -> R {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if let Some(simd) = pulp::x86::V3::try_new() {
+        return simd.vectorize(move || fused(args));
+    }
+    #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+    drop(fused);
+    plain(args)
+}
+
+/// `a·b + c`, fused into one instruction (one rounding) when `FMA`: only kernels run by
+/// [`vectorized`]'s `fused` branch set it, since elsewhere `mul_add` is a slow library call.
+#[inline(always)]
+pub(crate) fn mul_add<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    #[cfg(feature = "std")]
+    if FMA {
+        return a.mul_add(b, c);
+    }
+    a * b + c
+}
+
+/// One lane of [`exp_inplace`]; the GELU kernel reuses it for `e^(−z²)`.
+#[inline(always)]
+pub(crate) fn exp_fast<const FMA: bool>(x: f32) -> f32 {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
@@ -124,17 +166,20 @@ fn exp_fast(x: f32) -> f32 {
     // Adding 1.5·2²³ rounds to the nearest integer without a libm call (|x·log2 e| < 2²²).
     const ROUND: f32 = 12_582_912.0;
     let c = x.clamp(MIN_X, MAX_X);
-    let n = (c * LOG2E + ROUND) - ROUND;
+    let t = c * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = (c - n * LN2_HI) - n * LN2_LO;
     let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5;
-    let e = p * r * r + r + 1.0;
-    // 2^n by building the exponent bits; n ∈ [−126, 128] after the clamp.
-    let n = n as i32;
+    p = mul_add::<FMA>(p, r, 1.398_199_9e-3);
+    p = mul_add::<FMA>(p, r, 8.333_452e-3);
+    p = mul_add::<FMA>(p, r, 4.166_579_6e-2);
+    p = mul_add::<FMA>(p, r, 1.666_666_5e-1);
+    p = mul_add::<FMA>(p, r, 0.5);
+    let e = mul_add::<FMA>(p * r, r, r) + 1.0;
+    // 2^n by building the exponent bits; n ∈ [−126, 128] after the clamp. The integer n
+    // sits in the low mantissa bits of `t` (it is ROUND + n exactly): reading it there
+    // instead of `n as i32` (which saturates, one lane at a time) keeps the loop vectorised.
+    let n = t.to_bits() as i32 - ROUND.to_bits() as i32;
     let scale = f32::from_bits(((n.min(127) + 127) as u32) << 23);
     let y = e * scale * if n > 127 { 2.0 } else { 1.0 };
     if x < MIN_X { 0.0 } else { y }
@@ -148,9 +193,16 @@ mod tests {
     fn exp_inplace_agrees_with_expf() {
         let mut xs: alloc::vec::Vec<f32> = (-8800..=8800).map(|i| i as f32 / 100.0).collect();
         xs.extend([-87.3, -87.4, -100.0, -1e30, 0.0, 1e-8, -1e-8, 88.7]);
+        // The dispatched path, and both instantiations explicitly (so the one this CPU does
+        // not pick is tested too).
         let mut ys = xs.clone();
         exp_inplace(&mut ys);
-        for (x, y) in xs.iter().zip(&ys) {
+        let mut plain = xs.clone();
+        exp_slice::<false>(&mut plain);
+        let mut fused = xs.clone();
+        exp_slice::<true>(&mut fused);
+        let lanes = ys.iter().chain(&plain).chain(&fused);
+        for (x, y) in xs.iter().cycle().zip(lanes) {
             let e = libm::expf(*x);
             if *x < -87.336_55 {
                 assert_eq!(*y, 0.0, "exp({x})");

@@ -16,21 +16,41 @@ fn check(cols: usize, weight: &[f32], bias: &[f32], eps: f32) -> Result<(), Tens
 }
 
 /// Normalises one row into `out` (mean and variance accumulated in f64, so long rows of
-/// large activations keep full f32 accuracy).
+/// large activations keep full f32 accuracy). Two passes, as before; the sums run over
+/// [`LANES`] interleaved partial sums so they vectorise (two 4-wide f64 registers on
+/// AVX2, see [`math::vectorized`]), which only reorders f64 additions.
 fn normalize_row(x: &[f32], weight: &[f32], bias: &[f32], eps: f32, out: &mut [f32]) {
+    let lanes = |(x, w, b, eps, out)| normalize_row_lanes(x, w, b, eps, out);
+    math::vectorized((x, weight, bias, eps, out), lanes, lanes);
+}
+
+/// Partial sums per row pass: one AVX-512 register of f64, two AVX2 ones.
+const LANES: usize = 8;
+
+/// `Σ f(v)` over `x` in f64, as [`LANES`] independent partial sums added at the end.
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for chunk in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(chunk) {
+            *a += f(f64::from(v));
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(chunks.remainder()) {
+        *a += f(f64::from(v));
+    }
+    acc.iter().sum()
+}
+
+#[inline(always)]
+fn normalize_row_lanes(x: &[f32], weight: &[f32], bias: &[f32], eps: f32, out: &mut [f32]) {
     if x.is_empty() {
         return;
     }
     let n = x.len() as f64;
-    let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
-    let var = x
-        .iter()
-        .map(|&v| {
-            let d = f64::from(v) - mean;
-            d * d
-        })
-        .sum::<f64>()
-        / n;
+    let mean = lane_sum(x, |v| v) / n;
+    let var = lane_sum(x, |v| (v - mean) * (v - mean)) / n;
     let inv = 1.0 / math::sqrt_f64(var + f64::from(eps));
     for ((o, &v), (&w, &b)) in out.iter_mut().zip(x).zip(weight.iter().zip(bias)) {
         *o = ((f64::from(v) - mean) * inv) as f32 * w + b;
