@@ -62,7 +62,7 @@ pub struct Context {
 }
 
 impl Context {
-    fn say(&self, line: impl AsRef<str>) {
+    pub(crate) fn say(&self, line: impl AsRef<str>) {
         if self.verbosity == Verbosity::Normal {
             eprintln!("{}", line.as_ref());
         }
@@ -122,11 +122,11 @@ fn model_json(m: &LoadedModel, ctx: &Context) -> Value {
     })
 }
 
-fn image_json(path: &Path, img: &RgbImage) -> Value {
+pub(crate) fn image_json(path: &Path, img: &RgbImage) -> Value {
     json!({ "file": path.display().to_string(), "width": img.width, "height": img.height })
 }
 
-fn cloud_json(path: &Path, cloud: &PreparedCloud) -> Value {
+pub(crate) fn cloud_json(path: &Path, cloud: &PreparedCloud) -> Value {
     json!({
         "file": path.display().to_string(),
         "points": cloud.len(),
@@ -136,7 +136,7 @@ fn cloud_json(path: &Path, cloud: &PreparedCloud) -> Value {
 }
 
 /// At most `max` of `points`, evenly spaced in order (all of them when there are fewer).
-fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
+pub(crate) fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
     if max == 0 {
         return Err(CliError::usage("--max-queries must be at least 1"));
     }
@@ -146,7 +146,7 @@ fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
     Ok((0..max).map(|i| points[i * points.len() / max]).collect())
 }
 
-fn pixel_queries(path: &Path) -> Result<Queries2d, CliError> {
+pub(crate) fn pixel_queries(path: &Path) -> Result<Queries2d, CliError> {
     match read_queries(path)? {
         QueryFile::Pixels(q) => Ok(q),
         QueryFile::Points(_) => Err(CliError::new(format!(
@@ -156,7 +156,7 @@ fn pixel_queries(path: &Path) -> Result<Queries2d, CliError> {
     }
 }
 
-fn point_queries(path: &Path) -> Result<Vec<[f32; 3]>, CliError> {
+pub(crate) fn point_queries(path: &Path) -> Result<Vec<[f32; 3]>, CliError> {
     match read_queries(path)? {
         QueryFile::Points(q) => Ok(q),
         QueryFile::Pixels(_) => Err(CliError::new(format!(
@@ -193,14 +193,18 @@ fn with_queries(
     }
 }
 
-fn write_viz_png(path: &Path, image: Result<RgbImage, viz::VizError>) -> Result<(), CliError> {
+pub(crate) fn write_viz_png(
+    path: &Path,
+    image: Result<RgbImage, viz::VizError>,
+) -> Result<(), CliError> {
     let image = image.map_err(|e| CliError::new(format!("--viz: {e}")))?;
     viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
 }
 
 fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     let options = forward_options(ctx, &a.run)?;
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    // Checked before any work; the pose is estimated at the end.
+    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let m = load(&a.model, ctx.verbosity)?;
     let (pa, pb) = (
@@ -250,40 +254,27 @@ fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     let set = set
         .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
-    let mut header = json!({
-        "command": "match",
-        "direction": "img2img",
-        "mode": mode,
-        "source": image_json(&a.image_a, &img_a),
-        "target": image_json(&a.image_b, &img_b),
-        "model": model_json(&m, ctx),
-        "seconds": elapsed.as_secs_f64(),
-    });
-    if let Some(k) = &intrinsics {
-        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match relative_pose(&set, k, &ransac) {
-            Ok(e) => relative_pose_json(&e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
-    }
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::side_by_side(&img_a, &img_b, &set, 1000))?;
-    }
-    ctx.say(format!("{} matches", set.len()));
-    emit(&a.out, &doc, &set)
+    finish_match(
+        ctx,
+        a,
+        mode,
+        (&img_a, &img_b),
+        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        &set,
+    )
 }
 
 fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
     let options = forward_options(ctx, &a.run)?;
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    // Checked before any work; the pose is estimated at the end.
+    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
     let cloud = prepare_cloud("point cloud", &points, CloudRole::Localisation, a.grid_size)
         .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
     let m = load(&a.model, ctx.verbosity)?;
     let prepared = prepare(&image, &m, "image")?;
-    let (set, elapsed, direction) = if a.reverse {
+    let (set, elapsed) = if a.reverse {
         let queries = match &a.queries {
             Some(p) => point_queries(p)?,
             None => evenly(&points, a.max_queries)?,
@@ -293,7 +284,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
             ctx.verbosity,
             || locate_reverse(&m.model, &cloud, &prepared, &queries, &options),
         );
-        (set, t, "pcd2img")
+        (set, t)
     } else {
         let queries = match &a.queries {
             Some(p) => pixel_queries(p)?,
@@ -307,37 +298,18 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
             ctx.verbosity,
             || locate(&m.model, &prepared, &cloud, &queries, &options),
         );
-        (set, t, "img2pcd")
+        (set, t)
     };
     let set = set
         .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
-    let (source, target) = if a.reverse {
-        (cloud_json(&a.cloud, &cloud), image_json(&a.image, &image))
-    } else {
-        (image_json(&a.image, &image), cloud_json(&a.cloud, &cloud))
-    };
-    let mut header = json!({
-        "command": "locate",
-        "direction": direction,
-        "source": source,
-        "target": target,
-        "model": model_json(&m, ctx),
-        "seconds": elapsed.as_secs_f64(),
-    });
-    if let Some(k) = &intrinsics {
-        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match camera_pose(&set, k, &ransac) {
-            Ok(e) => pose_json("camera from cloud: x_cam = R X + t", &e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
-    }
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::matches_on_image(&image, &set))?;
-    }
-    ctx.say(format!("{} matches", set.len()));
-    emit(&a.out, &doc, &set)
+    finish_locate(
+        ctx,
+        a,
+        (&image, &cloud),
+        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        &set,
+    )
 }
 
 fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
@@ -380,37 +352,14 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
     let set = set
         .map_err(with_queries(a.queries.as_deref()))?
         .with_min_confidence(a.out.min_confidence);
-    let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-    let pose = match rigid_pose(&set, &ransac) {
-        Ok(e) => pose_json("target from source: x_tgt = R x_src + t", &e),
-        Err(e) => json!({ "error": e.to_string() }),
-    };
-    if let Some(n) = pose.get("num_inliers") {
-        ctx.say(format!(
-            "transform with {n} inliers of {} matches",
-            set.len()
-        ));
-    }
-    let header = json!({
-        "command": "register",
-        "direction": "pcd2pcd",
-        "cycle_radius": cycle,
-        "source": cloud_json(&a.source, &src),
-        "target": cloud_json(&a.target, &tgt),
-        "model": model_json(&m, ctx),
-        "seconds": elapsed.as_secs_f64(),
-        "pose": pose,
-    });
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        let wide =
-            |p: &[[f32; 3]]| -> Vec<[f64; 3]> { p.iter().map(|q| q.map(f64::from)).collect() };
-        let ply = viz::coloured_ply(&wide(&src_points), &wide(&tgt_points), &set)
-            .map_err(|e| CliError::new(format!("--viz: {e}")))?;
-        std::fs::write(path, ply)
-            .map_err(|e| CliError::new(format!("--viz: cannot write {}: {e}", path.display())))?;
-    }
-    emit(&a.out, &doc, &set)
+    finish_register(
+        ctx,
+        a,
+        (&src_points, &tgt_points),
+        (&src, &tgt),
+        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        &set,
+    )
 }
 
 fn run_convert(ctx: &Context, a: &ConvertArgs) -> Result<(), CliError> {
@@ -476,4 +425,121 @@ pub fn pixels(set: &MatchSet) -> Option<&[[f64; 2]]> {
         Coords::Pixels(p) => Some(p),
         Coords::Points(_) => None,
     }
+}
+
+/// Where a result came from: `("model", …)` for a local run, `("served", …)` for a served one.
+pub(crate) type Origin = (&'static str, Value);
+
+/// The end of `match`, local or served: pose, document, picture, output.
+pub(crate) fn finish_match(
+    ctx: &Context,
+    a: &MatchArgs,
+    mode: &str,
+    (img_a, img_b): (&RgbImage, &RgbImage),
+    (origin, seconds): (Origin, f64),
+    set: &MatchSet,
+) -> Result<(), CliError> {
+    let mut header = json!({
+        "command": "match",
+        "direction": "img2img",
+        "mode": mode,
+        "source": image_json(&a.image_a, img_a),
+        "target": image_json(&a.image_b, img_b),
+        "seconds": seconds,
+    });
+    header[origin.0] = origin.1;
+    if let Some(text) = &a.intrinsics {
+        let k = parse_intrinsics(text)?;
+        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+        header["pose"] = match relative_pose(set, &k, &ransac) {
+            Ok(e) => relative_pose_json(&e),
+            Err(e) => json!({ "error": e.to_string() }),
+        };
+    }
+    let doc = result_json(header, set)?;
+    if let Some(path) = &a.out.viz {
+        write_viz_png(path, viz::side_by_side(img_a, img_b, set, 1000))?;
+    }
+    ctx.say(format!("{} matches", set.len()));
+    emit(&a.out, &doc, set)
+}
+
+/// The end of `locate`, local or served.
+pub(crate) fn finish_locate(
+    ctx: &Context,
+    a: &LocateArgs,
+    (image, cloud): (&RgbImage, &PreparedCloud),
+    (origin, seconds): (Origin, f64),
+    set: &MatchSet,
+) -> Result<(), CliError> {
+    let (image_side, cloud_side) = (image_json(&a.image, image), cloud_json(&a.cloud, cloud));
+    let (direction, source, target) = if a.reverse {
+        ("pcd2img", cloud_side, image_side)
+    } else {
+        ("img2pcd", image_side, cloud_side)
+    };
+    let mut header = json!({
+        "command": "locate",
+        "direction": direction,
+        "source": source,
+        "target": target,
+        "seconds": seconds,
+    });
+    header[origin.0] = origin.1;
+    if let Some(text) = &a.intrinsics {
+        let k = parse_intrinsics(text)?;
+        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+        header["pose"] = match camera_pose(set, &k, &ransac) {
+            Ok(e) => pose_json("camera from cloud: x_cam = R X + t", &e),
+            Err(e) => json!({ "error": e.to_string() }),
+        };
+    }
+    let doc = result_json(header, set)?;
+    if let Some(path) = &a.out.viz {
+        write_viz_png(path, viz::matches_on_image(image, set))?;
+    }
+    ctx.say(format!("{} matches", set.len()));
+    emit(&a.out, &doc, set)
+}
+
+/// The end of `register`, local or served: the rigid transform, document, PLY, output.
+pub(crate) fn finish_register(
+    ctx: &Context,
+    a: &RegisterArgs,
+    (src_points, tgt_points): (&[[f32; 3]], &[[f32; 3]]),
+    (src, tgt): (&PreparedCloud, &PreparedCloud),
+    (origin, seconds): (Origin, f64),
+    set: &MatchSet,
+) -> Result<(), CliError> {
+    let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+    let pose = match rigid_pose(set, &ransac) {
+        Ok(e) => pose_json("target from source: x_tgt = R x_src + t", &e),
+        Err(e) => json!({ "error": e.to_string() }),
+    };
+    if let Some(n) = pose.get("num_inliers") {
+        ctx.say(format!(
+            "transform with {n} inliers of {} matches",
+            set.len()
+        ));
+    }
+    let mut header = json!({
+        "command": "register",
+        "direction": "pcd2pcd",
+        "cycle_radius": (!a.no_cycle).then_some(a.cycle_radius),
+        "source": cloud_json(&a.source, src),
+        "target": cloud_json(&a.target, tgt),
+        "seconds": seconds,
+        "pose": pose,
+    });
+    header[origin.0] = origin.1;
+    let doc = result_json(header, set)?;
+    if let Some(path) = &a.out.viz {
+        let wide =
+            |p: &[[f32; 3]]| -> Vec<[f64; 3]> { p.iter().map(|q| q.map(f64::from)).collect() };
+        let ply = viz::coloured_ply(&wide(src_points), &wide(tgt_points), set)
+            .map_err(|e| CliError::new(format!("--viz: {e}")))?;
+        std::fs::write(path, ply)
+            .map_err(|e| CliError::new(format!("--viz: cannot write {}: {e}", path.display())))?;
+    }
+    emit(&a.out, &doc, set)
 }

@@ -6,24 +6,22 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, Subcommand};
 use serde_json::{Value, json};
-use unicorrn_geometry::RansacOptions;
-use unicorrn_pipeline::{
-    CloudRole, Coords, MatchSet, PreparedCloud, camera_pose, prepare_cloud, relative_pose,
-    rigid_pose,
-};
+use unicorrn_pipeline::{CloudRole, Coords, MatchSet, prepare_cloud};
 use unicorrn_serve::protocol::Limits;
 use unicorrn_serve::{
     Capacity, Client, DEFAULT_SERVICE, Image, Input, ModelHandler, PipelineOptions, QuerySpec,
     Reply, Server, ServerConfig,
 };
 
+use crate::CliError;
 use crate::args::{LocateArgs, MatchArgs, MatchMode, RegisterArgs};
-use crate::inputs::{QueryFile, read_cloud, read_image, read_queries};
+use crate::inputs::{read_cloud, read_image};
 use crate::model::{ModelArgs, load};
 use crate::progress::Verbosity;
-use crate::report::{emit, pose_json, relative_pose_json, result_json};
-use crate::run::{Context, parse_intrinsics};
-use crate::{CliError, viz};
+use crate::run::{
+    Context, evenly, finish_locate, finish_match, finish_register, parse_intrinsics, pixel_queries,
+    point_queries,
+};
 
 /// `unicorrn serve`.
 #[derive(Args, Debug)]
@@ -150,12 +148,6 @@ pub fn run_request(ctx: &Context, args: &RequestArgs) -> Result<(), CliError> {
     }
 }
 
-fn say(ctx: &Context, line: impl AsRef<str>) {
-    if ctx.verbosity == Verbosity::Normal {
-        eprintln!("{}", line.as_ref());
-    }
-}
-
 fn served_json(client: &Client, reply: &Reply) -> Value {
     json!({
         "service": client.service(),
@@ -164,49 +156,14 @@ fn served_json(client: &Client, reply: &Reply) -> Value {
     })
 }
 
-fn image_json(path: &std::path::Path, width: usize, height: usize) -> Value {
-    json!({ "file": path.display().to_string(), "width": width, "height": height })
-}
-
-fn cloud_json(path: &std::path::Path, cloud: &PreparedCloud) -> Value {
-    json!({
-        "file": path.display().to_string(),
-        "points": cloud.len(),
-        "centroid": cloud.meta.centroid,
-        "length": cloud.meta.length,
-    })
-}
-
 /// Query pixels of a query file, flattened as the protocol carries them.
-fn pixel_queries(path: &std::path::Path) -> Result<Vec<f32>, CliError> {
-    match read_queries(path)? {
-        QueryFile::Pixels(q) => Ok(q.to_f64().iter().flatten().map(|&v| v as f32).collect()),
-        QueryFile::Points(_) => Err(CliError::new(format!(
-            "queries {}: rows of 3 values, but this side is an image (expected x,y)",
-            path.display()
-        ))),
-    }
-}
-
-fn point_queries(path: &std::path::Path) -> Result<Vec<[f32; 3]>, CliError> {
-    match read_queries(path)? {
-        QueryFile::Points(q) => Ok(q),
-        QueryFile::Pixels(_) => Err(CliError::new(format!(
-            "queries {}: rows of 2 values, but this side is a point cloud (expected x,y,z)",
-            path.display()
-        ))),
-    }
-}
-
-/// At most `max` of `points`, evenly spaced in order, as the local commands pick them.
-fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
-    if max == 0 {
-        return Err(CliError::usage("--max-queries must be at least 1"));
-    }
-    if points.len() <= max {
-        return Ok(points.to_vec());
-    }
-    Ok((0..max).map(|i| points[i * points.len() / max]).collect())
+fn flat_pixel_queries(path: &std::path::Path) -> Result<Vec<f32>, CliError> {
+    Ok(pixel_queries(path)?
+        .to_f64()
+        .iter()
+        .flatten()
+        .map(|&v| v as f32)
+        .collect())
 }
 
 /// The served rows as the match set the local pipeline returns: rows with a NaN
@@ -238,14 +195,6 @@ fn refused(e: unicorrn_serve::ClientError) -> CliError {
     CliError::new(e.to_string())
 }
 
-fn write_viz_png(
-    path: &std::path::Path,
-    image: Result<unicorrn_model::RgbImage, viz::VizError>,
-) -> Result<(), CliError> {
-    let image = image.map_err(|e| CliError::new(format!("--viz: {e}")))?;
-    viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
-}
-
 /// An image as the client sends it (its pixels borrowed, not copied).
 fn view(img: &unicorrn_model::RgbImage) -> Result<Image<'_>, CliError> {
     let size = |v: usize| u32::try_from(v).map_err(|_| CliError::new(format!("image side {v}")));
@@ -262,9 +211,10 @@ fn request_match(
     a: &MatchArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    // Checked before the request is sent; the pose is estimated at the end.
+    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
-    let queries = a.queries.as_deref().map(pixel_queries).transpose()?;
+    let queries = a.queries.as_deref().map(flat_pixel_queries).transpose()?;
     let (mode, options) = match a.mode {
         MatchMode::Coarse => ("coarse", PipelineOptions::default()),
         MatchMode::CoarseToFine => (
@@ -298,28 +248,17 @@ fn request_match(
         .map_err(refused)?;
     let elapsed = started.elapsed();
     let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
-    let mut header = json!({
-        "command": "match",
-        "direction": "img2img",
-        "mode": mode,
-        "source": image_json(&a.image_a, img_a.width, img_a.height),
-        "target": image_json(&a.image_b, img_b.width, img_b.height),
-        "served": served_json(client, &reply),
-        "seconds": elapsed.as_secs_f64(),
-    });
-    if let Some(k) = &intrinsics {
-        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match relative_pose(&set, k, &ransac) {
-            Ok(e) => relative_pose_json(&e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
-    }
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::side_by_side(&img_a, &img_b, &set, 1000))?;
-    }
-    say(ctx, format!("{} matches", set.len()));
-    emit(&a.out, &doc, &set)
+    finish_match(
+        ctx,
+        a,
+        mode,
+        (&img_a, &img_b),
+        (
+            ("served", served_json(client, &reply)),
+            elapsed.as_secs_f64(),
+        ),
+        &set,
+    )
 }
 
 fn request_locate(
@@ -328,7 +267,8 @@ fn request_locate(
     a: &LocateArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    // Checked before the request is sent; the pose is estimated at the end.
+    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
     // Only for the document's cloud fields; the server prepares its own copy.
@@ -341,68 +281,42 @@ fn request_locate(
     });
     let view = view(&image)?;
     let started = Instant::now();
-    let (reply, direction) = if a.reverse {
+    let reply = if a.reverse {
         let queries = match &a.queries {
             Some(p) => point_queries(p)?,
             None => evenly(&points, a.max_queries)?,
         };
         let flat: Vec<f32> = queries.iter().flatten().copied().collect();
-        let reply = client
+        client
             .request(
                 Input::Cloud(&points),
                 Input::Image(view),
                 QuerySpec::Explicit(&flat),
                 timeout,
             )
-            .map_err(refused)?;
-        (reply, "pcd2img")
+            .map_err(refused)?
     } else {
-        let queries = a.queries.as_deref().map(pixel_queries).transpose()?;
+        let queries = a.queries.as_deref().map(flat_pixel_queries).transpose()?;
         let spec = match &queries {
             Some(q) => QuerySpec::Explicit(q),
             None => QuerySpec::Grid(a.grid.unwrap_or(32) as u32),
         };
-        (
-            client
-                .locate(view, &points, spec, timeout)
-                .map_err(refused)?,
-            "img2pcd",
-        )
+        client
+            .locate(view, &points, spec, timeout)
+            .map_err(refused)?
     };
     let elapsed = started.elapsed();
     let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
-    let (source, target) = if a.reverse {
+    finish_locate(
+        ctx,
+        a,
+        (&image, &cloud),
         (
-            cloud_json(&a.cloud, &cloud),
-            image_json(&a.image, image.width, image.height),
-        )
-    } else {
-        (
-            image_json(&a.image, image.width, image.height),
-            cloud_json(&a.cloud, &cloud),
-        )
-    };
-    let mut header = json!({
-        "command": "locate",
-        "direction": direction,
-        "source": source,
-        "target": target,
-        "served": served_json(client, &reply),
-        "seconds": elapsed.as_secs_f64(),
-    });
-    if let Some(k) = &intrinsics {
-        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match camera_pose(&set, k, &ransac) {
-            Ok(e) => pose_json("camera from cloud: x_cam = R X + t", &e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
-    }
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::matches_on_image(&image, &set))?;
-    }
-    say(ctx, format!("{} matches", set.len()));
-    emit(&a.out, &doc, &set)
+            ("served", served_json(client, &reply)),
+            elapsed.as_secs_f64(),
+        ),
+        &set,
+    )
 }
 
 fn request_register(
@@ -442,30 +356,15 @@ fn request_register(
         .map_err(refused)?;
     let elapsed = started.elapsed();
     let set = match_set(&reply).with_min_confidence(a.out.min_confidence);
-    let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-    let pose = match rigid_pose(&set, &ransac) {
-        Ok(e) => pose_json("target from source: x_tgt = R x_src + t", &e),
-        Err(e) => json!({ "error": e.to_string() }),
-    };
-    let header = json!({
-        "command": "register",
-        "direction": "pcd2pcd",
-        "cycle_radius": cycle,
-        "source": cloud_json(&a.source, &src),
-        "target": cloud_json(&a.target, &tgt),
-        "served": served_json(client, &reply),
-        "seconds": elapsed.as_secs_f64(),
-        "pose": pose,
-    });
-    let doc = result_json(header, &set)?;
-    if let Some(path) = &a.out.viz {
-        let wide =
-            |p: &[[f32; 3]]| -> Vec<[f64; 3]> { p.iter().map(|q| q.map(f64::from)).collect() };
-        let ply = viz::coloured_ply(&wide(&src_points), &wide(&tgt_points), &set)
-            .map_err(|e| CliError::new(format!("--viz: {e}")))?;
-        std::fs::write(path, ply)
-            .map_err(|e| CliError::new(format!("--viz: cannot write {}: {e}", path.display())))?;
-    }
-    say(ctx, format!("{} matches", set.len()));
-    emit(&a.out, &doc, &set)
+    finish_register(
+        ctx,
+        a,
+        (&src_points, &tgt_points),
+        (&src, &tgt),
+        (
+            ("served", served_json(client, &reply)),
+            elapsed.as_secs_f64(),
+        ),
+        &set,
+    )
 }
