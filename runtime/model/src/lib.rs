@@ -30,6 +30,7 @@
 mod config;
 mod error;
 mod io;
+mod mapped;
 mod model;
 mod preprocess;
 mod presets;

@@ -50,14 +50,6 @@ impl std::error::Error for CheckpointError {
     }
 }
 
-struct Mapped(memmap2::Mmap);
-
-impl Storage for Mapped {
-    fn bytes(&self) -> &[u8] {
-        &self.0
-    }
-}
-
 #[derive(Clone, Debug)]
 struct Entry {
     dtype: Dtype,
@@ -98,17 +90,8 @@ impl SafetensorsFile {
             path: path.to_path_buf(),
             source,
         };
-        let file = std::fs::File::open(path).map_err(io)?;
-        #[allow(
-            unsafe_code,
-            reason = "memory-mapping the checkpoint is the point of zero-copy loading"
-        )]
-        // SAFETY: the map is read-only and private to this process. Another process truncating
-        // or rewriting the checkpoint while it is mapped would be undefined behaviour; like every
-        // loader that maps model files (safetensors' own docs, candle), we accept that risk for
-        // zero-copy loading and document it.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-        Self::from_storage(Arc::new(Mapped(map)), path)
+        let map = crate::mapped::map_file(path).map_err(io)?;
+        Self::from_storage(Arc::new(map), path)
     }
 
     /// Parses a checkpoint already in memory.

@@ -156,14 +156,6 @@ impl Elem {
     }
 }
 
-struct Mapped(memmap2::Mmap);
-
-impl Storage for Mapped {
-    fn bytes(&self) -> &[u8] {
-        &self.0
-    }
-}
-
 /// One state-dict tensor, validated against its storage.
 #[derive(Clone, Debug)]
 struct Entry {
@@ -254,16 +246,8 @@ impl PthCheckpoint {
             path: path.to_path_buf(),
             source,
         };
-        let file = std::fs::File::open(path).map_err(io)?;
-        #[allow(
-            unsafe_code,
-            reason = "memory-mapping the checkpoint: the optimizer state is never paged in"
-        )]
-        // SAFETY: the map is read-only and private to this process. Another process truncating
-        // or rewriting the file while it is mapped would be undefined behaviour; as for
-        // `SafetensorsFile`, we accept that risk for zero-copy loading and document it.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-        Self::from_storage(Arc::new(Mapped(map)))
+        let map = crate::mapped::map_file(path).map_err(io)?;
+        Self::from_storage(Arc::new(map))
     }
 
     /// Parses a checkpoint already in memory.
