@@ -40,8 +40,9 @@ pub struct LoadedModel {
     pub config_name: String,
     /// The weights file.
     pub weights: PathBuf,
-    /// Parameters (elements over every tensor).
-    pub parameters: usize,
+    /// Parameters (elements over every tensor), when asked for: counting reads every tensor
+    /// again (a copy each for a `.pth`), so only `info` asks.
+    pub parameters: Option<usize>,
     /// The strict load report.
     pub report: LoadReport,
 }
@@ -101,7 +102,7 @@ fn is_zip(path: &Path) -> bool {
         .is_ok_and(|()| &magic == b"PK\x03\x04")
 }
 
-fn count_parameters(source: &dyn WeightSource) -> usize {
+fn parameter_count(source: &dyn WeightSource) -> usize {
     source
         .keys()
         .iter()
@@ -115,7 +116,11 @@ fn count_parameters(source: &dyn WeightSource) -> usize {
 /// # Errors
 /// [`CliError`] for an unreadable or malformed checkpoint, or one that does not fit the
 /// config (the message lists the tensors).
-pub fn load(args: &ModelArgs, verbosity: Verbosity) -> Result<LoadedModel, CliError> {
+pub fn load(
+    args: &ModelArgs,
+    verbosity: Verbosity,
+    count_parameters: bool,
+) -> Result<LoadedModel, CliError> {
     let (config, config_name) = resolve_config(args)?;
     let weights = resolve_weights(args)?;
     let label = format!("loading {} with {}", config_name, weights.display());
@@ -137,7 +142,8 @@ pub fn load(args: &ModelArgs, verbosity: Verbosity) -> Result<LoadedModel, CliEr
                 weights.display()
             ))
         })?;
-        Ok((model, report, count_parameters(source.as_ref())))
+        let parameters = count_parameters.then(|| parameter_count(source.as_ref()));
+        Ok((model, report, parameters))
     });
     let (model, report, parameters) = loaded?;
     Ok(LoadedModel {

@@ -206,7 +206,7 @@ fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     // Checked before any work; the pose is estimated at the end.
     a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
-    let m = load(&a.model, ctx.verbosity)?;
+    let m = load(&a.model, ctx.verbosity, false)?;
     let (pa, pb) = (
         prepare(&img_a, &m, "image A")?,
         prepare(&img_b, &m, "image B")?,
@@ -272,7 +272,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
     let points = read_cloud(&a.cloud)?;
     let cloud = prepare_cloud("point cloud", &points, CloudRole::Localisation, a.grid_size)
         .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
-    let m = load(&a.model, ctx.verbosity)?;
+    let m = load(&a.model, ctx.verbosity, false)?;
     let prepared = prepare(&image, &m, "image")?;
     let (set, elapsed) = if a.reverse {
         let queries = match &a.queries {
@@ -334,7 +334,7 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
         Some(p) => point_queries(p)?,
         None => evenly(&src_points, a.max_queries)?,
     };
-    let m = load(&a.model, ctx.verbosity)?;
+    let m = load(&a.model, ctx.verbosity, false)?;
     let cycle = (!a.no_cycle).then_some(a.cycle_radius);
     let (set, elapsed) = step(
         format!(
@@ -399,7 +399,7 @@ fn run_download(ctx: &Context, a: &DownloadArgs) -> Result<(), CliError> {
 }
 
 fn run_info(ctx: &Context, a: &InfoArgs) -> Result<(), CliError> {
-    let m = load(&a.model, ctx.verbosity)?;
+    let m = load(&a.model, ctx.verbosity, true)?;
     let (w, h) = network_size(&m)?;
     let doc = json!({
         "config": m.config_name,

@@ -85,7 +85,7 @@ pub enum RequestCommand {
 /// server already serves the name).
 pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
     unicorrn_serve::quiet_iceoryx2_logs();
-    let m = load(&args.model, ctx.verbosity)?;
+    let m = load(&args.model, ctx.verbosity, false)?;
     let network = m
         .config
         .image_size()
