@@ -11,6 +11,7 @@
 //! * [`linear`], [`matmul`], [`layer_norm`], [`gelu_inplace`], [`softmax_inplace`]: dense ops.
 //! * [`grid_sample_bilinear_border`]: bilinear sampling of a feature map.
 //! * [`math`]: the one place transcendental functions come from (`libm`, or `std` where faster).
+//! * [`counters`]: GEMM operation counts and time, for benchmarks.
 //! * [`Par`]: how many threads an op may use; [`par_rows`] splits element-wise work by rows.
 //!
 //! # Features
@@ -24,6 +25,7 @@ extern crate alloc;
 extern crate std;
 
 mod activation;
+pub mod counters;
 mod error;
 mod linear;
 pub mod math;

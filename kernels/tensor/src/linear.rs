@@ -167,7 +167,9 @@ fn faer_matmul(
     } else {
         1
     };
-    slabs(dst, lhs, rhs, bias, accumulate, threads);
+    crate::counters::timed(multiply_adds, threads, || {
+        slabs(dst, lhs, rhs, bias, accumulate, threads);
+    });
 }
 
 /// Splits `dst` into `parts` slabs of about equal size and multiplies them in parallel.

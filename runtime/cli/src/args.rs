@@ -44,6 +44,9 @@ pub enum Command {
     Serve(crate::serve::ServeArgs),
     /// Send match/locate/register to a running `unicorrn serve`.
     Request(crate::serve::RequestArgs),
+    /// Time the LARGE model on this machine (random weights, no download): seconds per
+    /// direction and stage, GEMM GFLOP/s, peak memory.
+    Bench(crate::bench::BenchArgs),
 }
 
 /// Where and how results are written.

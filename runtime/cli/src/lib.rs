@@ -2,14 +2,15 @@
 //! [`run()`]; the tests call the same functions.
 //!
 //! * [`args`]: the grammar (clap derive) — `match`, `locate`, `register`, `solve`,
-//!   `convert`, `download`, `info`, `parity`, `serve`, `request`.
+//!   `convert`, `download`, `info`, `parity`, `serve`, `request`, `bench`.
 //! * [`run`](mod@run): the commands; [`model`]: which config and weights; [`inputs`]:
 //!   images, clouds and query files; [`progress`]: spinners on stderr.
 //! * Results: [`report`] (the JSON document, poses), [`output`] (JSON / CSV / NPY match
 //!   tables), [`viz`] (PNG pictures and coloured PLY).
 //! * [`download`] (the released checkpoint, resumable), [`parity`] (fixture directories),
 //!   [`solve`] (poses from correspondence files), [`yaml`] (the official config format),
-//!   [`serve`](mod@serve) (the shared-memory server and its command-line client).
+//!   [`serve`](mod@serve) (the shared-memory server and its command-line client),
+//!   [`bench`](mod@bench) (the LARGE model's timing on this machine).
 //! * [`CliError`]: the message and the exit code (1 failure, 2 usage).
 #![deny(unsafe_code)]
 #![allow(
@@ -19,6 +20,7 @@
 )]
 
 pub mod args;
+pub mod bench;
 pub mod download;
 mod error;
 pub mod inputs;

@@ -50,6 +50,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Parity(a) => parity::run(&a.dir, verbosity),
         Command::Serve(a) => crate::serve::run_serve(&ctx, &a),
         Command::Request(a) => crate::serve::run_request(&ctx, &a),
+        Command::Bench(a) => crate::bench::run(&ctx, &a),
     }
 }
 

@@ -110,4 +110,6 @@ pub struct Trace {
     pub src: SideTrace,
     /// The target side.
     pub tgt: SideTrace,
+    /// Wall time per stage.
+    pub times: crate::StageTimes,
 }

@@ -12,6 +12,8 @@
 //!   and, through a probe and [`Trace`], every intermediate the fixtures record.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
+//! * [`bench`]: the reference timing setup (the LARGE model with random weights, inputs of
+//!   the reference sizes), for `unicorrn bench`. `forward_timed` also returns [`StageTimes`].
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
 //!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
 //!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed.
@@ -27,6 +29,7 @@
     reason = "a runtime crate: files, maps and threads are what it is for"
 )]
 
+pub mod bench;
 mod config;
 mod error;
 mod io;
@@ -36,6 +39,7 @@ mod preprocess;
 mod presets;
 mod pth;
 mod safetensors_file;
+mod timing;
 
 pub use config::{ConfigError, ModelConfig};
 pub use error::ModelError;
@@ -50,3 +54,4 @@ pub use preprocess::{
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
+pub use timing::{STAGE_NAMES, Stage, StageTimes};

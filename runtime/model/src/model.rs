@@ -1,6 +1,8 @@
 //! The assembled model: backbones, feature fusion, upsamplers and the matching decoder,
 //! wired for the four directions (spec §1.2).
 
+use core::time::Duration;
+
 use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
 use unicorrn_decoder::matching::{Memory, QueryDecoder, Source, corr_to_pixels};
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
@@ -10,6 +12,7 @@ use unicorrn_tensor::{Mat, MatRef, Par};
 use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
 
 use crate::io::{Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
+use crate::timing::{Stage, StageClock, StageTimes};
 use crate::{ConfigError, ModelConfig, ModelError};
 
 /// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
@@ -147,6 +150,35 @@ impl UniCorrn {
         options: &ForwardOptions,
         probe: &mut dyn Probe,
     ) -> Result<(Correspondences, Trace), ModelError> {
+        self.forward_observed(src, tgt, queries, options, probe, None)
+    }
+
+    /// [`forward`](Self::forward) with the wall time of each stage: `observer`, when given,
+    /// hears each stage as it ends (for progress lines), and the times come back summed.
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward).
+    pub fn forward_timed(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        observer: Option<&mut dyn FnMut(Stage, Duration)>,
+    ) -> Result<(Correspondences, StageTimes), ModelError> {
+        self.forward_observed(src, tgt, queries, options, &mut NoProbe, observer)
+            .map(|(c, trace)| (c, trace.times))
+    }
+
+    fn forward_observed(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+        observer: Option<&mut dyn FnMut(Stage, Duration)>,
+    ) -> Result<(Correspondences, Trace), ModelError> {
         // Checked before the backbones run: the decoder would refuse them only at the end.
         let query_width = pick_width(src);
         if queries.cols() != query_width {
@@ -163,8 +195,9 @@ impl UniCorrn {
                 ),
             });
         }
+        let mut clock = StageClock::new(observer);
         let (enc_src, enc_tgt, up_src, up_tgt) =
-            self.encode_fuse_upsample(src, tgt, options, probe)?;
+            self.encode_fuse_upsample(src, tgt, options, probe, &mut clock)?;
         if probe.enabled() {
             // The fixtures record the upsampled cell centres once (of the first image side).
             if let Some(up) = [&up_src, &up_tgt].into_iter().find(|u| u.coord.is_none()) {
@@ -175,10 +208,13 @@ impl UniCorrn {
             }
         }
 
-        let matches = self.decode(&up_src, &up_tgt, queries, options, probe)?;
+        let matches = clock.run(Stage::Decoder, || {
+            self.decode(&up_src, &up_tgt, queries, options, probe)
+        })?;
         let trace = Trace {
             src: trace(enc_src, up_src.grid),
             tgt: trace(enc_tgt, up_tgt.grid),
+            times: clock.times,
         };
         Ok((matches, trace))
     }
@@ -207,8 +243,14 @@ impl UniCorrn {
             });
         }
         let probe: &mut dyn Probe = &mut NoProbe;
-        let (_, _, up_src, up_tgt) =
-            self.encode_fuse_upsample(Input::Image(src), Input::Image(tgt), options, probe)?;
+        let mut clock = StageClock::new(None);
+        let (_, _, up_src, up_tgt) = self.encode_fuse_upsample(
+            Input::Image(src),
+            Input::Image(tgt),
+            options,
+            probe,
+            &mut clock,
+        )?;
         let forward = self.decode(&up_src, &up_tgt, queries, options, probe)?;
         let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
         let backward = self.decode(&up_tgt, &up_src, back_queries.as_ref(), options, probe)?;
@@ -222,6 +264,7 @@ impl UniCorrn {
         tgt: Input<'_>,
         options: &ForwardOptions,
         probe: &mut dyn Probe,
+        clock: &mut StageClock<'_>,
     ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
         let par = options.par;
         let (src_prefix, tgt_prefix) = (
@@ -231,38 +274,46 @@ impl UniCorrn {
         let mut vit_scratch = VitScratch::new();
         let mut pt_scratch = PtScratch::new();
         let mut scratch = (&mut vit_scratch, &mut pt_scratch);
-        let mut enc_src = self.encode(
-            src,
-            "src",
-            &options.src_schedule,
-            src_prefix,
-            &mut scratch,
-            par,
-            probe,
-        )?;
-        let mut enc_tgt = self.encode(
-            tgt,
-            "tgt",
-            &options.tgt_schedule,
-            tgt_prefix,
-            &mut scratch,
-            par,
-            probe,
-        )?;
+        let mut enc_src = clock.run(backbone_stage(src), || {
+            self.encode(
+                src,
+                "src",
+                &options.src_schedule,
+                src_prefix,
+                &mut scratch,
+                par,
+                probe,
+            )
+        })?;
+        let mut enc_tgt = clock.run(backbone_stage(tgt), || {
+            self.encode(
+                tgt,
+                "tgt",
+                &options.tgt_schedule,
+                tgt_prefix,
+                &mut scratch,
+                par,
+                probe,
+            )
+        })?;
 
-        let fused = self
-            .fusion
-            .forward(
+        let fused = clock.run(Stage::Fusion, || {
+            self.fusion.forward(
                 fusion_side(&mut enc_src),
                 fusion_side(&mut enc_tgt),
                 &mut FusionScratch::new(),
                 par,
                 probe,
             )
-            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
+        })
+        .map_err(|e| ModelError::forward("feat_encoder", &e))?;
 
-        let up_src = self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)?;
-        let up_tgt = self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)?;
+        let up_src = clock.run(upsampler_stage(src), || {
+            self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)
+        })?;
+        let up_tgt = clock.run(upsampler_stage(tgt), || {
+            self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)
+        })?;
         Ok((enc_src, enc_tgt, up_src, up_tgt))
     }
 
@@ -420,6 +471,22 @@ impl UniCorrn {
             .collect();
         Mat::from_vec(data, height * width, 2)
             .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", &e))
+    }
+}
+
+/// The stage a side's backbone belongs to.
+fn backbone_stage(input: Input<'_>) -> Stage {
+    match input {
+        Input::Image(_) => Stage::ImageEncoder,
+        Input::Cloud(_) => Stage::PointEncoder,
+    }
+}
+
+/// The stage a side's upsampler belongs to.
+fn upsampler_stage(input: Input<'_>) -> Stage {
+    match input {
+        Input::Image(_) => Stage::ImageUpsampler,
+        Input::Cloud(_) => Stage::PointUpsampler,
     }
 }
 
