@@ -1,5 +1,6 @@
-//! Properties of the matching decoder: chunking and memory order do not matter, and the
-//! appearance-only layer pulls a query to the memory token that matches it.
+//! Properties of the matching decoder: chunking and memory order do not matter, the
+//! appearance-only layer pulls a query to the memory token that matches it, and the position
+//! stream from pooled coordinates equals the reference's pooled embedding for any head count.
 #![allow(
     clippy::unwrap_used,
     clippy::std_instead_of_core,
@@ -8,7 +9,9 @@
 )]
 
 use proptest::prelude::*;
-use unicorrn_decoder::matching::{MatchingConfig, Memory, QueryDecoder, RunOptions, Source};
+use unicorrn_decoder::matching::{
+    MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
+};
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe, Param, Probe};
 use unicorrn_tensor::{Mat, MatRef, Par};
 
@@ -251,6 +254,35 @@ proptest! {
 /// `1e-3`, eps 1e-6) acts as the identity to ~1e-4 — the decoded correspondence is then the
 /// attention-weighted memory position.
 fn attraction_weights(c: &MatchingConfig) -> MemoryWeights {
+    let r = c.pos_dim;
+    let mut w = readable_block_weights(c);
+    // Rows (x, y, z) patterns with zero mean over the code: [1, −1, 0, 0, …] etc.
+    let mut code = vec![0.0f32; r * 3];
+    for axis in 0..3 {
+        code[(2 * axis) * 3 + axis] = 1e-5;
+        code[(2 * axis + 1) * 3 + axis] = -1e-5;
+    }
+    insert_encoding(&mut w, "3d", r, 3, code);
+    w
+}
+
+/// `learnable_pos_encoder_{dim}` = `code (r, c)`, no bias.
+fn insert_encoding(w: &mut MemoryWeights, dim: &str, r: usize, c: usize, code: Vec<f32>) {
+    let key = format!("decoder.learnable_pos_encoder_{dim}.position_encoder");
+    w.insert(
+        format!("{key}.weight"),
+        Param::owned(vec![r, c], code).unwrap(),
+    );
+    w.insert(
+        format!("{key}.bias"),
+        Param::owned(vec![r], vec![0.0; r]).unwrap(),
+    );
+}
+
+/// The weights of [`attraction_weights`] but the position embeddings (left random): identity
+/// descriptors, projections and `proj_res`, a sharp kernel, a zero hidden Mlp, a final
+/// hidden LayerNorm that passes tiny codes through, and a sharp kNN.
+fn readable_block_weights(c: &MatchingConfig) -> MemoryWeights {
     let (d, r) = (c.query_dim, c.pos_dim);
     let mut w = MemoryWeights::random(&shapes(c), 7);
     let eye = |n: usize| {
@@ -268,8 +300,13 @@ fn attraction_weights(c: &MatchingConfig) -> MemoryWeights {
         let len = shape.iter().product();
         Param::owned(shape, vec![v; len]).unwrap()
     };
-    w.insert("decoder.descriptor_3d.weight", eye(d));
-    w.insert("decoder.descriptor_3d.bias", zeros(vec![d]));
+    for modality in ["2d", "3d"] {
+        w.insert(format!("decoder.descriptor_{modality}.weight"), eye(d));
+        w.insert(
+            format!("decoder.descriptor_{modality}.bias"),
+            zeros(vec![d]),
+        );
+    }
     let p = "decoder.query_decoder_blocks.0";
     for n in ["projq", "projk", "projv", "proj"] {
         w.insert(format!("{p}.cross_attn.{n}.weight"), eye(d));
@@ -288,20 +325,6 @@ fn attraction_weights(c: &MatchingConfig) -> MemoryWeights {
     w.insert(format!("{p}.mlp_hidden.fc2.bias"), zeros(vec![r]));
     w.insert(format!("{p}.norm_hidden_mlp.weight"), fill(vec![r], 1e-3));
     w.insert(format!("{p}.norm_hidden_mlp.bias"), zeros(vec![r]));
-    // Rows (x, y, z) patterns with zero mean over the code: [1, −1, 0, 0, …] etc.
-    let mut code = vec![0.0f32; r * 3];
-    for axis in 0..3 {
-        code[(2 * axis) * 3 + axis] = 1e-5;
-        code[(2 * axis + 1) * 3 + axis] = -1e-5;
-    }
-    w.insert(
-        "decoder.learnable_pos_encoder_3d.position_encoder.weight",
-        Param::owned(vec![r, 3], code).unwrap(),
-    );
-    w.insert(
-        "decoder.learnable_pos_encoder_3d.position_encoder.bias",
-        zeros(vec![r]),
-    );
     w.insert(
         "decoder.knn_sampler.sigma",
         Param::owned(vec![], vec![1e-3]).unwrap(),
@@ -398,4 +421,197 @@ fn the_presets_read_as_the_spec_says() {
     assert_eq!(dims(&large), (512, 256, 256, 8, 1, 4, 4));
     assert_eq!(dims(&tiny), (24, 12, 16, 2, 1, 4, 4));
     assert!(large.check().is_ok() && tiny.check().is_ok());
+}
+
+/// A decoder shape that takes 1, 2 or 4 heads (head dim 16 / H, a multiple of 4 down to 4).
+fn multi_head_config(heads: usize, depth: usize) -> MatchingConfig {
+    MatchingConfig {
+        query_dim: 16,
+        pos_dim: 16,
+        heads,
+        ..tiny_config(depth)
+    }
+}
+
+fn decode_with(
+    d: &QueryDecoder,
+    source: Source<'_>,
+    memory: Memory<'_>,
+    queries: &Mat,
+    position_stream: PositionStream,
+) -> (Vec<f32>, Vec<f32>) {
+    let options = RunOptions {
+        position_stream,
+        ..RunOptions::default()
+    };
+    let m = d
+        .forward(
+            source,
+            memory,
+            queries.as_ref(),
+            &options,
+            &mut NoProbe,
+            Par::Seq,
+        )
+        .unwrap();
+    (m.corr.into_vec(), m.info)
+}
+
+/// Largest `|a − b|` over `max(1, max |b|)`.
+fn relative_error(a: &[f32], b: &[f32]) -> f32 {
+    let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs() / scale))
+}
+
+/// Pooling the coordinates and encoding them equals pooling the embedding up to rounding
+/// (measured ≤ 4e-7 relative on these scenes, 1, 2 and 4 heads).
+const POOLED_TOLERANCE: f32 = 4e-6;
+
+prop_compose! {
+    /// Both modalities on both sides: a 3 × 4 image grid with its (random) cell positions, a
+    /// cloud of `n` points, pixel queries and 3D queries.
+    fn two_modality_scene()(
+        n in 3usize..16,
+        nq in 1usize..12,
+        seed in any::<u64>(),
+    )(
+        grid in prop::collection::vec(-1.0f32..1.0, 12 * 8),
+        grid_coord in prop::collection::vec(0.0f32..1.0, 12 * 2),
+        cloud in prop::collection::vec(-1.0f32..1.0, n * 8),
+        cloud_coord in prop::collection::vec(-1.0f32..1.0, n * 3),
+        pixels in prop::collection::vec(0.0f32..16.0, nq * 2),
+        points in prop::collection::vec(-1.0f32..1.0, nq * 3),
+        n in Just(n), nq in Just(nq), seed in Just(seed),
+    ) -> ([Mat; 6], u64) {
+        (
+            [
+                mat(12, 8, &grid),
+                mat(12, 2, &grid_coord),
+                mat(n, 8, &cloud),
+                mat(n, 3, &cloud_coord),
+                mat(nq, 2, &pixels),
+                mat(nq, 3, &points),
+            ],
+            seed,
+        )
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Head `h` pools its own copy of the memory coordinates and encodes it with its rows of
+    /// `W` and `b`: for 1, 2 and 4 heads, every direction (2D and 3D queries, 2D and 3D
+    /// memory positions), the outputs equal the reference's pooled embedding.
+    #[test]
+    fn pooled_coordinates_equal_the_pooled_embedding_for_any_head_count(
+        ([grid, grid_coord, cloud, cloud_coord, pixels, points], seed) in two_modality_scene(),
+    ) {
+        let image = Source::Image { feat: grid.as_ref(), height: 3, width: 4 };
+        let cloud_src = Source::Points { feat: cloud.as_ref(), coord: cloud_coord.as_ref() };
+        let grid_mem = Memory::Image {
+            feat: grid.as_ref(),
+            coord: grid_coord.as_ref(),
+            height: 3,
+            width: 4,
+        };
+        let cloud_mem = Memory::Points { feat: cloud.as_ref(), coord: cloud_coord.as_ref() };
+        for heads in [1, 2, 4] {
+            let d = random_decoder(&multi_head_config(heads, 3), seed);
+            for (source, queries) in [(image, &pixels), (cloud_src, &points)] {
+                for memory in [grid_mem, cloud_mem] {
+                    let values = decode_with(&d, source, memory, queries, PositionStream::Values);
+                    let pooled =
+                        decode_with(&d, source, memory, queries, PositionStream::FromCoordinates);
+                    let (corr, info) = (
+                        relative_error(&pooled.0, &values.0),
+                        relative_error(&pooled.1, &values.1),
+                    );
+                    prop_assert!(
+                        corr <= POOLED_TOLERANCE && info <= POOLED_TOLERANCE,
+                        "{heads} heads, {:?} → {:?}: corr {corr:e}, info {info:e}",
+                        source.modality(),
+                        memory.modality(),
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Two heads that attend to different memory tokens, so that a head given another head's
+/// coordinates (or its share of the 4-wide `gm` stream) decodes to a different answer.
+///
+/// The query's features are `[a | a]`, token A's `[a | a']` and token B's `[a' | a]`, so
+/// head 0 (the first half of the columns) matches A and head 1 matches B; every row is
+/// zero-mean with the same variance, so the LayerNorms keep that structure. Head 0's rows of the position
+/// embedding encode only `x`, head 1's only `y` (and `z`), so the decoded correspondence is
+/// `(x_A, y_B, z_B)`; one pooled position for both heads would give A's or B's point, and
+/// coordinates taken from `gm` would give head 1 `(z, 0)` or zeros.
+#[test]
+fn each_head_pools_its_own_coordinates() {
+    let c = MatchingConfig {
+        heads: 2,
+        ..tiny_config(1)
+    };
+    let (a, a2) = ([2.0f32, -2.0, 0.0, 0.0], [0.0f32, 0.0, 2.0, -2.0]);
+    let features = |first: [f32; 4], second: [f32; 4]| [first, second].concat();
+    // Tokens A and B, and the query's own token Q.
+    let (tok_a, tok_b, tok_q) = (features(a, a2), features(a2, a), features(a, a));
+    let memory_feat = mat(2, 8, &[tok_a.clone(), tok_b.clone()].concat());
+    // The source cloud holds Q (sampled exactly) and two far-away tokens.
+    let source_feat = mat(3, 8, &[tok_q, tok_a, tok_b].concat());
+    let source_coord = mat(3, 3, &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    let source = Source::Points {
+        feat: source_feat.as_ref(),
+        coord: source_coord.as_ref(),
+    };
+    let query = mat(1, 3, &[0.0, 0.0, 0.0]);
+    let r = c.pos_dim;
+    // Zero-mean `±1e-5` rows, `r / 2` per head.
+    let code = |axes: &[usize], dims: usize| {
+        let mut code = vec![0.0f32; r * dims];
+        for (row, &axis) in axes.iter().enumerate() {
+            code[row * dims + axis] = if row % 2 == 0 { 1e-5 } else { -1e-5 };
+        }
+        code
+    };
+    let mut w = readable_block_weights(&c);
+    insert_encoding(&mut w, "2d", r, 2, code(&[0, 0, 0, 0, 1, 1, 1, 1], 2));
+    insert_encoding(&mut w, "3d", r, 3, code(&[0, 0, 0, 0, 1, 1, 2, 2], 3));
+    let d = build(&w, &c);
+
+    let points = mat(2, 3, &[0.5, -0.3, 0.2, -0.4, 0.6, -0.5]);
+    let pixels = mat(2, 2, &[0.3, 0.7, 0.8, 0.1]);
+    let memories = [
+        (
+            Memory::Points {
+                feat: memory_feat.as_ref(),
+                coord: points.as_ref(),
+            },
+            vec![0.5, 0.6, -0.5],
+        ),
+        (
+            Memory::Image {
+                feat: memory_feat.as_ref(),
+                coord: pixels.as_ref(),
+                height: 1,
+                width: 2,
+            },
+            vec![0.3, 0.1],
+        ),
+    ];
+    for (memory, expected) in memories {
+        for stream in [PositionStream::Values, PositionStream::FromCoordinates] {
+            let (corr, _) = decode_with(&d, source, memory, &query, stream);
+            let err = relative_error(&corr, &expected);
+            assert!(
+                err < 1e-3,
+                "{stream:?}, {:?} memory: {corr:?}, expected {expected:?}",
+                memory.modality()
+            );
+        }
+    }
 }

@@ -229,7 +229,11 @@ fn matching_decoder_matches_the_official_fixtures() {
             continue;
         }
         ran += 1;
-        let mut options = RunOptions::default();
+        // The reference's form first: the position embedding pooled as a value stream.
+        let mut options = RunOptions {
+            position_stream: PositionStream::Values,
+            ..RunOptions::default()
+        };
         let mut ours = run(&decoder, &fx, &options, Par::Seq);
         if let Some(n) = knn_mismatches(&fx, &ours).filter(|&n| n > 0) {
             println!(
@@ -242,7 +246,7 @@ fn matching_decoder_matches_the_official_fixtures() {
         let keys = recorded_keys(&dir, file);
         compare(&mut table, &fx, &keys, "", &ours);
         // The same with small chunks, two threads and the position stream taken from the
-        // pooled coordinates: equal up to rounding.
+        // pooled coordinates (the default): equal up to rounding.
         let options = RunOptions {
             query_chunk: 7,
             position_stream: PositionStream::FromCoordinates,
@@ -260,6 +264,7 @@ fn matching_decoder_matches_the_official_fixtures() {
             // The CPU reference's own distance form (`torch.cdist`'s matrix product).
             let options = RunOptions {
                 knn_distance: Distance::MatrixProduct,
+                position_stream: PositionStream::Values,
                 ..RunOptions::default()
             };
             let cdist = run(&decoder, &fx, &options, Par::Seq);

@@ -81,6 +81,7 @@ fn reference_options(fx: &Fixture, stages: usize) -> ForwardOptions {
         src_schedule: schedule(fx, "pcd_src", stages),
         tgt_schedule: schedule(fx, "pcd_tgt", stages),
         knn_distance: Distance::MatrixProduct,
+        position_stream: PositionStream::Values,
         ..ForwardOptions::default()
     }
 }
@@ -130,8 +131,8 @@ fn check(
             .insert("derived.corr_denorm".into(), denorm.into_vec());
     }
 
-    // Two threads, small chunks and the position stream from pooled coordinates: the same
-    // outputs up to rounding.
+    // Two threads, small chunks and the position stream from pooled coordinates (the
+    // default): the same outputs up to rounding.
     let fast = ForwardOptions {
         par: Par::threads(2),
         query_chunk: 7,

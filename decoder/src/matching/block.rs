@@ -1,5 +1,6 @@
 //! One dual-stream block (spec §6.5): a single Gaussian attention whose weights pool the
-//! memory's appearance, position embedding and raw coordinates, then the two stream updates.
+//! memory's appearance, position embedding (or the coordinates it is computed from) and raw
+//! coordinates, then the two stream updates.
 
 use alloc::vec::Vec;
 
@@ -7,7 +8,7 @@ use unicorrn_abspe::BijectivePosEncoding;
 use unicorrn_attention::{AttentionScratch, GaussianParams, gaussian_attention};
 use unicorrn_nn::{LayerNorm, Linear, Mlp, WeightPath, scratch_mat};
 use unicorrn_rope::RopeTable;
-use unicorrn_tensor::{MatMut, MatRef, Par};
+use unicorrn_tensor::{MatMut, MatRef, Par, TensorError, linear};
 
 use crate::matching::{MatchingConfig, MatchingError};
 
@@ -67,6 +68,7 @@ pub(crate) struct ChunkScratch {
     q_proj: Vec<f32>,
     x_acc: Vec<f32>,
     r_acc: Vec<f32>,
+    coord_acc: Vec<f32>,
     h_copy: Vec<f32>,
     mlp: Vec<f32>,
     pub(crate) attention: AttentionScratch,
@@ -76,8 +78,17 @@ pub(crate) struct ChunkScratch {
 pub(crate) enum PositionValues<'a> {
     /// `res = E(memory positions)`, pooled as a value stream.
     Codes(MatRef<'a>),
-    /// Encode the pooled coordinates instead (`A·(Wx + b) = W(A·x) + b`).
+    /// One head: encode the pooled raw coordinates `gm` instead
+    /// (`A·(x Wᵀ + b) = (A·x) Wᵀ + b`).
     Pooled(&'a BijectivePosEncoding),
+    /// `H > 1` heads: every value stream is split across the heads, so the 4-wide `gm` gives
+    /// head `h` only its columns `h·4/H ..`. `coords (N, H·c)` repeats the coordinates once
+    /// per head instead; head `h`'s pooled block is encoded with its rows `h·R/H ..` of `W`
+    /// and `b`, which is exactly the block of `A_h·res` the reference pools.
+    PooledPerHead {
+        encoding: &'a BijectivePosEncoding,
+        coords: MatRef<'a>,
+    },
 }
 
 /// One chunk of the query state and where the layer's other outputs go.
@@ -164,8 +175,8 @@ impl DecoderBlock {
             rope.apply(q_proj.reborrow(), heads, par)?;
         }
 
-        // One softmax, three value streams (or two, the position stream then following
-        // from the pooled coordinates).
+        // One softmax, three value streams. From pooled coordinates, the `R`-wide position
+        // stream becomes `c` columns per head, or none with one head (it reads `gm`).
         let params = GaussianParams::for_head_dim(heads, d / heads);
         let mut x_acc = scratch_mat(&mut s.x_acc, c, d)?;
         let mut r_acc = scratch_mat(&mut s.r_acc, c, r)?;
@@ -193,6 +204,19 @@ impl DecoderBlock {
                 let pooled = gm.as_ref().columns(0, encoding.coord_dim())?;
                 encoding.encode(pooled, r_acc.reborrow())?;
             }
+            PositionValues::PooledPerHead { encoding, coords } => {
+                let mut pooled = scratch_mat(&mut s.coord_acc, c, coords.cols())?;
+                gaussian_attention(
+                    q_proj.as_ref(),
+                    keys,
+                    &[values, gm_values, *coords],
+                    &mut [x_acc.reborrow(), gm.reborrow(), pooled.reborrow()],
+                    params,
+                    &mut s.attention,
+                    par,
+                )?;
+                encode_per_head(encoding, pooled.as_ref(), heads, r_acc.reborrow(), par)?;
+            }
         }
 
         // Position stream: layer 0 takes the pooled embedding as is.
@@ -216,5 +240,84 @@ impl DecoderBlock {
         q.copy_from(t.as_ref())?;
         self.mlp_tgt.forward_add(t.as_ref(), q, &mut s.mlp, par)?;
         Ok(())
+    }
+}
+
+/// `out (c, R)` column block `h` (width `R/H`) = `pooled_h W_hᵀ + b_h`, where `pooled_h` is
+/// column block `h` (width `c`) of `pooled (c, H·c)` and `W_h`, `b_h` are the rows
+/// `h·R/H .. (h+1)·R/H` of the encoding's weight and bias.
+///
+/// # Errors
+/// [`MatchingError::Tensor`] naming `"pooled coordinates"` or `"position codes"` if their
+/// widths are not `heads` blocks of `c` and `R/H`.
+fn encode_per_head(
+    encoding: &BijectivePosEncoding,
+    pooled: MatRef<'_>,
+    heads: usize,
+    mut out: MatMut<'_>,
+    par: Par,
+) -> Result<(), MatchingError> {
+    let (cd, rh) = (encoding.coord_dim(), encoding.code_dim() / heads.max(1));
+    TensorError::check_dim("pooled coordinates", "cols", heads * cd, pooled.cols())?;
+    TensorError::check_dim("position codes", "cols", heads * rh, out.cols())?;
+    let (weight, bias) = (encoding.weight(), encoding.bias());
+    for h in 0..heads {
+        let rows = h * rh..(h + 1) * rh;
+        // An empty bias is reported by `linear` as a length mismatch.
+        let b = bias.get(rows).unwrap_or_default();
+        linear(
+            pooled.columns(h * cd, cd)?,
+            weight.row_block(h * rh, rh)?,
+            Some(b),
+            out.columns_mut(h * rh, rh)?,
+            par,
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use unicorrn_tensor::Mat;
+
+    use super::*;
+
+    fn encoding() -> BijectivePosEncoding {
+        let w: Vec<f32> = (0..8 * 3).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..8).map(|i| 0.1 * i as f32 - 0.3).collect();
+        let w = MatRef::new(&w, 8, 3).unwrap();
+        BijectivePosEncoding::new(w, &b).unwrap()
+    }
+
+    #[test]
+    fn head_blocks_take_their_own_coordinates_and_rows() {
+        let enc = encoding();
+        let x = [[0.5f32, -1.0, 2.0], [0.25, 0.75, -0.5]];
+        let mut pooled = Mat::zeros(1, 6);
+        pooled.row_mut(0).copy_from_slice(&[x[0], x[1]].concat());
+        let mut out = Mat::zeros(1, 8);
+        encode_per_head(&enc, pooled.as_ref(), 2, out.as_mut(), Par::Seq).unwrap();
+        // Head h's block is `E(x_h)` restricted to its rows.
+        for (h, xh) in x.iter().enumerate() {
+            let mut full = Mat::zeros(1, 8);
+            enc.encode(MatRef::new(xh, 1, 3).unwrap(), full.as_mut())
+                .unwrap();
+            for j in 4 * h..4 * h + 4 {
+                let (a, b) = (out.row(0)[j], full.row(0)[j]);
+                assert!((a - b).abs() <= 1e-6, "head {h}, code {j}: {a} vs {b}");
+            }
+        }
+        let narrow = Mat::zeros(1, 5);
+        let err = encode_per_head(&enc, narrow.as_ref(), 2, out.as_mut(), Par::Seq);
+        assert!(
+            matches!(
+                err,
+                Err(MatchingError::Tensor(TensorError::Dim {
+                    tensor: "pooled coordinates",
+                    ..
+                }))
+            ),
+            "{err:?}"
+        );
     }
 }

@@ -98,11 +98,14 @@ pub(crate) const GM_WIDTH: usize = 4;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PositionStream {
     /// As the reference: `res = E(memory positions)` is a value stream of its own.
-    #[default]
     Values,
-    /// From the coordinate stream: softmax rows sum to one, so `A·(W x + b) = W (A·x) + b`
-    /// and the `R`-wide stream is replaced by encoding the pooled coordinates (one head
-    /// only; equal up to rounding).
+    /// From the pooled coordinates: softmax rows sum to one, so `A·(x Wᵀ + b) = (A·x) Wᵀ + b`
+    /// and the `R`-wide stream is replaced by encoding the pooled coordinates. With `H`
+    /// heads, head `h` pools its own copy of the coordinates and encodes it with its rows
+    /// `h·R/H ..` of `W` and `b`. Any head count; equal to [`Values`](Self::Values) up to
+    /// rounding, at a fraction of the cost (`2` or `3` value columns per head instead of
+    /// `R / H`).
+    #[default]
     FromCoordinates,
 }
 
@@ -129,7 +132,7 @@ impl Default for RunOptions {
         Self {
             query_chunk: Self::DEFAULT_QUERY_CHUNK,
             knn_distance: Distance::Direct,
-            position_stream: PositionStream::Values,
+            position_stream: PositionStream::FromCoordinates,
         }
     }
 }
@@ -158,6 +161,15 @@ mod tests {
         assert_eq!(
             (c.head_dim(), c.mlp_tgt_hidden(), c.mlp_hidden_hidden()),
             (256, 1024, 1024)
+        );
+    }
+
+    #[test]
+    fn pooled_coordinates_are_the_default() {
+        assert_eq!(PositionStream::default(), PositionStream::FromCoordinates);
+        assert_eq!(
+            RunOptions::default().position_stream,
+            PositionStream::FromCoordinates
         );
     }
 

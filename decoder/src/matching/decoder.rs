@@ -204,14 +204,31 @@ impl QueryDecoder {
         } else {
             None
         };
-        let positions = match (&res, options.position_stream) {
-            (Some(res), PositionStream::Values) => PositionValues::Codes(res.as_ref()),
-            _ => PositionValues::Pooled(tgt_encoding),
-        };
         let mut gm_values = Mat::zeros(n, GM_WIDTH);
         for (row, p) in coord.iter_rows().enumerate() {
             gm_values.row_mut(row)[..cd].copy_from_slice(p);
         }
+        // Each head pools only its share of `gm`'s columns: with several heads, every head
+        // needs its own copy of the coordinates (built once, shared by layers and chunks).
+        let head_coords = (options.position_stream == PositionStream::FromCoordinates
+            && cfg.heads > 1)
+            .then(|| {
+                let mut m = Mat::zeros(n, cfg.heads * cd);
+                for (row, p) in coord.iter_rows().enumerate() {
+                    for block in m.row_mut(row).chunks_exact_mut(cd) {
+                        block.copy_from_slice(p);
+                    }
+                }
+                m
+            });
+        let positions = match (&res, &head_coords, options.position_stream) {
+            (Some(res), _, PositionStream::Values) => PositionValues::Codes(res.as_ref()),
+            (_, Some(coords), _) => PositionValues::PooledPerHead {
+                encoding: tgt_encoding,
+                coords: coords.as_ref(),
+            },
+            _ => PositionValues::Pooled(tgt_encoding),
+        };
         let key_rope = self.rope_table(tgt, coord, par)?;
         if record {
             probe.record("out.desc_src", q.as_ref());
@@ -307,12 +324,6 @@ impl QueryDecoder {
         let c = self.config.in_dim;
         if options.query_chunk == 0 {
             return input("query chunk", "must be positive".into());
-        }
-        if options.position_stream == PositionStream::FromCoordinates && self.config.heads != 1 {
-            return input(
-                "position stream",
-                "pooling from coordinates needs a single head".into(),
-            );
         }
         let src = source.modality();
         if queries.cols() != src.coord_dim() {

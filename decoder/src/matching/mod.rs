@@ -4,7 +4,9 @@
 //! image grid, Gaussian kNN in the cloud). Every block runs one Gaussian-kernel attention
 //! over the memory whose weights pool three value streams: the memory's appearance (updates
 //! the query stream), its position embedding (updates the hidden position stream) and its
-//! raw coordinates (recorded only). From layer 1 on, queries and keys are rotated by RoPE at
+//! raw coordinates (recorded only). By default the position stream is computed from pooled
+//! coordinates instead of the `R`-wide embedding, which is equal since the embedding is
+//! affine ([`PositionStream`]). From layer 1 on, queries and keys are rotated by RoPE at
 //! the query's decoded position and the memory positions. The final hidden state decodes to
 //! the correspondence through the target modality's invertible position embedding.
 //!

@@ -1,12 +1,13 @@
 //! `unicorrn parity DIR`: runs every direction file of a fixture directory made with the
 //! official PyTorch code in reference mode (the recorded serialization permutations, the
-//! matrix-product kNN distances) and compares every tensor both sides record.
+//! matrix-product kNN distances, the position stream pooled as its own value stream) and
+//! compares every tensor both sides record.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use unicorrn_decoder::matching::{Distance, denormalize_points};
+use unicorrn_decoder::matching::{Distance, PositionStream, denormalize_points};
 use unicorrn_model::{ForwardOptions, Input, ModelConfig, SafetensorsFile, UniCorrn};
 use unicorrn_nn::Probe;
 use unicorrn_ptv3::{IDENTITY, OrderSchedule, PointBatch};
@@ -187,6 +188,7 @@ fn check(
         src_schedule: schedule(fx, "pcd_src", stages),
         tgt_schedule: schedule(fx, "pcd_tgt", stages),
         knn_distance: Distance::MatrixProduct,
+        position_stream: PositionStream::Values,
         ..ForwardOptions::default()
     };
     let mut rec = Recorder::default();

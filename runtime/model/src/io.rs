@@ -48,13 +48,14 @@ pub struct ForwardOptions {
     pub tgt_schedule: OrderSchedule,
     /// Distance form of the 3D descriptor sampling.
     pub knn_distance: Distance,
-    /// How the decoder's position stream is evaluated.
+    /// How the decoder's position stream is evaluated (default: from the pooled
+    /// coordinates; [`PositionStream::Values`] is the reference's form).
     pub position_stream: PositionStream,
 }
 
 impl Default for ForwardOptions {
-    /// One thread, the decoder's default chunk and distance, seeded schedules 0 (source) and
-    /// 1 (target).
+    /// One thread, the decoder's default chunk, distance and position stream (from the pooled
+    /// coordinates), seeded schedules 0 (source) and 1 (target).
     fn default() -> Self {
         let run = RunOptions::default();
         Self {
