@@ -81,7 +81,9 @@ pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() ->
         let r = f();
         let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
         let slot = if threads > 1 { 0 } else { 2 };
-        let flops = u64::try_from(multiply_adds).unwrap_or(u64::MAX).saturating_mul(2);
+        let flops = u64::try_from(multiply_adds)
+            .unwrap_or(u64::MAX)
+            .saturating_mul(2);
         COUNTS[slot].fetch_add(flops, Ordering::Relaxed);
         COUNTS[slot + 1].fetch_add(nanos, Ordering::Relaxed);
         r

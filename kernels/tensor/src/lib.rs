@@ -15,10 +15,13 @@
 //! * [`Par`]: how many threads an op may use; [`par_rows`] splits element-wise work by rows.
 //!
 //! # Features
-//! * `std` (default): `linear` runs on faer's matmul (AVX-512 kernels chosen at run time) and
-//!   may use threads. Without it a portable loop is used; results agree to rounding.
+//! * `std` (default): `linear` and `matmul` run on our packed GEMM, with AVX-512 or AVX2+FMA
+//!   micro-kernels chosen at run time (both give bit-identical results; the environment
+//!   variable `UNICORRN_GEMM=avx512|avx2|faer` overrides the choice), on faer's matmul on
+//!   other CPUs, and may use threads. Without `std` a portable loop is used; results agree
+//!   to rounding. The only `unsafe` code of the crate is the micro-kernels' module.
 #![no_std]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 extern crate alloc;
 #[cfg(feature = "std")]
@@ -27,6 +30,8 @@ extern crate std;
 mod activation;
 pub mod counters;
 mod error;
+#[cfg(feature = "std")]
+mod gemm;
 mod linear;
 pub mod math;
 mod norm;

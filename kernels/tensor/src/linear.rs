@@ -106,6 +106,30 @@ fn matmul_plain(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>, accumulate: b
         let (bs, b_stride) = b.raw_parts();
         let (rows, cols) = (out.rows(), out.cols());
         let (os, o_stride) = out.raw_parts_mut();
+        if let Some(isa) = crate::gemm::selected() {
+            let rhs = crate::gemm::Rhs::Plain {
+                b: bs,
+                stride: b_stride,
+            };
+            let lhs = crate::gemm::Lhs {
+                data: as_,
+                stride: a_stride,
+            };
+            own_gemm(
+                isa,
+                os,
+                rows,
+                cols,
+                o_stride,
+                lhs,
+                rhs,
+                a.cols(),
+                None,
+                accumulate,
+                par,
+            );
+            return;
+        }
         let lhs = faer::MatRef::from_row_major_slice_with_stride(as_, a.rows(), a.cols(), a_stride);
         let rhs = faer::MatRef::from_row_major_slice_with_stride(bs, b.rows(), b.cols(), b_stride);
         let dst = row_major_mut(os, rows, cols, o_stride);
@@ -229,6 +253,43 @@ fn slabs(
     }
 }
 
+/// Our packed GEMM ([`crate::gemm`]) on up to `par` threads when the product is large
+/// enough to share, counted by [`crate::counters`].
+#[cfg(feature = "std")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the product's operands and options"
+)]
+fn own_gemm(
+    isa: crate::gemm::Isa,
+    data: &mut [f32],
+    rows: usize,
+    cols: usize,
+    stride: usize,
+    lhs: crate::gemm::Lhs<'_>,
+    rhs: crate::gemm::Rhs<'_>,
+    k: usize,
+    bias: Option<&[f32]>,
+    accumulate: bool,
+    par: Par,
+) {
+    let multiply_adds = rows * cols * k;
+    let threads = if multiply_adds >= PARALLEL_MIN_FLOPS {
+        par.degree()
+    } else {
+        1
+    };
+    let dst = crate::gemm::Dst {
+        data,
+        rows,
+        cols,
+        stride,
+    };
+    crate::counters::timed(multiply_adds, threads, || {
+        crate::gemm::gemm(isa, dst, lhs, rhs, k, bias, accumulate, threads);
+    });
+}
+
 /// A faer view of a row-major buffer, built as the transpose of a column-major one:
 /// faer 0.24.4's `from_row_major_slice_with_stride_mut` swaps the two strides.
 #[cfg(feature = "std")]
@@ -277,6 +338,30 @@ fn matmul_transposed(
         let (ws, w_stride) = w.raw_parts();
         let (rows, cols) = (out.rows(), out.cols());
         let (os, o_stride) = out.raw_parts_mut();
+        if let Some(isa) = crate::gemm::selected() {
+            let rhs = crate::gemm::Rhs::Transposed {
+                w: ws,
+                stride: w_stride,
+            };
+            let lhs = crate::gemm::Lhs {
+                data: xs,
+                stride: x_stride,
+            };
+            own_gemm(
+                isa,
+                os,
+                rows,
+                cols,
+                o_stride,
+                lhs,
+                rhs,
+                x.cols(),
+                bias,
+                accumulate,
+                par,
+            );
+            return;
+        }
         let lhs = faer::MatRef::from_row_major_slice_with_stride(xs, x.rows(), x.cols(), x_stride);
         // `Wᵀ` as a view: no copy; faer packs it as it packs any operand.
         let rhs = faer::MatRef::from_row_major_slice_with_stride(ws, w.rows(), w.cols(), w_stride)
