@@ -167,7 +167,11 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
                     "{name}: the forward gave non-finite confidences"
                 )));
             }
-            ctx.say(format!("  {name} {}/{}: {seconds:.2} s", rep + 1, args.reps));
+            ctx.say(format!(
+                "  {name} {}/{}: {seconds:.2} s",
+                rep + 1,
+                args.reps
+            ));
             runs.push((seconds, stages, gemm));
         }
         let mut order: Vec<usize> = (0..runs.len()).collect();

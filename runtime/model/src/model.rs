@@ -297,16 +297,17 @@ impl UniCorrn {
             )
         })?;
 
-        let fused = clock.run(Stage::Fusion, || {
-            self.fusion.forward(
-                fusion_side(&mut enc_src),
-                fusion_side(&mut enc_tgt),
-                &mut FusionScratch::new(),
-                par,
-                probe,
-            )
-        })
-        .map_err(|e| ModelError::forward("feat_encoder", &e))?;
+        let fused = clock
+            .run(Stage::Fusion, || {
+                self.fusion.forward(
+                    fusion_side(&mut enc_src),
+                    fusion_side(&mut enc_tgt),
+                    &mut FusionScratch::new(),
+                    par,
+                    probe,
+                )
+            })
+            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
 
         let up_src = clock.run(upsampler_stage(src), || {
             self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)
