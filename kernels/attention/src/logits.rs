@@ -73,6 +73,7 @@ impl Logits {
     /// same for every key of a query: the softmax cancels it, so it is dropped (one fewer
     /// operation and one fewer rounding per logit). The logits are then not `≤ 0`, which
     /// the running maximum of the online softmax absorbs. `key_norms[j] = ‖k_j‖²`.
+    #[inline(always)]
     pub(crate) fn finish_row(self, dots: &mut [f32], key_norms: &[f32]) {
         match self {
             Self::Gaussian { inv_divisor, .. } => {
@@ -94,6 +95,7 @@ impl Logits {
 /// validated, so the only infinities come from multiplying a large, finite dot product by
 /// a large scale; the clamped logit still dominates (or vanishes from) the softmax as the
 /// infinite one would.
+#[inline(always)]
 fn clamp_finite(x: f32) -> f32 {
     x.clamp(-f32::MAX, f32::MAX)
 }

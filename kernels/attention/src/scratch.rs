@@ -25,6 +25,8 @@ use crate::AttentionError;
 pub struct AttentionScratch {
     query_block: usize,
     key_block: usize,
+    /// Up to this many keys form one block whatever `key_block` says (the defaults only).
+    one_block_up_to: usize,
     pub(crate) key_norms: Vec<f32>,
     pub(crate) workers: Vec<Worker>,
 }
@@ -56,12 +58,18 @@ impl AttentionScratch {
     pub const DEFAULT_QUERY_BLOCK: usize = 128;
     /// Default number of keys per block.
     pub const DEFAULT_KEY_BLOCK: usize = 256;
+    /// With the default blocks, up to this many keys are one block: a self-attention over a
+    /// ViT image (768 tokens) or a point patch (≤ 1024) then needs no online rescaling, and
+    /// its `P · V` product runs over all keys at once (a 128 × 1024 logit tile is 512 kB).
+    pub const DEFAULT_ONE_BLOCK_UP_TO: usize = 1024;
 
-    /// An empty scratch with the default blocks (128 queries × 256 keys).
+    /// An empty scratch with the default blocks (128 queries × 256 keys, or all keys up to
+    /// [`DEFAULT_ONE_BLOCK_UP_TO`](Self::DEFAULT_ONE_BLOCK_UP_TO)).
     pub fn new() -> Self {
         Self {
             query_block: Self::DEFAULT_QUERY_BLOCK,
             key_block: Self::DEFAULT_KEY_BLOCK,
+            one_block_up_to: Self::DEFAULT_ONE_BLOCK_UP_TO,
             key_norms: Vec::new(),
             workers: Vec::new(),
         }
@@ -84,6 +92,7 @@ impl AttentionScratch {
         Ok(Self {
             query_block,
             key_block,
+            one_block_up_to: 0,
             ..Self::new()
         })
     }
@@ -96,6 +105,15 @@ impl AttentionScratch {
     /// Keys per block.
     pub fn key_block(&self) -> usize {
         self.key_block
+    }
+
+    /// Keys per block for a call over `keys` keys.
+    pub(crate) fn key_block_for(&self, keys: usize) -> usize {
+        if keys <= self.one_block_up_to {
+            keys.max(1)
+        } else {
+            self.key_block.min(keys)
+        }
     }
 
     /// Bytes currently held.
@@ -184,6 +202,48 @@ mod tests {
             AttentionScratch::with_block_sizes(4, 0).unwrap_err(),
             AttentionError::ZeroBlock { which: "key_block" }
         );
+    }
+
+    /// The default scratch takes up to 1024 keys as one block and blocks of 256 beyond; both
+    /// give the reference's answer, and the block sizes it grows to say which was used.
+    #[test]
+    fn default_blocks_take_short_sequences_whole() {
+        use crate::{SdpaParams, sdpa, sdpa_reference};
+        let filled = |rows: usize, cols: usize, seed: u32| {
+            let mut s = seed;
+            let data = (0..rows * cols)
+                .map(|_| {
+                    s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+                })
+                .collect();
+            Mat::from_vec(data, rows, cols).unwrap()
+        };
+        for (keys, block) in [(300, 300), (1024, 1024), (1025, 256), (2000, 256)] {
+            let q = filled(40, 8, 1);
+            let k = filled(keys, 8, 2);
+            let v = filled(keys, 6, 3);
+            let params = SdpaParams::for_head_dim(2, 4);
+            let mut fast = Mat::zeros(40, 6);
+            let mut slow = Mat::zeros(40, 6);
+            let mut scratch = AttentionScratch::new();
+            sdpa(
+                q.as_ref(),
+                k.as_ref(),
+                v.as_ref(),
+                fast.as_mut(),
+                params,
+                &mut scratch,
+                Par::Seq,
+            )
+            .unwrap();
+            sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), slow.as_mut(), params).unwrap();
+            for (a, b) in fast.data().iter().zip(slow.data()) {
+                assert!((a - b).abs() < 1e-5, "{keys} keys: {a} vs {b}");
+            }
+            assert_eq!(scratch.key_block_for(keys), block);
+            assert_eq!(scratch.workers[0].logits.len(), 40 * block, "{keys} keys");
+        }
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub(crate) fn attend(
     let threads = queries.div_ceil(rows_per_thread);
     let tiles = Tiles {
         rows,
-        keys: scratch.key_block().min(keys),
+        keys: scratch.key_block_for(keys),
         acc_width: problem.values.iter().map(|v| v.cols() / heads).sum(),
     };
     let norms_len = if problem.logits.uses_key_norms() {
@@ -192,14 +192,18 @@ fn attend_rows(
                 } else {
                     &key_norms[h * keys + j0..h * keys + j0 + m]
                 };
-                for i in 0..n {
-                    let row = weights.row_mut(i);
-                    problem.logits.finish_row(row, norms);
-                    let rescale = softmax_step(row, &mut max[i], &mut sum[i]);
-                    if rescale < 1.0 {
-                        acc.row_mut(i).iter_mut().for_each(|a| *a *= rescale);
+                // The row loop is element-wise work on the whole tile: compiled for the
+                // widest SIMD the CPU has.
+                math::vectorize(|| {
+                    for i in 0..n {
+                        let row = weights.row_mut(i);
+                        problem.logits.finish_row(row, norms);
+                        let rescale = softmax_step(row, &mut max[i], &mut sum[i]);
+                        if rescale < 1.0 {
+                            acc.row_mut(i).iter_mut().for_each(|a| *a *= rescale);
+                        }
                     }
-                }
+                });
                 let mut offset = 0;
                 for v in problem.values {
                     let width = v.cols() / heads;
@@ -237,8 +241,9 @@ fn attend_rows(
 /// by which the accumulators must be rescaled (0 on the first block, where they are 0).
 const FLUSH_BELOW: f32 = -64.0;
 
+#[inline(always)]
 fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
-    let block_max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let block_max = lane_max(logits);
     let new_max = max.max(block_max);
     let rescale = math::exp(*max - new_max);
     for s in logits.iter_mut() {
@@ -252,8 +257,51 @@ fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
         };
     }
     math::exp_inplace(logits);
-    let block_sum: f32 = logits.iter().sum();
+    let block_sum = lane_sum(logits);
     *sum = *sum * rescale + block_sum;
     *max = new_max;
     rescale
+}
+
+/// Lanes of the reductions below: one AVX-512 register of f32.
+const LANES: usize = 16;
+
+/// The largest value (`−∞` for none), kept in `LANES` running maxima so that the compiler
+/// can vectorise it (the maximum does not depend on the order).
+#[inline(always)]
+fn lane_max(values: &[f32]) -> f32 {
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    let mut chunks = values.chunks_exact(LANES);
+    for chunk in &mut chunks {
+        for (m, &v) in lanes.iter_mut().zip(chunk) {
+            *m = if v > *m { v } else { *m };
+        }
+    }
+    let tail = chunks
+        .remainder()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    lanes.iter().copied().fold(tail, f32::max)
+}
+
+/// The sum, in `LANES` partial sums added pairwise at the end (vectorisable; a different,
+/// and more accurate, rounding than one running sum).
+#[inline(always)]
+fn lane_sum(values: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let mut chunks = values.chunks_exact(LANES);
+    for chunk in &mut chunks {
+        for (s, &v) in lanes.iter_mut().zip(chunk) {
+            *s += v;
+        }
+    }
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
+        }
+    }
+    lanes[0] + chunks.remainder().iter().sum::<f32>()
 }

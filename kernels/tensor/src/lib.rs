@@ -38,6 +38,8 @@ mod norm;
 mod par;
 mod par_rows;
 mod sample;
+#[cfg(feature = "std")]
+mod simd;
 mod softmax;
 mod view;
 

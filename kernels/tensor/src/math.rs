@@ -121,9 +121,9 @@ fn exp_slice<const FMA: bool>(values: &mut [f32]) {
     }
 }
 
-/// Runs `fused(args)` compiled for AVX2 + FMA when the CPU has them (pulp's `V3`, detected
-/// at run time: the crate is built for baseline x86-64 and must never need
-/// `target-cpu=native`), else `plain(args)`, compiled for the baseline target. Callers pass
+/// Runs `fused(args)` compiled for AVX-512 (with FMA) or else for AVX2 + FMA (pulp's `V3`)
+/// when the CPU has them (detected at run time: the crate is built for baseline x86-64 and
+/// must never need `target-cpu=native`), else `plain(args)`, compiled for the baseline target. Callers pass
 /// the same kernel twice, with [`mul_add`]'s `FMA` flag set for `fused` where it uses it, so
 /// the two agree to rounding.
 ///
@@ -136,12 +136,37 @@ pub(crate) fn vectorized<A, R>(
     plain: impl FnOnce(A) -> R,
 ) -> R {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    let (args, fused) = match crate::simd::try_avx512(args, fused) {
+        Ok(done) => return done,
+        Err(back) => back,
+    };
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
     if let Some(simd) = pulp::x86::V3::try_new() {
         return simd.vectorize(move || fused(args));
     }
     #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
     drop(fused);
     plain(args)
+}
+
+/// Runs the loop `f` compiled for the widest SIMD the CPU has (AVX-512, AVX2 + FMA, or the
+/// baseline), for element-wise work in other crates: the compiler vectorises plain slice
+/// loops inside it (reductions only where they are written lane by lane, since it may not
+/// reorder floating-point sums). `f` is inlined into the dispatched function, so keep the
+/// functions it calls `#[inline]`.
+#[inline(always)]
+pub fn vectorize<R>(f: impl FnOnce() -> R) -> R {
+    let f = move |()| f();
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    let f = match crate::simd::try_avx512((), f) {
+        Ok(done) => return done,
+        Err(((), f)) => f,
+    };
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if let Some(simd) = pulp::x86::V3::try_new() {
+        return simd.vectorize(move || f(()));
+    }
+    f(())
 }
 
 /// `a·b + c`, fused into one instruction (one rounding) when `FMA`: only kernels run by

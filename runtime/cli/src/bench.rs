@@ -73,6 +73,8 @@ impl BenchDirection {
 struct DirectionReport {
     direction: Direction,
     seconds: Vec<f64>,
+    /// CPU seconds of each forward, summed over threads.
+    cpu_seconds: Vec<f64>,
     stages: StageTimes,
     gemm: counters::GemmCounters,
     peak_rss_mib: Option<f64>,
@@ -80,9 +82,7 @@ struct DirectionReport {
 
 impl DirectionReport {
     fn median(&self) -> f64 {
-        let mut s = self.seconds.clone();
-        s.sort_by(f64::total_cmp);
-        s[s.len() / 2]
+        median(&self.seconds)
     }
 
     fn json(&self) -> Value {
@@ -95,6 +95,8 @@ impl DirectionReport {
             "direction": self.direction.name(),
             "median_seconds": self.median(),
             "seconds": self.seconds,
+            "median_cpu_seconds": median(&self.cpu_seconds),
+            "cpu_seconds": self.cpu_seconds,
             "stage_seconds": stages,
             "gemm": {
                 "gflops": finite(self.gemm.parallel_gflops()),
@@ -106,6 +108,28 @@ impl DirectionReport {
             "peak_rss_mib": self.peak_rss_mib,
         })
     }
+}
+
+fn median(values: &[f64]) -> f64 {
+    let mut s = values.to_vec();
+    s.sort_by(f64::total_cmp);
+    s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// CPU seconds this process's threads have run, from `/proc/self/task/*/schedstat`
+/// (nanoseconds; rayon's workers live as long as the process). On a shared machine this,
+/// divided by the threads, is the better estimate of an idle machine's wall time. Zero off
+/// Linux.
+fn cpu_seconds() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0.0;
+    };
+    let nanos: u64 = tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum();
+    nanos as f64 * 1e-9
 }
 
 fn finite(x: f64) -> Value {
@@ -143,7 +167,7 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
     for direction in args.directions() {
         reset_peak_rss();
         let (src, tgt, queries) = inputs.direction(direction);
-        let mut runs: Vec<(f64, StageTimes, counters::GemmCounters)> = Vec::new();
+        let mut runs: Vec<(f64, StageTimes, counters::GemmCounters, f64)> = Vec::new();
         for rep in 0..args.reps {
             let name = direction.name();
             let mut progress = |stage: Stage, took: Duration| {
@@ -156,11 +180,13 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
                 ));
             };
             counters::start();
+            let cpu_start = cpu_seconds();
             let start = Instant::now();
             let (out, stages) = model
                 .forward_timed(src, tgt, queries.as_ref(), &options, Some(&mut progress))
                 .map_err(|e| CliError::new(format!("{name} forward failed: {e}")))?;
             let seconds = start.elapsed().as_secs_f64();
+            let cpu = cpu_seconds() - cpu_start;
             let gemm = counters::take();
             if out.info.iter().any(|v| !v.is_finite()) {
                 return Err(CliError::new(format!(
@@ -168,18 +194,19 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
                 )));
             }
             ctx.say(format!(
-                "  {name} {}/{}: {seconds:.2} s",
+                "  {name} {}/{}: {seconds:.2} s ({cpu:.2} CPU s)",
                 rep + 1,
                 args.reps
             ));
-            runs.push((seconds, stages, gemm));
+            runs.push((seconds, stages, gemm, cpu));
         }
         let mut order: Vec<usize> = (0..runs.len()).collect();
         order.sort_by(|&a, &b| runs[a].0.total_cmp(&runs[b].0));
-        let (_, stages, gemm) = runs[order[order.len() / 2]];
+        let (_, stages, gemm, _) = runs[order[order.len() / 2]];
         reports.push(DirectionReport {
             direction,
             seconds: runs.iter().map(|r| r.0).collect(),
+            cpu_seconds: runs.iter().map(|r| r.3).collect(),
             stages,
             gemm,
             peak_rss_mib: peak_rss_mib(),
@@ -215,9 +242,10 @@ fn print_table(reports: &[DirectionReport], threads: usize) {
     println!("LARGE stage-2, f32, {threads} thread(s); seconds (median forward)");
     let header: Vec<String> = STAGE_NAMES.iter().map(|n| format!("{n:>16}")).collect();
     println!(
-        "{:>9} {:>8} {} {:>10} {:>12} {:>9}",
+        "{:>9} {:>8} {:>8} {} {:>10} {:>12} {:>9}",
         "direction",
         "total",
+        "CPU s",
         header.join(""),
         "GEMM GF/s",
         "tile GF/s/t",
@@ -231,9 +259,10 @@ fn print_table(reports: &[DirectionReport], threads: usize) {
             .map(|t| format!("{:>16.2}", t.as_secs_f64()))
             .collect();
         println!(
-            "{:>9} {:>8.2} {} {:>10.0} {:>12.0} {:>9}",
+            "{:>9} {:>8.2} {:>8.2} {} {:>10.0} {:>12.0} {:>9}",
             r.direction.name(),
             r.median(),
+            median(&r.cpu_seconds),
             stages.join(""),
             r.gemm.parallel_gflops(),
             r.gemm.single_gflops(),
