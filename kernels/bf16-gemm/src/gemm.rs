@@ -1,0 +1,263 @@
+//! `out (+)= x Wᵀ + b`: argument checks, backend dispatch and the thread split.
+
+use crate::{Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, portable};
+
+/// One product to compute, already checked: `out` has `x.rows()` rows and its columns are
+/// the output features `16·panel0 ..` of `w`; `bias`, when given, has `out.cols()` values.
+pub(crate) struct Job<'a> {
+    pub(crate) x: F32View<'a>,
+    pub(crate) w: &'a PackedBf16,
+    /// The first weight panel (even) the output's column 0 belongs to.
+    pub(crate) panel0: usize,
+    pub(crate) bias: Option<&'a [f32]>,
+    pub(crate) accumulate: bool,
+}
+
+/// A backend proven runnable here.
+#[derive(Clone, Copy, Debug)]
+enum Kernel {
+    Portable,
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    Avx512(crate::x86::Avx512),
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    Amx(crate::x86::Amx),
+}
+
+impl Kernel {
+    fn new(backend: Backend) -> Result<Self, Bf16Error> {
+        backend.check()?;
+        match backend {
+            Backend::Portable => Ok(Self::Portable),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Backend::Avx512Bf16 => {
+                crate::x86::Avx512::new()
+                    .map(Self::Avx512)
+                    .ok_or(Bf16Error::Unsupported {
+                        backend,
+                        missing: "AVX512-BF16",
+                    })
+            }
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Backend::Amx => crate::x86::Amx::new()
+                .map(Self::Amx)
+                .ok_or(Bf16Error::Unsupported {
+                    backend,
+                    missing: "AMX",
+                }),
+            #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+            Backend::Amx | Backend::Avx512Bf16 => Err(Bf16Error::Unsupported {
+                backend,
+                missing: "an x86-64 target with the `std` feature",
+            }),
+        }
+    }
+
+    fn run(self, job: &Job<'_>, out: F32ViewMut<'_>) {
+        if job.x.rows() == 0 || out.cols() == 0 {
+            return;
+        }
+        match self {
+            // No k: the product is the bias alone, nothing for the SIMD kernels to do.
+            _ if job.w.k_blocks() == 0 => portable::gemm(job, out),
+            Self::Portable => portable::gemm(job, out),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Self::Avx512(token) => crate::x86::avx512::gemm(token, job, out),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Self::Amx(token) => crate::x86::amx::gemm(token, job, out),
+        }
+    }
+}
+
+fn check(
+    x: &F32View<'_>,
+    w: &PackedBf16,
+    bias: Option<&[f32]>,
+    out: &F32ViewMut<'_>,
+) -> Result<(), Bf16Error> {
+    Bf16Error::check_dim("x", "cols (in features)", w.in_features(), x.cols())?;
+    Bf16Error::check_dim("output", "rows", x.rows(), out.rows())?;
+    Bf16Error::check_dim(
+        "output",
+        "cols (out features)",
+        w.out_features(),
+        out.cols(),
+    )?;
+    if let Some(b) = bias {
+        Bf16Error::check_dim("bias", "len", w.out_features(), b.len())?;
+    }
+    Ok(())
+}
+
+/// `out = x Wᵀ + b`, or `out += x Wᵀ + b` with `accumulate`, on the calling thread.
+///
+/// `x (rows, in)`, `w (out, in)` packed, `bias (out)`, `out (rows, out)`. Each value of
+/// `x` is rounded to bf16 ([`round_to_bf16`](crate::round_to_bf16)) as it is packed; the
+/// products and their sum are f32. See the crate docs for the error bound.
+///
+/// # Errors
+/// [`Bf16Error::Dim`] naming `x`, `output` or `bias` when the shapes disagree;
+/// [`Bf16Error::Unsupported`] when `backend` cannot run on this machine (nothing is
+/// computed then).
+pub fn linear_bf16(
+    x: F32View<'_>,
+    w: &PackedBf16,
+    bias: Option<&[f32]>,
+    out: F32ViewMut<'_>,
+    accumulate: bool,
+    backend: Backend,
+) -> Result<(), Bf16Error> {
+    check(&x, w, bias, &out)?;
+    let kernel = Kernel::new(backend)?;
+    let job = Job {
+        x,
+        w,
+        panel0: 0,
+        bias,
+        accumulate,
+    };
+    kernel.run(&job, out);
+    Ok(())
+}
+
+/// Below this many multiply-adds the product runs on one thread: the hand-off to a second
+/// thread costs more than it saves.
+#[cfg(feature = "std")]
+const PARALLEL_MIN_MACS: usize = 1 << 22;
+/// Thread parts start on multiples of this many rows (one AMX block).
+#[cfg(feature = "std")]
+const ROW_ALIGN: usize = 32;
+/// Thread parts start on multiples of this many columns (two panels).
+#[cfg(feature = "std")]
+const COL_ALIGN: usize = 32;
+
+/// [`linear_bf16`] on up to `threads` threads of rayon's pool.
+///
+/// The rows of `x` and `out` are split into independent parts, one per thread (each
+/// packs only its own rows); when there are too few rows (fewer than 64 per thread) and
+/// enough output columns, the columns are split instead, each part written through a
+/// private buffer. Each part is exactly what the one-thread call computes for it, so the
+/// result does not depend on `threads`.
+///
+/// # Errors
+/// As [`linear_bf16`]; [`Bf16Error::Invalid`] when `threads == 0`.
+#[cfg(feature = "std")]
+pub fn linear_bf16_par(
+    x: F32View<'_>,
+    w: &PackedBf16,
+    bias: Option<&[f32]>,
+    out: F32ViewMut<'_>,
+    accumulate: bool,
+    backend: Backend,
+    threads: usize,
+) -> Result<(), Bf16Error> {
+    if threads == 0 {
+        return Err(Bf16Error::Invalid {
+            param: "threads",
+            requirement: "at least 1",
+        });
+    }
+    check(&x, w, bias, &out)?;
+    let kernel = Kernel::new(backend)?;
+    let job = Job {
+        x,
+        w,
+        panel0: 0,
+        bias,
+        accumulate,
+    };
+    let (rows, cols) = (x.rows(), out.cols());
+    let macs = rows
+        .saturating_mul(cols)
+        .saturating_mul(w.in_features().max(1));
+    let threads = threads.min(macs / PARALLEL_MIN_MACS).max(1);
+    if threads > 1 && rows >= 2 * ROW_ALIGN * threads {
+        split_rows(kernel, &job, out, threads);
+    } else if threads > 1 && cols >= 2 * COL_ALIGN * threads {
+        split_cols(kernel, &job, out, threads);
+    } else {
+        kernel.run(&job, out);
+    }
+    Ok(())
+}
+
+/// `parts` row ranges of `out`, each a multiple of [`ROW_ALIGN`] but the last.
+#[cfg(feature = "std")]
+fn split_rows(kernel: Kernel, job: &Job<'_>, out: F32ViewMut<'_>, parts: usize) {
+    if parts <= 1 {
+        kernel.run(job, out);
+        return;
+    }
+    let rows = out.rows();
+    let first = parts / 2;
+    let mid = (rows * first / parts).div_ceil(ROW_ALIGN) * ROW_ALIGN;
+    let (top, bottom) = out.split_rows(mid);
+    let top_job = Job {
+        x: job.x.sub_rows(0, mid),
+        ..*job
+    };
+    let bottom_job = Job {
+        x: job.x.sub_rows(mid, rows - mid),
+        ..*job
+    };
+    rayon::join(
+        || split_rows(kernel, &top_job, top, first),
+        || split_rows(kernel, &bottom_job, bottom, parts - first),
+    );
+}
+
+/// Splits the output columns into `parts` ranges of whole panel pairs; each part computes
+/// into its own buffer (seeded with `out` when accumulating), then copies into `out`.
+#[cfg(feature = "std")]
+fn split_cols(kernel: Kernel, job: &Job<'_>, mut out: F32ViewMut<'_>, parts: usize) {
+    use alloc::vec::Vec;
+
+    let (rows, cols) = (out.rows(), out.cols());
+    let bounds: Vec<usize> = (0..=parts)
+        .map(|p| ((cols * p / parts).div_ceil(COL_ALIGN) * COL_ALIGN).min(cols))
+        .collect();
+    let mut buffers: Vec<Vec<f32>> = bounds
+        .windows(2)
+        .map(|r| {
+            let width = r[1] - r[0];
+            let mut buf = alloc::vec![0.0; rows * width];
+            if job.accumulate {
+                for (i, dst) in buf.chunks_exact_mut(width.max(1)).enumerate().take(rows) {
+                    if let Some(src) = out.row(i) {
+                        dst.copy_from_slice(&src[r[0]..r[1]]);
+                    }
+                }
+            }
+            buf
+        })
+        .collect();
+    rayon::scope(|s| {
+        for (part, buf) in buffers.iter_mut().enumerate() {
+            let (c0, c1) = (bounds[part], bounds[part + 1]);
+            if c0 == c1 {
+                continue;
+            }
+            let part_job = Job {
+                panel0: job.panel0 + c0 / crate::packed::PANEL,
+                bias: job.bias.map(|b| &b[c0..c1]),
+                ..*job
+            };
+            s.spawn(move |_| {
+                if let Ok(view) = F32ViewMut::new(buf, rows, c1 - c0) {
+                    kernel.run(&part_job, view);
+                }
+            });
+        }
+    });
+    for (part, buf) in buffers.iter().enumerate() {
+        let (c0, c1) = (bounds[part], bounds[part + 1]);
+        let width = c1 - c0;
+        if width == 0 {
+            continue;
+        }
+        for (i, src) in buf.chunks_exact(width).enumerate() {
+            if let Some(dst) = out.row_mut(i) {
+                dst[c0..c1].copy_from_slice(src);
+            }
+        }
+    }
+}
