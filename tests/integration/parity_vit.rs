@@ -130,3 +130,52 @@ fn bad_images_are_named_errors() {
             .contains("channel 0, row 0, column 0")
     );
 }
+
+/// The pair batch (both images' tokens through each block as one GEMM) gives each image's
+/// `enc.out` bit for bit as encoding it alone, on one and two threads, and so matches the
+/// fixture too.
+#[test]
+fn the_pair_batch_encodes_each_image_as_alone() {
+    let dir = FixtureDir::from_env();
+    let config =
+        ModelConfig::from_json(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
+            .unwrap();
+    let vit = config.vit().unwrap();
+    let weights = dir.weights();
+    let loader = Loader::new(&weights);
+    let encoder = ImageEncoder::load(
+        &loader.root().at("patch_embed"),
+        &loader.root().at("img_encoder"),
+        &vit,
+    )
+    .unwrap();
+    let fx = dir
+        .direction("img2img")
+        .expect("every fixture set has img2img");
+    let images: Vec<Image> = ["src", "tgt"]
+        .map(|side| {
+            let input = fx.f32(&format!("input.{side}_img"));
+            Image::new(input.data.clone(), input.shape[2], input.shape[3]).unwrap()
+        })
+        .into();
+    let mut table = ParityTable::new();
+    let mut scratch = VitScratch::new();
+    for par in [Par::Seq, Par::threads(2)] {
+        let pair = encoder
+            .forward_pair([&images[0], &images[1]], &mut scratch, par)
+            .unwrap();
+        for (i, side) in ["src", "tgt"].into_iter().enumerate() {
+            let alone = encoder
+                .forward(&images[i], &mut scratch, par, &mut unicorrn_nn::NoProbe)
+                .unwrap();
+            assert_eq!(pair[i].tokens, alone.tokens, "{side} with {par:?}");
+            assert_eq!((pair[i].rows, pair[i].cols), (alone.rows, alone.cols));
+            table.compare(
+                format!("img2img/img_{side}.enc.out ({par:?}, pair)"),
+                pair[i].tokens.data(),
+                &fx.f32(&format!("img_{side}.enc.out")),
+            );
+        }
+    }
+    table.assert_all_pass();
+}

@@ -110,6 +110,64 @@ impl SelfAttention {
     }
 }
 
+impl SelfAttention {
+    /// [`forward_add`](Self::forward_add) for a batch of sequences of `seq_len` tokens each,
+    /// stacked in `x` (and `out`): the projections run once over all rows (one GEMM per
+    /// weight), the attention within each sequence. `rope` has one row per token of one
+    /// sequence and serves them all (equal positions).
+    ///
+    /// # Errors
+    /// [`ForwardError`] naming the tensor whose shape disagrees, or `x` when its rows are not
+    /// a multiple of `seq_len`.
+    pub fn forward_add_batched(
+        &self,
+        x: MatRef<'_>,
+        seq_len: usize,
+        rope: Option<&RopeTable>,
+        mut out: MatMut<'_>,
+        buffers: &mut AttentionBuffers,
+        par: Par,
+    ) -> Result<(), ForwardError> {
+        let dim = self.dim();
+        let n = x.rows();
+        if seq_len == 0 || !n.is_multiple_of(seq_len) {
+            return Err(ForwardError::Input {
+                input: "x",
+                problem: alloc::format!("{n} rows are not whole sequences of {seq_len}"),
+            });
+        }
+        let AttentionBuffers {
+            projected,
+            attended,
+            kernel,
+            ..
+        } = buffers;
+        let mut qkv = scratch_mat(projected, n, 3 * dim)?;
+        self.qkv.forward(x, qkv.reborrow(), par)?;
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        let mut o = scratch_mat(attended, n, dim)?;
+        for start in (0..n).step_by(seq_len) {
+            let mut seq = qkv.row_block_mut(start, seq_len)?;
+            if let Some(table) = rope {
+                table.apply(seq.columns_mut(0, dim)?, self.heads, par)?;
+                table.apply(seq.columns_mut(dim, dim)?, self.heads, par)?;
+            }
+            let seq = seq.as_ref();
+            sdpa(
+                seq.columns(0, dim)?,
+                seq.columns(dim, dim)?,
+                seq.columns(2 * dim, dim)?,
+                o.row_block_mut(start, seq_len)?,
+                params,
+                kernel,
+                par,
+            )?;
+        }
+        self.proj.forward_add(o.as_ref(), out.reborrow(), par)?;
+        Ok(())
+    }
+}
+
 /// The rotary tables of a cross-attention: queries and keys live in different spaces (an
 /// image query may meet point-cloud keys), so each side has its own table, or none.
 #[derive(Clone, Copy, Debug, Default)]

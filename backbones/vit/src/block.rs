@@ -53,4 +53,38 @@ impl VitBlock {
         self.mlp.forward_add(n.as_ref(), x, hidden, par)?;
         Ok(())
     }
+
+    /// [`forward`](Self::forward) for several images of `tokens` tokens each, stacked in `x`:
+    /// every projection is one GEMM over all of them; attention stays within each image.
+    ///
+    /// # Errors
+    /// [`ForwardError`] on a shape mismatch.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the tokens, their grouping, the table, three buffers and the threads"
+    )]
+    pub fn forward_batched(
+        &self,
+        mut x: MatMut<'_>,
+        tokens: usize,
+        rope: &RopeTable,
+        normed: &mut Vec<f32>,
+        hidden: &mut Vec<f32>,
+        attention: &mut AttentionBuffers,
+        par: Par,
+    ) -> Result<(), ForwardError> {
+        let mut n = scratch_mat(normed, x.rows(), x.cols())?;
+        self.norm1.forward(x.as_ref(), n.reborrow())?;
+        self.attn.forward_add_batched(
+            n.as_ref(),
+            tokens,
+            Some(rope),
+            x.reborrow(),
+            attention,
+            par,
+        )?;
+        self.norm2.forward(x.as_ref(), n.reborrow())?;
+        self.mlp.forward_add(n.as_ref(), x, hidden, par)?;
+        Ok(())
+    }
 }

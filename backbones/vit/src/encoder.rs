@@ -130,4 +130,65 @@ impl ImageEncoder {
             cols,
         })
     }
+
+    /// Encodes two images of the same size as one batch: every projection of every block is
+    /// one GEMM over both images' tokens (1536 rows for two 512×384 images instead of two
+    /// of 768), attention stays within each image. Each output equals [`forward`]'s for
+    /// that image (the rows of a GEMM do not interact).
+    ///
+    /// [`forward`]: Self::forward
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward), and [`ForwardError::Input`] when the sizes differ.
+    pub fn forward_pair(
+        &self,
+        images: [&Image; 2],
+        scratch: &mut VitScratch,
+        par: Par,
+    ) -> Result<[EncodedImage; 2], ForwardError> {
+        let (rows, cols) = self.patch_embed.grid(images[0])?;
+        if self.patch_embed.grid(images[1])? != (rows, cols) {
+            return Err(ForwardError::Input {
+                input: "images",
+                problem: format!(
+                    "a pair batch needs equal sizes, got {}x{} and {}x{}",
+                    images[0].height(),
+                    images[0].width(),
+                    images[1].height(),
+                    images[1].width()
+                ),
+            });
+        }
+        let (tokens, dim) = (rows * cols, self.config.dim);
+        let mut x = Mat::zeros(2 * tokens, dim);
+        for (i, image) in images.into_iter().enumerate() {
+            let mut all = x.as_mut();
+            let part = all.row_block_mut(i * tokens, tokens)?;
+            self.patch_embed
+                .forward(image, part, &mut scratch.patches, par)?;
+        }
+        let rope = self.rope.table(&PatchEmbed::positions(rows, cols), par)?;
+        for block in &self.blocks {
+            block.forward_batched(
+                x.as_mut(),
+                tokens,
+                &rope,
+                &mut scratch.normed,
+                &mut scratch.hidden,
+                &mut scratch.attention,
+                par,
+            )?;
+        }
+        self.enc_norm.forward_inplace(x.as_mut())?;
+        let mut data = x.into_vec();
+        let second = data.split_off(tokens * dim);
+        let encoded = |data| -> Result<EncodedImage, ForwardError> {
+            Ok(EncodedImage {
+                tokens: Mat::from_vec(data, tokens, dim)?,
+                rows,
+                cols,
+            })
+        };
+        Ok([encoded(data)?, encoded(second)?])
+    }
 }

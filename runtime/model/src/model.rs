@@ -273,8 +273,30 @@ impl UniCorrn {
         );
         let mut vit_scratch = VitScratch::new();
         let mut pt_scratch = PtScratch::new();
+        // Two images of one size share each GEMM of the ViT (1536 rows, not two of 768);
+        // the per-block probes are per image, so a recording run encodes them one by one.
+        if let (Input::Image(a), Input::Image(b)) = (src, tgt)
+            && !probe.enabled()
+            && (a.height(), a.width()) == (b.height(), b.width())
+        {
+            let [enc_src, enc_tgt] = clock
+                .run(Stage::ImageEncoder, || {
+                    self.image_encoder
+                        .forward_pair([a, b], &mut vit_scratch, par)
+                })
+                .map_err(|e| ModelError::forward("img_encoder", &e))?;
+            return self.fuse_upsample(
+                Encoded::Image(enc_src),
+                Encoded::Image(enc_tgt),
+                (src, tgt),
+                (src_prefix, tgt_prefix),
+                par,
+                probe,
+                clock,
+            );
+        }
         let mut scratch = (&mut vit_scratch, &mut pt_scratch);
-        let mut enc_src = clock.run(backbone_stage(src), || {
+        let enc_src = clock.run(backbone_stage(src), || {
             self.encode(
                 src,
                 "src",
@@ -285,7 +307,7 @@ impl UniCorrn {
                 probe,
             )
         })?;
-        let mut enc_tgt = clock.run(backbone_stage(tgt), || {
+        let enc_tgt = clock.run(backbone_stage(tgt), || {
             self.encode(
                 tgt,
                 "tgt",
@@ -297,6 +319,32 @@ impl UniCorrn {
             )
         })?;
 
+        self.fuse_upsample(
+            enc_src,
+            enc_tgt,
+            (src, tgt),
+            (src_prefix, tgt_prefix),
+            par,
+            probe,
+            clock,
+        )
+    }
+
+    /// The encoded sides through the fusion encoder and their upsamplers.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "both sides, their inputs and prefixes, threads, probe and clock"
+    )]
+    fn fuse_upsample(
+        &self,
+        mut enc_src: Encoded,
+        mut enc_tgt: Encoded,
+        (src, tgt): (Input<'_>, Input<'_>),
+        (src_prefix, tgt_prefix): (&'static str, &'static str),
+        par: Par,
+        probe: &mut dyn Probe,
+        clock: &mut StageClock<'_>,
+    ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
         let fused = clock
             .run(Stage::Fusion, || {
                 self.fusion.forward(
