@@ -224,7 +224,7 @@ pub(crate) fn packed_a_lines(rows: usize, k_blocks: usize) -> usize {
 /// crate's convention; k is zero-padded to `k_blocks * 32`. Rows past `x.rows()` in the
 /// last group pair are left as they are (their results are never stored). The reference
 /// the SIMD packer is tested against.
-#[cfg(test)]
+#[cfg(all(test, feature = "std", target_arch = "x86_64"))]
 pub(crate) fn pack_a_portable(x: &crate::F32View<'_>, k_blocks: usize, a: &mut [Line]) {
     for r in 0..x.rows() {
         let row = x.row(r).unwrap_or(&[]);

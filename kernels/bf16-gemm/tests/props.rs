@@ -15,10 +15,30 @@
 use std::sync::Once;
 
 use proptest::prelude::*;
+#[cfg(feature = "std")]
+use unicorrn_bf16_gemm::{BACKEND_ENV, linear_bf16_par};
 use unicorrn_bf16_gemm::{
-    BACKEND_ENV, Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, bf16, linear_bf16,
-    linear_bf16_par, round_to_bf16,
+    Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, bf16, linear_bf16, round_to_bf16,
 };
+
+/// [`linear_bf16_par`], or (without `std`, where it does not exist) [`linear_bf16`].
+fn linear_par(
+    x: F32View<'_>,
+    w: &PackedBf16,
+    bias: Option<&[f32]>,
+    out: F32ViewMut<'_>,
+    accumulate: bool,
+    backend: Backend,
+    threads: usize,
+) -> Result<(), Bf16Error> {
+    #[cfg(feature = "std")]
+    return linear_bf16_par(x, w, bias, out, accumulate, backend, threads);
+    #[cfg(not(feature = "std"))]
+    {
+        let _ = threads;
+        linear_bf16(x, w, bias, out, accumulate, backend)
+    }
+}
 
 /// 2⁻²⁴: the f32 unit roundoff.
 const U: f64 = 1.0 / (1u64 << 24) as f64;
@@ -73,7 +93,7 @@ impl Case {
         if threads == 1 {
             linear_bf16(x, w, self.bias.as_deref(), o, self.accumulate, backend)
         } else {
-            linear_bf16_par(
+            linear_par(
                 x,
                 w,
                 self.bias.as_deref(),
@@ -492,25 +512,28 @@ fn shape_errors_are_named() {
         matches!(err, Err(Bf16Error::Dim { tensor: "bias", .. })),
         "{err:?}"
     );
-    let err = linear_bf16_par(
-        xv(4),
-        &w,
-        None,
-        F32ViewMut::new(&mut out, 2, 3).expect("o"),
-        false,
-        backend,
-        0,
-    );
-    assert!(
-        matches!(
-            err,
-            Err(Bf16Error::Invalid {
-                param: "threads",
-                ..
-            })
-        ),
-        "{err:?}"
-    );
+    #[cfg(feature = "std")]
+    {
+        let err = linear_par(
+            xv(4),
+            &w,
+            None,
+            F32ViewMut::new(&mut out, 2, 3).expect("o"),
+            false,
+            backend,
+            0,
+        );
+        assert!(
+            matches!(
+                err,
+                Err(Bf16Error::Invalid {
+                    param: "threads",
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
+    }
     assert_eq!(out, [7.0; 6], "nothing written on error");
 
     assert!(matches!(
@@ -629,6 +652,7 @@ fn packed_weight_round_trips() {
 
 /// Child half of the environment-override tests: checks [`Backend::selected`] against
 /// `UNICORRN_BF16_EXPECT` (ignored unless the parent runs it with that variable set).
+#[cfg(feature = "std")]
 #[test]
 #[ignore = "run by env_override_selects_the_backend with UNICORRN_BF16_EXPECT set"]
 fn child_selected_backend() {
@@ -646,6 +670,7 @@ fn child_selected_backend() {
 
 /// `UNICORRN_BF16_BACKEND` forces each backend (the portable fallback included), refuses
 /// an unknown name, and refuses a backend the CPU lacks; unset or `auto` detects.
+#[cfg(feature = "std")]
 #[test]
 fn env_override_selects_the_backend() {
     let mut cases: Vec<(&str, String)> = vec![
@@ -682,5 +707,21 @@ fn env_override_selects_the_backend() {
             "{BACKEND_ENV}={value:?} should select {expect}:\n{stdout}\n{}",
             String::from_utf8_lossy(&output.stderr)
         );
+    }
+}
+
+/// Without `std` there is no detection: only the portable backend runs, the others are
+/// refused (`cargo test -p unicorrn-bf16-gemm --no-default-features` checks this on any CPU,
+/// AMX ones included).
+#[cfg(not(feature = "std"))]
+#[test]
+fn without_std_only_the_portable_backend_runs() {
+    assert_eq!(Backend::detect(), Backend::Portable);
+    assert_eq!(Backend::selected(), Ok(Backend::Portable));
+    for backend in [Backend::Amx, Backend::Avx512Bf16] {
+        assert!(matches!(
+            backend.check(),
+            Err(Bf16Error::Unsupported { backend: b, .. }) if b == backend
+        ));
     }
 }
