@@ -581,8 +581,10 @@ fn check_overlaps(h: &RequestHeader) -> Result<(), Violation> {
         (h.target_points, Field::TargetPoints),
         (h.queries, Field::Queries),
     ];
-    // Stable sort: at equal offsets the section later in the header is the one reported.
-    sections.sort_by_key(|(s, _)| s.offset);
+    // At equal offsets the section later in the header is the one reported: the fields'
+    // wire values follow the header order, so they break the ties. (`core` has no stable
+    // sort, and this crate needs no `alloc`.)
+    sections.sort_unstable_by_key(|&(s, field)| (s.offset, field as u32));
     let mut end = 0u64;
     for (section, field) in sections.iter().filter(|(s, _)| s.len != 0) {
         if section.offset < end {
