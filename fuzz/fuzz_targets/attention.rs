@@ -54,7 +54,7 @@ fuzz_target!(|input: Input| {
     let mut out = Mat::zeros(nq, vw);
     let finite_input = q.iter().chain(&k).chain(&v).all(|x| x.is_finite());
     let result = if input.gaussian {
-        let params = GaussianParams { heads, divisor: input.factor };
+        let params = GaussianParams::new(heads, input.factor);
         let r = gaussian_attention(qm, km, &[vm], &mut [out.as_mut()], params, &mut scratch, par);
         if r.is_ok() {
             let mut twin = Mat::zeros(nq, vw);
@@ -69,7 +69,7 @@ fuzz_target!(|input: Input| {
         }
         r
     } else {
-        sdpa(qm, km, vm, out.as_mut(), SdpaParams { heads, scale: input.factor }, &mut scratch, par)
+        sdpa(qm, km, vm, out.as_mut(), SdpaParams::new(heads, input.factor), &mut scratch, par)
     };
     if result.is_ok() {
         assert!(finite_input);

@@ -6,6 +6,7 @@ use unicorrn_tensor::TensorError;
 
 /// Which argument of an attention call an error is about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Operand {
     /// The queries `q`.
     Query,

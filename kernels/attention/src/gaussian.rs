@@ -8,7 +8,13 @@ use crate::stream::{self, Problem};
 use crate::{AttentionError, AttentionScratch, check, reference};
 
 /// The parameters of Gaussian attention.
+///
+/// Build it with [`for_head_dim`](Self::for_head_dim) (the model's divisor) or
+/// [`new`](Self::new); the fields stay public to read and to change. New parameters may be
+/// added (the struct is `#[non_exhaustive]`), so it cannot be written as a literal outside
+/// this crate.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct GaussianParams {
     /// Number of heads `H`; `q` and `k` are split into `H` column blocks, and so is each value
     /// stream.
@@ -19,6 +25,12 @@ pub struct GaussianParams {
 }
 
 impl GaussianParams {
+    /// `heads` heads and the divisor `D` of `−‖q − k‖² / D`. Nothing is checked here; the
+    /// attention calls refuse zero heads and a `D` that is not positive and finite.
+    pub fn new(heads: usize, divisor: f32) -> Self {
+        Self { heads, divisor }
+    }
+
     /// The model's choice: `D` = the head dim.
     pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
         Self {

@@ -66,10 +66,11 @@
 //!   differences from a one-shot softmax.
 //!
 //! # Features
-//! * `std` (default): faer's GEMMs (AVX-512 when available) and threads via
-//!   `std::thread::scope`. Without it, portable loops on one thread; same results up to
-//!   rounding.
+//! * `std` (default): `unicorrn-tensor`'s run-time dispatched GEMMs and up to
+//!   [`Par`](unicorrn_tensor::Par) threads on rayon's pool. Without it, portable loops on one
+//!   thread; same results up to rounding.
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;
@@ -91,3 +92,8 @@ pub use error::{AttentionError, Operand};
 pub use gaussian::{GaussianParams, gaussian_attention, gaussian_attention_reference};
 pub use scratch::AttentionScratch;
 pub use sdpa::{SdpaParams, sdpa, sdpa_reference};
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

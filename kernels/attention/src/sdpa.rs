@@ -7,7 +7,13 @@ use crate::stream::{self, Problem};
 use crate::{AttentionError, AttentionScratch, check, reference};
 
 /// The parameters of scaled-dot-product attention.
+///
+/// Build it with [`for_head_dim`](Self::for_head_dim) (the usual `head_dim^-1/2`) or
+/// [`new`](Self::new); the fields stay public to read and to change. New parameters may be
+/// added (the struct is `#[non_exhaustive]`), so it cannot be written as a literal outside
+/// this crate.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct SdpaParams {
     /// Number of heads `H`.
     pub heads: usize,
@@ -16,6 +22,12 @@ pub struct SdpaParams {
 }
 
 impl SdpaParams {
+    /// `heads` heads and the factor `scale` applied to `q·k`. Nothing is checked here; the
+    /// attention calls refuse zero heads and a non-finite `scale`.
+    pub fn new(heads: usize, scale: f32) -> Self {
+        Self { heads, scale }
+    }
+
     /// The model's choice (and xFormers' default): `scale = head_dim^-1/2`.
     pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
         Self {

@@ -88,10 +88,7 @@ fn case(max_q: usize, max_k: usize, range: f32) -> impl Strategy<Value = Case> {
 fn gaussian_streaming(c: &Case, divisor: f32, par: Par) -> Vec<Mat> {
     let mut outs = c.outputs();
     let mut views: Vec<MatMut<'_>> = outs.iter_mut().map(Mat::as_mut).collect();
-    let params = GaussianParams {
-        heads: c.heads,
-        divisor,
-    };
+    let params = GaussianParams::new(c.heads, divisor);
     let mut scratch = c.scratch();
     gaussian_attention(
         c.q.as_ref(),
@@ -109,10 +106,7 @@ fn gaussian_streaming(c: &Case, divisor: f32, par: Par) -> Vec<Mat> {
 fn gaussian_reference(c: &Case, divisor: f32) -> Vec<Mat> {
     let mut outs = c.outputs();
     let mut views: Vec<MatMut<'_>> = outs.iter_mut().map(Mat::as_mut).collect();
-    let params = GaussianParams {
-        heads: c.heads,
-        divisor,
-    };
+    let params = GaussianParams::new(c.heads, divisor);
     gaussian_attention_reference(c.q.as_ref(), c.k.as_ref(), &c.values(), &mut views, params)
         .expect("a valid problem");
     outs
@@ -224,7 +218,7 @@ proptest! {
     ) {
         // |q|, |k| up to 1e4, so logits reach ~−1e11. Every output must be finite and,
         // being a weighted average, lie between the smallest and largest value of its column.
-        let params = SdpaParams { heads: c.heads, scale };
+        let params = SdpaParams::new(c.heads, scale);
         let mut checks = vec![gaussian_streaming(&c, d, Par::Seq), gaussian_reference(&c, d)];
         if !c.values.is_empty() {
             let v = &c.values[0];
@@ -298,7 +292,7 @@ proptest! {
         let tol = gaussian_tolerance(&c, d);
         assert_close(&gaussian_streaming(&c, d, Par::Seq), &gaussian_streaming(&shuffled, d, Par::Seq), tol)?;
         // The same for SDPA on the first stream.
-        let params = SdpaParams { heads: c.heads, scale };
+        let params = SdpaParams::new(c.heads, scale);
         let run = |case: &Case| {
             let v = &case.values[0];
             let mut out = Mat::zeros(case.q.rows(), v.cols());
@@ -330,7 +324,7 @@ proptest! {
             fused.columns(qk, qk).unwrap(),
             fused.columns(2 * qk, vw).unwrap(),
         );
-        let params = SdpaParams { heads, scale };
+        let params = SdpaParams::new(heads, scale);
         let (mut fast, mut slow) = (Mat::zeros(n, vw), Mat::zeros(n, vw));
         let mut scratch = AttentionScratch::with_block_sizes(blocks.0, blocks.1).unwrap();
         sdpa(q, k, v, fast.as_mut(), params, &mut scratch, Par::threads(par)).unwrap();
