@@ -40,6 +40,7 @@
 //!
 //! [`Par`]: unicorrn_tensor::Par
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;
@@ -60,3 +61,8 @@ pub use vit2d::RopeVit2d;
 
 #[cfg(test)]
 mod testing;
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
