@@ -12,10 +12,32 @@
 //!   f64 with `torch.pinverse`'s cutoff ([`TORCH_PINVERSE_RCOND`]) or your own.
 //! * [`Svd`]: the thin SVD behind them, by one-sided Jacobi rotations in f64.
 //!
+//! # Example
+//! Encode 2-D points into 4-D codes and read them back.
+//! ```
+//! use unicorrn_abspe::BijectivePosEncoding;
+//! use unicorrn_tensor::{Mat, MatRef};
+//!
+//! // Linear(2 → 4): weight (4, 2), bias (4).
+//! let w = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, -1.0];
+//! let pe = BijectivePosEncoding::new(MatRef::new(&w, 4, 2)?, &[0.0, 0.0, 1.0, -1.0])?;
+//! let x = Mat::from_vec(vec![0.25, -2.0, 3.0, 0.5], 2, 2)?;
+//! let mut codes = Mat::zeros(2, 4);
+//! pe.encode(x.as_ref(), codes.as_mut())?;
+//! assert_eq!(codes.row(0), &[0.25, -2.0, -0.75, 1.25]); // W x + b
+//! let mut back = Mat::zeros(2, 2);
+//! pe.decode(codes.as_ref(), back.as_mut())?;
+//! for (a, b) in back.data().iter().zip(x.data()) {
+//!     assert!((a - b).abs() < 1e-5);
+//! }
+//! # Ok::<(), unicorrn_abspe::AbsPeError>(())
+//! ```
+//!
 //! # Features
 //! * `std` (default): nothing beyond `unicorrn-tensor/std` (its faster `sqrt`). The maths is
 //!   the same without it.
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;
@@ -31,3 +53,8 @@ pub use encoding::BijectivePosEncoding;
 pub use error::{AbsPeError, SvdError};
 pub use pinv::{TORCH_PINVERSE_RCOND, pseudo_inverse, pseudo_inverse_with_rcond};
 pub use svd::Svd;
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
