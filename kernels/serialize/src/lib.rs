@@ -36,6 +36,7 @@
 //! # Features
 //! * `std` (default): nothing beyond `unicorrn-tensor/std`; the crate is `no_std` + `alloc`.
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;
@@ -57,3 +58,8 @@ pub use error::SerializeError;
 pub use offsets::{batch_ids, check_offsets};
 pub use pooling::Pooling;
 pub use serialization::{Row, Serialization, grid_depth, serialize, serialize_at_depth};
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
