@@ -28,11 +28,33 @@
 //! LO-RANSAC with MSAC scoring, and sorts the correspondences canonically first, so a
 //! result depends on the *set* of correspondences and the seed, not on their order.
 //!
+//! # Example
+//! A camera pose from 2-D ↔ 3-D matches, one of them wrong.
+//! ```
+//! use unicorrn_geometry::{Intrinsics, RansacOptions, pnp_ransac};
+//!
+//! let k = Intrinsics::new(100.0, 100.0, 50.0, 50.0)?;
+//! // World points 5 m in front of a camera at the origin (identity pose).
+//! let world = [
+//!     [0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0], [1.0, 1.0, 6.0],
+//!     [-1.0, 0.5, 4.0], [0.5, -1.0, 7.0], [-0.5, -0.5, 5.5],
+//! ];
+//! let mut pixels: Vec<[f64; 2]> =
+//!     world.iter().map(|&[x, y, z]| [100.0 * x / z + 50.0, 100.0 * y / z + 50.0]).collect();
+//! pixels[6] = [90.0, 10.0]; // a wrong match
+//!
+//! let estimate = pnp_ransac(&pixels, &world, &k, &RansacOptions::new(1.0).with_seed(3))?;
+//! assert_eq!(estimate.inliers, [0, 1, 2, 3, 4, 5]);
+//! assert!(estimate.model.translation.length() < 1e-6);
+//! # Ok::<(), unicorrn_geometry::GeometryError>(())
+//! ```
+//!
 //! # Features
 //! The crate is `no_std` + `alloc`; transcendentals come from `libm` either way.
 //! * `std` (default): faer's std support (run-time SIMD dispatch in its decompositions,
 //!   which may change results in the last bits).
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;
@@ -62,6 +84,10 @@ mod rng;
 mod transform;
 mod two_view;
 
+/// The vector and matrix types of the public API ([`glam::DVec3`], [`glam::DMat3`], …),
+/// re-exported so that a user needs no `glam` dependency of their own, nor the same version.
+pub use glam;
+
 pub use error::{GeometryError, Result};
 pub use essential::{essential_five_point, sampson_distance};
 pub use fundamental::{fundamental_eight_point, fundamental_ransac};
@@ -80,3 +106,8 @@ pub use transform::{RigidTransform, Similarity};
 pub use two_view::{
     RelativePose, essential_ransac, essential_ransac_normalized, recover_pose, refine_relative_pose,
 };
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -186,8 +186,11 @@ fn fraction(flags: impl Iterator<Item = bool>) -> f64 {
     }
 }
 
-/// Thresholds of a registration benchmark.
+/// Thresholds of a registration benchmark: [`THREEDMATCH`] or [`TWO_D_THREE_D`], whose
+/// public fields can be changed. `#[non_exhaustive]`: not constructible as a literal outside
+/// this crate.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RegistrationProtocol {
     /// Radius for a predicted correspondence to count as an inlier (metres).
     pub inlier_radius: f64,

@@ -23,7 +23,13 @@ use crate::math::{self, is_positive};
 use crate::rng::SplitMix64;
 
 /// How long to search and what counts as an inlier.
+///
+/// Start from [`RansacOptions::new`] (or a protocol's constants in [`crate::metrics`]) and
+/// adjust with the `with_*` methods or by assigning the public fields. The struct is
+/// `#[non_exhaustive]` so that options can be added; it cannot be written as a literal
+/// outside this crate.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RansacOptions {
     /// Inlier threshold on the residual, in the estimator's units (metres for rigid
     /// registration, pixels for PnP, homography and two-view geometry).
@@ -51,6 +57,19 @@ impl RansacOptions {
     /// The same options with another seed.
     pub fn with_seed(self, seed: u64) -> Self {
         Self { seed, ..self }
+    }
+
+    /// The same options with another confidence (`1.0` runs all `max_iterations`).
+    pub fn with_confidence(self, confidence: f64) -> Self {
+        Self { confidence, ..self }
+    }
+
+    /// The same options with another iteration cap.
+    pub fn with_max_iterations(self, max_iterations: usize) -> Self {
+        Self {
+            max_iterations,
+            ..self
+        }
     }
 
     /// Checks the ranges documented on the fields.
