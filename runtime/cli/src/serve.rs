@@ -91,11 +91,9 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         .image_size()
         .map_err(|e| CliError::new(format!("config {}: {e}", m.config_name)))?;
     let handler = ModelHandler::new(m.model, network, ctx.threads, args.query_chunk);
-    let limits = Limits {
-        max_payload_bytes: args.max_request_mib.saturating_mul(1 << 20),
-        max_queries: args.max_queries,
-        ..Limits::default()
-    };
+    let mut limits = Limits::default();
+    limits.max_payload_bytes = args.max_request_mib.saturating_mul(1 << 20);
+    limits.max_queries = args.max_queries;
     let config = ServerConfig {
         service: args.service.clone(),
         capacity: Capacity {

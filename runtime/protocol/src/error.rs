@@ -6,8 +6,13 @@
 use core::fmt;
 
 /// What is wrong with a request (or, for the last few, why a valid one failed).
+///
+/// `#[non_exhaustive]`: codes are only ever appended, so a `match` outside this crate needs
+/// a wildcard arm (and [`ErrorCode::from_u32`] returns `None` for a code this version does
+/// not know).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u32)]
+#[non_exhaustive]
 pub enum ErrorCode {
     /// `magic` is not `"UCRN"` (not our protocol, or the other byte order).
     BadMagic = 1,
@@ -137,9 +142,10 @@ impl ErrorCode {
     }
 }
 
-/// Which part of the request an error is about.
+/// Which part of the request an error is about. `#[non_exhaustive]`, like [`ErrorCode`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u32)]
+#[non_exhaustive]
 pub enum Field {
     /// The header as a whole (magic, version, direction, mode, flags).
     Header = 1,

@@ -13,9 +13,35 @@
 //!   value rules (finite points and queries) are left to the handler that reads them;
 //! - [`error`]: one [`ErrorCode`] per broken rule, with the [`Field`] it is in.
 //!
+//! # Example
+//! The server's checks refuse a header that does not fit its payload, naming the rule.
+//! ```
+//! use unicorrn_protocol::{
+//!     ErrorCode, Field, Limits, QueryShape, SideShape, layout_request, validate_request,
+//! };
+//!
+//! let layout = layout_request(
+//!     1,
+//!     SideShape::Image { width: 64, height: 48 },
+//!     SideShape::Image { width: 64, height: 48 },
+//!     QueryShape::Grid { step: 8 },
+//! )?;
+//! let words = vec![0u64; layout.payload_len.div_ceil(8)];
+//! let payload: &[u8] = &bytemuck::cast_slice(&words)[..layout.payload_len];
+//! let request = validate_request(&layout.header, payload, &Limits::default())?;
+//! assert_eq!(request.row_count, 8 * 6);
+//!
+//! // A payload one byte short: the target image section runs past its end.
+//! let short = validate_request(&layout.header, &payload[..payload.len() - 1], &Limits::default());
+//! let v = short.expect_err("too short");
+//! assert_eq!((v.code, v.field), (ErrorCode::SectionOutOfBounds, Field::TargetImage));
+//! # Ok::<(), unicorrn_protocol::Violation>(())
+//! ```
+//!
 //! `PROTOCOL.md` next to this crate documents the layout byte by byte, for C, C++ and Python
 //! clients.
 #![no_std]
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 #[cfg(feature = "std")]
@@ -35,3 +61,8 @@ pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
 pub use validate::{
     ImageView, Limits, Options, Queries, Side, ValidRequest, first_non_finite, validate_request,
 };
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -21,7 +21,11 @@ use crate::header::{
 use crate::{MAGIC, PROTOCOL_VERSION};
 
 /// What a server accepts. Requests past any of these are refused with their own code.
+///
+/// Start from [`Limits::default`] and assign the fields to change. `#[non_exhaustive]`, so
+/// that limits can be added: not constructible as a literal outside this crate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Limits {
     /// Largest payload in bytes.
     pub max_payload_bytes: u64,
@@ -135,7 +139,9 @@ pub struct ValidRequest<'a> {
 }
 
 /// How the server's pipeline should run, from `flags`, `cycle_radius`, `voxel_size`, `seed`.
+/// Made by [`validate_request`]; `#[non_exhaustive]`, so that options can be added.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Options {
     /// [`FLAG_CYCLE`]: the cycle radius (0: the official default).
     pub cycle: Option<f32>,

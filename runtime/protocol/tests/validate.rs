@@ -529,10 +529,8 @@ fn a_cycle_grid_is_laid_on_the_network_image() {
         .on_network_grid((3, 12), &limits)
         .expect_err("3 px wide, step 4");
     assert_eq!((v.code, v.detail), (ErrorCode::NoQueries, 4));
-    let tight = Limits {
-        max_queries: 11,
-        ..limits
-    };
+    let mut tight = limits;
+    tight.max_queries = 11;
     let v = cycle
         .on_network_grid((16, 12), &tight)
         .expect_err("12 > 11");
