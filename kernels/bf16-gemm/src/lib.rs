@@ -21,7 +21,7 @@
 //!
 //! `|y − y_exact(x̃, w̃)| ≤ (K + 2) · 2⁻²⁴ · (Σₖ |x̃ₖ w̃ₖ| + |b| + |out|)`
 //!
-//! (plus `K · 2⁻¹²⁶` for products the hardware flushes as denormal). Against the
+//! (plus `(K + 2) · 2⁻¹²⁶` for products the hardware flushes as denormal). Against the
 //! unrounded f32 inputs, each rounding is at most a relative `2⁻⁸`, so
 //! `|y − y_exact(x, w)| ≤ (2⁻⁷ + 2⁻¹⁶) · Σₖ |xₖ wₖ|` more. Backends differ from each
 //! other by at most twice the first bound. `tests/props.rs` checks all three.
