@@ -14,6 +14,29 @@
 //! * [`counters`]: GEMM operation counts and time, for benchmarks.
 //! * [`Par`]: how many threads an op may use; [`par_rows`] splits element-wise work by rows.
 //!
+//! # Example
+//! A `Linear` on a column block of a wider matrix (one third of a fused `qkv`), then
+//! LayerNorm.
+//! ```
+//! use unicorrn_tensor::{Mat, MatRef, Par, layer_norm_inplace, linear};
+//!
+//! // Two tokens of a fused q | k | v projection, 2 columns each; take k.
+//! let qkv = Mat::from_vec((1..=12).map(|v| v as f32).collect(), 2, 6)?;
+//! let k = qkv.as_ref().columns(2, 2)?; // a view: [[3, 4], [9, 10]]
+//!
+//! // Linear(2 → 3), weight stored (out, in) as torch stores it: y = k Wᵀ + b.
+//! let w = [1.0, 0.0, 0.0, 1.0, 1.0, -1.0];
+//! let mut y = Mat::zeros(2, 3);
+//! linear(k, MatRef::new(&w, 3, 2)?, Some(&[0.0, 0.0, 0.5]), y.as_mut(), Par::Seq)?;
+//! assert_eq!(y.data(), &[3.0, 4.0, -0.5, 9.0, 10.0, -0.5]);
+//!
+//! // LayerNorm over the 3 features of each token (biased variance, eps inside the root).
+//! layer_norm_inplace(y.as_mut(), &[1.0; 3], &[0.0; 3], 1e-5)?;
+//! let mean: f32 = y.row(0).iter().sum::<f32>() / 3.0;
+//! assert!(mean.abs() < 1e-6);
+//! # Ok::<(), unicorrn_tensor::TensorError>(())
+//! ```
+//!
 //! # Features
 //! * `std` (default): `linear` and `matmul` run on our packed GEMM, with AVX-512 or AVX2+FMA
 //!   micro-kernels chosen at run time (both give bit-identical results; the environment
@@ -21,6 +44,7 @@
 //!   other CPUs, and may use threads. Without `std` a portable loop is used; results agree
 //!   to rounding. The only `unsafe` code of the crate is the micro-kernels' module.
 #![no_std]
+#![deny(missing_docs)]
 #![deny(unsafe_code)]
 
 extern crate alloc;
@@ -52,3 +76,8 @@ pub use par_rows::par_rows;
 pub use sample::{FeatureMapRef, grid_sample_bilinear_border};
 pub use softmax::softmax_inplace;
 pub use view::{Mat, MatMut, MatRef};
+
+/// The examples of `README.md`, compiled and run as doctests so that the README stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
