@@ -11,7 +11,7 @@ use core::hint::black_box;
 use core::sync::atomic::{AtomicUsize, Ordering};
 use std::alloc::System;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use unicorrn_attention::{
     AttentionScratch, GaussianParams, SdpaParams, gaussian_attention, gaussian_attention_reference,
     sdpa, sdpa_reference,
@@ -156,6 +156,9 @@ fn gaussian(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("gaussian 5000q x 12288k, D=256, values 256+256+4");
     group.sample_size(10);
+    // Elements per second below are FLOP/s of the streaming kernel: logits (D = 256) and
+    // the 516 value columns, 2 per multiply-add.
+    group.throughput(Throughput::Elements(2 * 5000 * 12288 * (256 + 516)));
     for (name, par) in [
         ("streaming seq", Par::Seq),
         ("streaming 2 threads", Par::threads(2)),
@@ -199,6 +202,15 @@ fn vit_sdpa(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("sdpa 768 tokens x 16 heads x 64 (ViT-L layer)");
     group.sample_size(10);
+    // Elements per second below are FLOP/s: q·kᵀ and p·v, 2 per multiply-add.
+    group.throughput(Throughput::Elements((2 * 2 * n * n * width) as u64));
+    let mut blocks_256 = AttentionScratch::with_block_sizes(128, 256).expect("non-zero blocks");
+    group.bench_function("streaming seq, 256-key blocks", |b| {
+        b.iter(|| {
+            sdpa(q, k, v, out.as_mut(), params, black_box(&mut blocks_256), Par::Seq)
+                .expect("shapes agree");
+        });
+    });
     for (name, par) in [
         ("streaming seq", Par::Seq),
         ("streaming 2 threads", Par::threads(2)),

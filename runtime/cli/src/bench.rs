@@ -217,6 +217,7 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
             "threads": ctx.threads,
             "precision": "f32",
             "reps": args.reps,
+            "seed": args.seed,
             "queries": unicorrn_model::bench::QUERIES,
             "image": [unicorrn_model::bench::IMAGE_WIDTH, unicorrn_model::bench::IMAGE_HEIGHT],
             "cloud_points": unicorrn_model::bench::CLOUD_POINTS,
