@@ -207,8 +207,16 @@ fn vit_sdpa(c: &mut Criterion) {
     let mut blocks_256 = AttentionScratch::with_block_sizes(128, 256).expect("non-zero blocks");
     group.bench_function("streaming seq, 256-key blocks", |b| {
         b.iter(|| {
-            sdpa(q, k, v, out.as_mut(), params, black_box(&mut blocks_256), Par::Seq)
-                .expect("shapes agree");
+            sdpa(
+                q,
+                k,
+                v,
+                out.as_mut(),
+                params,
+                black_box(&mut blocks_256),
+                Par::Seq,
+            )
+            .expect("shapes agree");
         });
     });
     for (name, par) in [

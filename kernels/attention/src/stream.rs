@@ -246,24 +246,15 @@ fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
     let block_max = lane_max(logits);
     let new_max = max.max(block_max);
     let rescale = math::exp(*max - new_max);
-    for s in logits.iter_mut() {
-        // Weights below e^-64 (1.6e-28 of the largest) are dropped: they cannot change an f32
-        // result, and as subnormal numbers they would slow every later multiply.
-        let d = *s - new_max;
-        *s = if d < FLUSH_BELOW {
-            f32::NEG_INFINITY
-        } else {
-            d
-        };
-    }
-    math::exp_inplace(logits);
-    let block_sum = lane_sum(logits);
+    // Weights below e^-64 (1.6e-28 of the largest) are dropped: they cannot change an f32
+    // result, and as subnormal numbers they would slow every later multiply.
+    let block_sum = math::exp_shifted_sum(logits, new_max, FLUSH_BELOW);
     *sum = *sum * rescale + block_sum;
     *max = new_max;
     rescale
 }
 
-/// Lanes of the reductions below: one AVX-512 register of f32.
+/// Lanes of the running maxima below: one AVX-512 register of f32.
 const LANES: usize = 16;
 
 /// The largest value (`−∞` for none), kept in `LANES` running maxima so that the compiler
@@ -283,25 +274,4 @@ fn lane_max(values: &[f32]) -> f32 {
         .copied()
         .fold(f32::NEG_INFINITY, f32::max);
     lanes.iter().copied().fold(tail, f32::max)
-}
-
-/// The sum, in `LANES` partial sums added pairwise at the end (vectorisable; a different,
-/// and more accurate, rounding than one running sum).
-#[inline(always)]
-fn lane_sum(values: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; LANES];
-    let mut chunks = values.chunks_exact(LANES);
-    for chunk in &mut chunks {
-        for (s, &v) in lanes.iter_mut().zip(chunk) {
-            *s += v;
-        }
-    }
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for l in 0..width {
-            lanes[l] += lanes[l + width];
-        }
-    }
-    lanes[0] + chunks.remainder().iter().sum::<f32>()
 }

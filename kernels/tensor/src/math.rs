@@ -114,6 +114,53 @@ pub fn exp_inplace(values: &mut [f32]) {
     vectorized(values, exp_slice::<true>, exp_slice::<false>);
 }
 
+/// One online-softmax step over a row, in one pass: `v ← e^(v − max)` for every element,
+/// with differences below `flush_below` giving exactly 0, and returns the sum of the new
+/// values (added in 16 lanes, then pairwise). Vectorised as [`exp_inplace`], whose
+/// exponential it uses.
+pub fn exp_shifted_sum(values: &mut [f32], max: f32, flush_below: f32) -> f32 {
+    vectorized(
+        (values, max, flush_below),
+        |(v, m, f)| exp_shifted_sum_slice::<true>(v, m, f),
+        |(v, m, f)| exp_shifted_sum_slice::<false>(v, m, f),
+    )
+}
+
+/// Lanes of the sums of [`exp_shifted_sum`]: one AVX-512 register of f32.
+const SUM_LANES: usize = 16;
+
+#[inline(always)]
+fn exp_shifted_sum_slice<const FMA: bool>(values: &mut [f32], max: f32, flush_below: f32) -> f32 {
+    let one = |v: &mut f32| {
+        let d = *v - max;
+        *v = if d < flush_below {
+            0.0
+        } else {
+            exp_fast::<FMA>(d)
+        };
+        *v
+    };
+    let mut lanes = [0.0f32; SUM_LANES];
+    let mut chunks = values.chunks_exact_mut(SUM_LANES);
+    for chunk in &mut chunks {
+        for (s, v) in lanes.iter_mut().zip(chunk.iter_mut()) {
+            *s += one(v);
+        }
+    }
+    let mut tail = 0.0;
+    for v in chunks.into_remainder() {
+        tail += one(v);
+    }
+    let mut width = SUM_LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
+        }
+    }
+    lanes[0] + tail
+}
+
 #[inline(always)]
 fn exp_slice<const FMA: bool>(values: &mut [f32]) {
     for v in values {

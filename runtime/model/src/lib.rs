@@ -12,7 +12,7 @@
 //!   and, through a probe and [`Trace`], every intermediate the fixtures record.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
-//! * [`bench`]: the reference timing setup (the LARGE model with random weights, inputs of
+//! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
 //!   the reference sizes), for `unicorrn bench`. `forward_timed` also returns [`StageTimes`].
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
 //!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
