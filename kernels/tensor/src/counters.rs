@@ -71,6 +71,10 @@ pub fn take() -> GemmCounters {
 }
 
 /// Runs `f`, a product of `multiply_adds` on `threads` threads, and counts it when on.
+#[cfg_attr(
+    not(feature = "std"),
+    allow(dead_code, reason = "only the std GEMM paths are counted")
+)]
 pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() -> R) -> R {
     #[cfg(feature = "std")]
     {

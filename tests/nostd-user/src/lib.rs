@@ -15,6 +15,7 @@ use alloc::vec::Vec;
 
 use unicorrn_abspe::BijectivePosEncoding;
 use unicorrn_attention::{AttentionScratch, GaussianParams, gaussian_attention};
+use unicorrn_bf16_gemm::{Backend, F32View, F32ViewMut, PackedBf16, linear_bf16};
 use unicorrn_geometry::{RansacOptions, rigid_ransac};
 use unicorrn_knn::{GaussianKnn, KnnIndex};
 use unicorrn_protocol::{Limits, QueryShape, SideShape, layout_request, validate_request};
@@ -33,6 +34,9 @@ pub struct Summary {
     pub pooled: Vec<[f32; 2]>,
     /// Largest `|decode(encode(x)) − x|` over the queries.
     pub round_trip_error: f32,
+    /// Largest relative change of the attended positions through a bf16 identity Linear
+    /// (≤ 2⁻⁹, the bf16 rounding).
+    pub bf16_error: f32,
     /// Mean of the LayerNorm-ed attention outputs (≈ 0).
     pub normalized_mean: f32,
     /// Inliers of the rigid registration against the moved copy.
@@ -141,6 +145,26 @@ pub fn describe_cloud(
     .map_err(fail("tensor: layer_norm"))?;
     let normalized_mean = normalized.data().iter().sum::<f32>() / normalized.data().len() as f32;
 
+    // unicorrn-bf16-gemm: the same coordinates through a bf16 Linear (the identity, so the
+    // output is the input rounded to bf16), on the portable backend (the only one without std).
+    let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let packed = PackedBf16::from_f32(&identity, 3, 3).map_err(fail("bf16-gemm: pack"))?;
+    let mut through_bf16 = alloc::vec![0.0f32; queries.len() * 3];
+    linear_bf16(
+        F32View::new(where_.data(), queries.len(), 3).map_err(fail("bf16-gemm: x"))?,
+        &packed,
+        None,
+        F32ViewMut::new(&mut through_bf16, queries.len(), 3).map_err(fail("bf16-gemm: out"))?,
+        false,
+        Backend::Portable,
+    )
+    .map_err(fail("bf16-gemm: linear"))?;
+    let bf16_error = through_bf16
+        .iter()
+        .zip(where_.data())
+        .map(|(a, b)| (a - b).abs() / b.abs().max(1e-30))
+        .fold(0.0f32, f32::max);
+
     // unicorrn-geometry: register the cloud against a copy moved by (1, 2, 3).
     let moved: Vec<[f32; 3]> = points
         .iter()
@@ -171,6 +195,7 @@ pub fn describe_cloud(
             .map(|i| [knn.row(i)[0], attended.row(i)[0]])
             .collect(),
         round_trip_error,
+        bf16_error,
         normalized_mean,
         inliers: rigid.inliers.len(),
         translation: rigid.model.translation.to_array(),
@@ -204,6 +229,11 @@ mod tests {
             "the second query sits on point 5"
         );
         assert!(s.round_trip_error < 1e-4, "{}", s.round_trip_error);
+        assert!(
+            s.bf16_error > 0.0 && s.bf16_error <= 1.0 / 512.0,
+            "{}",
+            s.bf16_error
+        );
         assert!(s.normalized_mean.abs() < 1e-4);
         assert_eq!(s.inliers, 6);
         for (t, want) in s.translation.iter().zip([1.0, 2.0, 3.0]) {

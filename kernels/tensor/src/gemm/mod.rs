@@ -20,8 +20,9 @@ use std::sync::OnceLock;
 
 /// Depth of one packed slice of the inner dimension.
 const KC: usize = 256;
-/// Columns of `B` packed at a time (bounds the packed-`B` buffer at 4 MiB).
-const NC: usize = 4096;
+/// Columns of `B` packed at a time: the packed slice (1 MiB) and the packed block of `A`
+/// stay in L2 together (with 4096 the wide products, qkv and fc1, ran 4–7 % slower).
+const NC: usize = 1024;
 
 /// The micro-kernels this build can run, best first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
