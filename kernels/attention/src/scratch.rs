@@ -14,13 +14,15 @@ use crate::AttentionError;
 /// `block_q × block_k` tile of logits and one `block_q × Σ(stream width / heads)` tile of
 /// accumulators (plus two `block_q` vectors for the running maximum and sum), and, for the
 /// Gaussian kernel, `‖k‖²` for every key and head (`keys × heads` floats, computed once per
-/// call). For the decoder (128 × 256 tiles, value streams 256 + 256 + 4, 12288 keys) that is
-/// about 0.4 MB per thread plus 48 kB.
+/// call). For the decoder (256 × 256 tiles, value streams 256 + 4, 12288 keys) that is
+/// about 0.5 MB per thread plus 48 kB.
 ///
-/// The blocks are 128 queries × 256 keys by default: a query block streams all keys and
-/// values once, so larger query blocks cut memory traffic, and a 128 × 256 logit tile, a
-/// 256-key slice of `k` and `V` (`d = 256`, values 516 wide) and the accumulators stay
-/// within a 2 MB L2 cache.
+/// The blocks are 256 queries × 256 keys by default (all keys, up to 1024, in one block): a
+/// query block streams all keys and values once and packs each key block for its products,
+/// so larger query blocks cut memory traffic and packing (the decoder's attention ran 26 %
+/// faster with 256 than with 128 on a 2 MB-L2 Xeon, and 7 % faster again with 512, which
+/// would overflow the 512 kB L2 of the AVX2 EPYCs), while a 256 × 256 logit tile, a
+/// 256-key slice of `k` and `V` and the accumulators stay within L2.
 #[derive(Clone)]
 pub struct AttentionScratch {
     query_block: usize,
@@ -55,15 +57,15 @@ pub(crate) struct Tiles {
 
 impl AttentionScratch {
     /// Default number of queries per block.
-    pub const DEFAULT_QUERY_BLOCK: usize = 128;
+    pub const DEFAULT_QUERY_BLOCK: usize = 256;
     /// Default number of keys per block.
     pub const DEFAULT_KEY_BLOCK: usize = 256;
     /// With the default blocks, up to this many keys are one block: a self-attention over a
     /// ViT image (768 tokens) or a point patch (≤ 1024) then needs no online rescaling, and
-    /// its `P · V` product runs over all keys at once (a 128 × 1024 logit tile is 512 kB).
+    /// its `P · V` product runs over all keys at once (a 256 × 1024 logit tile is 1 MB).
     pub const DEFAULT_ONE_BLOCK_UP_TO: usize = 1024;
 
-    /// An empty scratch with the default blocks (128 queries × 256 keys, or all keys up to
+    /// An empty scratch with the default blocks (256 queries × 256 keys, or all keys up to
     /// [`DEFAULT_ONE_BLOCK_UP_TO`](Self::DEFAULT_ONE_BLOCK_UP_TO)).
     pub fn new() -> Self {
         Self {

@@ -341,7 +341,7 @@ fn sdpa_tolerance(c: &Case, scale: f32) -> f32 {
 
 #[test]
 fn default_blocks_match_reference() {
-    // Sizes above the default blocks (128 queries × 256 keys) with ragged tails, two heads
+    // Sizes above the default blocks (256 queries × 256 keys) with ragged tails, two heads
     // and the decoder's three streams, scaled down.
     let (nq, nk, heads, dh) = (300, 600, 2, 8);
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
