@@ -2,7 +2,7 @@
 
 use alloc::vec::Vec;
 
-use unicorrn_tensor::TensorError;
+use unicorrn_tensor::{MatRef, PackedMat, TensorError};
 
 use crate::AttentionError;
 
@@ -31,6 +31,61 @@ pub struct AttentionScratch {
     one_block_up_to: usize,
     pub(crate) key_norms: Vec<f32>,
     pub(crate) workers: Vec<Worker>,
+    /// Keys and values packed once per call for the GEMM kernel: per head `Kₕᵀ`, then per
+    /// value stream and head `Vₕ` (see [`Packs`]).
+    pub(crate) packed: Vec<PackedMat>,
+}
+
+/// Refills `packed[i]` from `sources[i]` (`true`: packed transposed), on up to `threads`
+/// threads.
+fn pack_all(packed: &mut [PackedMat], sources: &[(MatRef<'_>, bool)], threads: usize) {
+    #[cfg(feature = "std")]
+    if threads > 1 && packed.len() > 1 {
+        // Halves of about equal work: split where the running element count passes half.
+        let total: usize = sources.iter().map(|(m, _)| m.rows() * m.cols()).sum();
+        let mut sum = 0;
+        let mid = sources
+            .iter()
+            .position(|(m, _)| {
+                sum += m.rows() * m.cols();
+                2 * sum >= total
+            })
+            .map_or(1, |i| (i + 1).clamp(1, packed.len() - 1));
+        let (left, right) = packed.split_at_mut(mid);
+        let first = threads / 2;
+        rayon::join(
+            || pack_all(left, &sources[..mid], first),
+            || pack_all(right, &sources[mid..], threads - first),
+        );
+        return;
+    }
+    let _ = threads;
+    for (p, (m, transposed)) in packed.iter_mut().zip(sources) {
+        if *transposed {
+            p.refill_transposed(*m);
+        } else {
+            p.refill_plain(*m);
+        }
+    }
+}
+
+/// The packed keys and values of one call, shared read-only by every worker.
+#[derive(Clone, Copy)]
+pub(crate) struct Packs<'a> {
+    pub(crate) all: &'a [PackedMat],
+    pub(crate) heads: usize,
+}
+
+impl<'a> Packs<'a> {
+    /// `Kₕᵀ` (`head_dim × keys`).
+    pub(crate) fn keys(&self, head: usize) -> &'a PackedMat {
+        &self.all[head]
+    }
+
+    /// `Vₕ` of value stream `stream` (`keys × width`).
+    pub(crate) fn values(&self, stream: usize, head: usize) -> &'a PackedMat {
+        &self.all[self.heads * (1 + stream) + head]
+    }
 }
 
 /// One thread's tiles.
@@ -74,6 +129,7 @@ impl AttentionScratch {
             one_block_up_to: Self::DEFAULT_ONE_BLOCK_UP_TO,
             key_norms: Vec::new(),
             workers: Vec::new(),
+            packed: Vec::new(),
         }
     }
 
@@ -158,6 +214,43 @@ impl AttentionScratch {
             &mut self.key_norms[..key_norms],
             &mut self.workers[..threads],
         ))
+    }
+
+    /// Packs `Kₕᵀ` for every head and `Vₕ` for every stream and head, reusing the memory of
+    /// earlier calls, shared out among `threads` threads.
+    pub(crate) fn pack(
+        &mut self,
+        k: MatRef<'_>,
+        values: &[MatRef<'_>],
+        heads: usize,
+        head_dim: usize,
+        threads: usize,
+    ) -> Result<Packs<'_>, AttentionError> {
+        let empty = unicorrn_tensor::Mat::zeros(0, 0);
+        let mut sources = Vec::with_capacity(heads * (1 + values.len()));
+        for h in 0..heads {
+            sources.push((k.columns(h * head_dim, head_dim)?, true));
+        }
+        for v in values {
+            let width = v.cols() / heads;
+            for h in 0..heads {
+                // A zero-width stream is never multiplied: a placeholder keeps the indices.
+                let m = if width == 0 {
+                    empty.as_ref()
+                } else {
+                    v.columns(h * width, width)?
+                };
+                sources.push((m, false));
+            }
+        }
+        while self.packed.len() < sources.len() {
+            self.packed.push(PackedMat::plain(empty.as_ref()));
+        }
+        pack_all(&mut self.packed[..sources.len()], &sources, threads);
+        Ok(Packs {
+            all: &self.packed,
+            heads,
+        })
     }
 }
 

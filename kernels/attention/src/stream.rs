@@ -11,12 +11,12 @@
 #[cfg(feature = "std")]
 use alloc::vec::Vec;
 
-use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add};
+use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add, matmul_packed};
 
 use crate::check::Plan;
 use crate::logits::Logits;
 use crate::rows::{iter_rows, row_mut};
-use crate::scratch::{Tiles, Worker};
+use crate::scratch::{Packs, Tiles, Worker};
 use crate::{AttentionError, AttentionScratch};
 
 /// One validated attention call.
@@ -59,18 +59,56 @@ pub(crate) fn attend(
     } else {
         0
     };
-    let (key_norms, workers) = scratch.prepare(threads, tiles, norms_len)?;
+    scratch.prepare(threads, tiles, norms_len)?;
+    // Every query block multiplies the same keys and values: packed once for the GEMM
+    // kernel here (key blocks of 256 fall on its slice boundaries), not once per block.
+    let packable = tiles.keys == keys || tiles.keys.is_multiple_of(PACK_SLICE);
+    if packable {
+        scratch.pack(
+            problem.k,
+            problem.values,
+            heads,
+            problem.plan.head_dim,
+            thread_budget(par),
+        )?;
+    }
+    let AttentionScratch {
+        key_norms,
+        workers,
+        packed,
+        ..
+    } = scratch;
+    let key_norms = &mut key_norms[..norms_len];
     if problem.logits.uses_key_norms() {
         fill_key_norms(problem, key_norms);
     }
     let key_norms: &[f32] = key_norms;
+    let packs = packable.then_some(Packs { all: packed, heads });
+    let workers = &mut workers[..threads];
+    let shared = Shared {
+        key_norms,
+        tiles,
+        packs,
+    };
     match workers {
         #[cfg(feature = "std")]
-        [_, _, ..] => attend_threaded(problem, outputs, workers, key_norms, tiles, rows_per_thread),
+        [_, _, ..] => attend_threaded(problem, outputs, workers, shared, rows_per_thread),
         // One thread (always so without `std`).
-        [worker, ..] => attend_rows(problem, 0, queries, outputs, worker, key_norms, tiles),
+        [worker, ..] => attend_rows(problem, 0, queries, outputs, worker, shared),
         [] => Ok(()),
     }
+}
+
+/// Depth of the GEMM kernel's packed slices: key blocks that are a multiple of it can be
+/// multiplied from keys and values packed once per call.
+const PACK_SLICE: usize = 256;
+
+/// What every worker of one call reads.
+#[derive(Clone, Copy)]
+struct Shared<'a> {
+    key_norms: &'a [f32],
+    tiles: Tiles,
+    packs: Option<Packs<'a>>,
 }
 
 /// How many threads `par` allows here: one without `std`.
@@ -104,8 +142,7 @@ fn attend_threaded(
     problem: &Problem<'_>,
     outputs: &mut [MatMut<'_>],
     workers: &mut [Worker],
-    key_norms: &[f32],
-    tiles: Tiles,
+    shared: Shared<'_>,
     rows_per_thread: usize,
 ) -> Result<(), AttentionError> {
     let queries = problem.plan.queries;
@@ -136,7 +173,7 @@ fn attend_threaded(
             let rows = rows_per_thread.min(queries - row0);
             scope.spawn(move |_| {
                 let mut outs = outs;
-                *slot = attend_rows(problem, row0, rows, &mut outs, worker, key_norms, tiles);
+                *slot = attend_rows(problem, row0, rows, &mut outs, worker, shared);
             });
         }
     });
@@ -150,9 +187,13 @@ fn attend_rows(
     rows: usize,
     outputs: &mut [MatMut<'_>],
     worker: &mut Worker,
-    key_norms: &[f32],
-    tiles: Tiles,
+    shared: Shared<'_>,
 ) -> Result<(), AttentionError> {
+    let Shared {
+        key_norms,
+        tiles,
+        packs,
+    } = shared;
     let Plan {
         keys,
         heads,
@@ -186,7 +227,15 @@ fn attend_rows(
                     .row_block(j0, m)?
                     .columns(h * head_dim, head_dim)?;
                 let mut weights = MatMut::new(&mut logit_buf[..n * m], n, m)?;
-                linear(q, k, None, weights.reborrow(), Par::Seq)?;
+                let packed_keys = packs
+                    .map(|p| p.keys(h))
+                    .filter(|p| p.fits(&(0..head_dim), &(j0..j0 + m)));
+                match packed_keys {
+                    Some(p) => {
+                        matmul_packed(q, p, 0..head_dim, j0..j0 + m, weights.reborrow(), false)?
+                    }
+                    None => linear(q, k, None, weights.reborrow(), Par::Seq)?,
+                }
                 let norms: &[f32] = if key_norms.is_empty() {
                     &[]
                 } else {
@@ -205,12 +254,23 @@ fn attend_rows(
                     }
                 });
                 let mut offset = 0;
-                for v in problem.values {
+                for (s, v) in problem.values.iter().enumerate() {
                     let width = v.cols() / heads;
                     if width > 0 {
-                        let v = v.row_block(j0, m)?.columns(h * width, width)?;
                         let dst = acc.columns_mut(offset, width)?;
-                        matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
+                        let packed_values = packs
+                            .map(|p| p.values(s, h))
+                            .filter(|p| p.fits(&(j0..j0 + m), &(0..width)));
+                        match packed_values {
+                            Some(p) => {
+                                let w = weights.as_ref();
+                                matmul_packed(w, p, j0..j0 + m, 0..width, dst, true)?;
+                            }
+                            None => {
+                                let v = v.row_block(j0, m)?.columns(h * width, width)?;
+                                matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
+                            }
+                        }
                     }
                     offset += width;
                 }

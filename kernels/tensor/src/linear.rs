@@ -1,5 +1,7 @@
 //! `y = x Wᵀ + b` with the weight stored `(out, in)`, as `torch.nn.Linear`.
 
+use core::ops::Range;
+
 use crate::{MatMut, MatRef, Par, TensorError};
 
 /// Below this many multiply-adds a matmul runs on one thread: on small products the
@@ -139,6 +141,198 @@ fn matmul_plain(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>, accumulate: b
     {
         let _ = par;
         portable_matmul(a, b, out, accumulate);
+    }
+}
+
+/// A right-hand side `B (k × m)` packed once for many products `a · B[depth, cols]` — an
+/// attention's keys or values, multiplied by every query block. With `std` on an AVX-512 or
+/// AVX2 CPU it holds the GEMM micro-kernel's panels, so the products skip packing `B`;
+/// elsewhere a row-major copy.
+#[derive(Clone, Debug)]
+pub struct PackedMat {
+    repr: PackedRepr,
+}
+
+#[derive(Clone, Debug)]
+enum PackedRepr {
+    #[cfg(feature = "std")]
+    Panels(crate::gemm::Packed),
+    Plain(crate::Mat),
+}
+
+impl PackedMat {
+    /// `B = wᵀ` for `w (m × k)`: the form of `q · kᵀ`, with `w` the keys.
+    pub fn transposed(w: MatRef<'_>) -> Self {
+        #[cfg(feature = "std")]
+        if let Some(isa) = crate::gemm::selected()
+            && w.rows() > 0
+            && w.cols() > 0
+        {
+            let (data, stride) = w.raw_parts();
+            let rhs = crate::gemm::Rhs::Transposed { w: data, stride };
+            return Self {
+                repr: PackedRepr::Panels(crate::gemm::Packed::new(isa, rhs, w.cols(), w.rows())),
+            };
+        }
+        let mut plain = crate::Mat::zeros(w.cols(), w.rows());
+        for (i, row) in w.iter_rows().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                plain.row_mut(j)[i] = v;
+            }
+        }
+        Self {
+            repr: PackedRepr::Plain(plain),
+        }
+    }
+
+    /// Packs `B = wᵀ` in place of what this held, reusing its memory (see
+    /// [`transposed`](Self::transposed)).
+    pub fn refill_transposed(&mut self, w: MatRef<'_>) {
+        #[cfg(feature = "std")]
+        if let (PackedRepr::Panels(p), Some(isa)) = (&mut self.repr, crate::gemm::selected())
+            && w.rows() > 0
+            && w.cols() > 0
+        {
+            let (data, stride) = w.raw_parts();
+            p.refill(
+                isa,
+                crate::gemm::Rhs::Transposed { w: data, stride },
+                w.cols(),
+                w.rows(),
+            );
+            return;
+        }
+        *self = Self::transposed(w);
+    }
+
+    /// Packs `B = b` in place of what this held, reusing its memory (see
+    /// [`plain`](Self::plain)).
+    pub fn refill_plain(&mut self, b: MatRef<'_>) {
+        #[cfg(feature = "std")]
+        if let (PackedRepr::Panels(p), Some(isa)) = (&mut self.repr, crate::gemm::selected())
+            && b.rows() > 0
+            && b.cols() > 0
+        {
+            let (data, stride) = b.raw_parts();
+            p.refill(
+                isa,
+                crate::gemm::Rhs::Plain { b: data, stride },
+                b.rows(),
+                b.cols(),
+            );
+            return;
+        }
+        *self = Self::plain(b);
+    }
+
+    /// `B = b` for `b (k × m)`: the form of `p · v`.
+    pub fn plain(b: MatRef<'_>) -> Self {
+        #[cfg(feature = "std")]
+        if let Some(isa) = crate::gemm::selected()
+            && b.rows() > 0
+            && b.cols() > 0
+        {
+            let (data, stride) = b.raw_parts();
+            let rhs = crate::gemm::Rhs::Plain { b: data, stride };
+            return Self {
+                repr: PackedRepr::Panels(crate::gemm::Packed::new(isa, rhs, b.rows(), b.cols())),
+            };
+        }
+        Self {
+            repr: PackedRepr::Plain(b.to_mat()),
+        }
+    }
+
+    /// Rows of `B` (the inner dimension `k`).
+    pub fn rows(&self) -> usize {
+        match &self.repr {
+            #[cfg(feature = "std")]
+            PackedRepr::Panels(p) => p.k,
+            PackedRepr::Plain(m) => m.rows(),
+        }
+    }
+
+    /// Columns of `B`.
+    pub fn cols(&self) -> usize {
+        match &self.repr {
+            #[cfg(feature = "std")]
+            PackedRepr::Panels(p) => p.m,
+            PackedRepr::Plain(m) => m.cols(),
+        }
+    }
+
+    /// Whether [`matmul_packed`] can take the block `B[depth, cols]`: always for the
+    /// row-major copy; for panels, blocks that start on the packing's slice boundaries (a
+    /// multiple of 256 rows; a multiple of 32 columns within one block of 1024, or running
+    /// to the end) and end on one or at the end.
+    pub fn fits(&self, depth: &Range<usize>, cols: &Range<usize>) -> bool {
+        let inside = depth.start < depth.end
+            && depth.end <= self.rows()
+            && cols.start < cols.end
+            && cols.end <= self.cols();
+        match &self.repr {
+            #[cfg(feature = "std")]
+            PackedRepr::Panels(p) => inside && p.supports(cols, depth),
+            PackedRepr::Plain(_) => inside,
+        }
+    }
+}
+
+/// `out (+)= a · B[depth, cols]` on the calling thread, for a [`PackedMat`] `B`: `a` has
+/// `depth.len()` columns, `out` has `a.rows()` rows and `cols.len()` columns. The same
+/// arithmetic as [`matmul`] on the unpacked block, bit for bit.
+///
+/// # Errors
+/// [`TensorError::Dim`] for shapes that disagree; [`TensorError::Invalid`] for a block that
+/// does not [`fit`](PackedMat::fits).
+pub fn matmul_packed(
+    a: MatRef<'_>,
+    b: &PackedMat,
+    depth: Range<usize>,
+    cols: Range<usize>,
+    mut out: MatMut<'_>,
+    accumulate: bool,
+) -> Result<(), TensorError> {
+    if !b.fits(&depth, &cols) {
+        return Err(TensorError::Invalid {
+            param: "packed block",
+            requirement: "inside B and on the packing's slice boundaries",
+        });
+    }
+    TensorError::check_dim("lhs", "cols", depth.len(), a.cols())?;
+    TensorError::check_dim("output", "rows", a.rows(), out.rows())?;
+    TensorError::check_dim("output", "cols", cols.len(), out.cols())?;
+    match &b.repr {
+        #[cfg(feature = "std")]
+        PackedRepr::Panels(packed) => {
+            if out.rows() == 0 {
+                return Ok(());
+            }
+            let (data, stride) = a.raw_parts();
+            let lhs = crate::gemm::Lhs { data, stride };
+            let (rows, width) = (out.rows(), out.cols());
+            let multiply_adds = rows * width * depth.len();
+            let (os, o_stride) = out.raw_parts_mut();
+            let dst = crate::gemm::Dst {
+                data: os,
+                rows,
+                cols: width,
+                stride: o_stride,
+            };
+            crate::counters::timed(multiply_adds, 1, || {
+                crate::gemm::gemm_packed(dst, lhs, packed, cols, depth, None, accumulate, 1);
+            });
+            Ok(())
+        }
+        PackedRepr::Plain(m) => {
+            let block = m.as_ref().row_block(depth.start, depth.len())?;
+            let block = block.columns(cols.start, cols.len())?;
+            if accumulate {
+                matmul_add(a, block, out, Par::Seq)
+            } else {
+                matmul(a, block, out, Par::Seq)
+            }
+        }
     }
 }
 
@@ -508,6 +702,85 @@ mod tests {
             portable_matmul(x.as_ref(), wt.as_ref(), portable.as_mut(), false);
             for (a, b) in portable.data().iter().zip(par_mm.data()) {
                 assert!((a - b).abs() < 1e-3, "matmul {n}x{k}x{m}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// Products from a packed `B` equal the same products from the unpacked block, bit for
+    /// bit, for blocks on the slice boundaries (both storage orders, accumulating or not);
+    /// blocks off them are refused by name.
+    #[test]
+    fn packed_products_equal_unpacked_ones() {
+        let (k, m) = (600, 1100);
+        let b = filled(k, m, 11);
+        let bt = {
+            let mut t = Mat::zeros(m, k);
+            for i in 0..k {
+                for j in 0..m {
+                    t.row_mut(j)[i] = b.row(i)[j];
+                }
+            }
+            t
+        };
+        // Refilled from other shapes: the memory is reused, the answers are the same.
+        let mut plain = PackedMat::plain(filled(30, 70, 1).as_ref());
+        plain.refill_plain(b.as_ref());
+        let mut transposed = PackedMat::transposed(filled(9, 3, 2).as_ref());
+        transposed.refill_transposed(bt.as_ref());
+        assert_eq!((plain.rows(), plain.cols()), (k, m));
+        assert_eq!((transposed.rows(), transposed.cols()), (k, m));
+        for (depth, cols) in [
+            (0..k, 0..m),
+            (256..512, 0..1024),
+            (512..k, 32..200),
+            (0..256, 1024..m),
+            (256..k, 992..1024),
+        ] {
+            let a = filled(37, depth.len(), 12);
+            let block = b.as_ref().row_block(depth.start, depth.len()).unwrap();
+            let block = block.columns(cols.start, cols.len()).unwrap();
+            for accumulate in [false, true] {
+                let start = filled(37, cols.len(), 13);
+                let mut want = start.clone();
+                if accumulate {
+                    matmul_add(a.as_ref(), block, want.as_mut(), Par::Seq).unwrap();
+                } else {
+                    matmul(a.as_ref(), block, want.as_mut(), Par::Seq).unwrap();
+                }
+                for packed in [&plain, &transposed] {
+                    assert!(packed.fits(&depth, &cols), "{depth:?} {cols:?}");
+                    let mut got = start.clone();
+                    matmul_packed(
+                        a.as_ref(),
+                        packed,
+                        depth.clone(),
+                        cols.clone(),
+                        got.as_mut(),
+                        accumulate,
+                    )
+                    .unwrap();
+                    assert_eq!(got, want, "{depth:?} {cols:?} accumulate {accumulate}");
+                }
+            }
+        }
+        if crate::gemm::selected().is_some() {
+            for (depth, cols) in [
+                (100..300, 0..64),
+                (0..300, 0..64),
+                (0..k, 5..64),
+                (0..k, 1000..1100),
+            ] {
+                assert!(!plain.fits(&depth, &cols), "{depth:?} {cols:?}");
+                let a = filled(3, depth.len(), 1);
+                let mut out = Mat::zeros(3, cols.len());
+                let err = matmul_packed(a.as_ref(), &plain, depth, cols, out.as_mut(), false);
+                assert!(matches!(
+                    err,
+                    Err(TensorError::Invalid {
+                        param: "packed block",
+                        ..
+                    })
+                ));
             }
         }
     }

@@ -236,6 +236,138 @@ pub(crate) fn gemm(
     PACKED_B.set(b_buf);
 }
 
+/// `B` packed once into the micro-kernel's panels, for many products: slice `(jc, pc)` —
+/// columns `jc .. jc + NC`, depths `pc .. pc + KC` — lies at `offsets[jc / NC][pc / KC]`.
+#[derive(Clone, Debug)]
+pub(crate) struct Packed {
+    pub(crate) isa: Isa,
+    data: Vec<f32>,
+    offsets: Vec<Vec<usize>>,
+    /// Depth (rows of `B`).
+    pub(crate) k: usize,
+    /// Columns of `B`.
+    pub(crate) m: usize,
+}
+
+impl Packed {
+    /// Packs all of `rhs` (`k × m`).
+    pub(crate) fn new(isa: Isa, rhs: Rhs<'_>, k: usize, m: usize) -> Self {
+        let mut packed = Self {
+            isa,
+            data: Vec::new(),
+            offsets: Vec::new(),
+            k: 0,
+            m: 0,
+        };
+        packed.refill(isa, rhs, k, m);
+        packed
+    }
+
+    /// Packs `rhs` (`k × m`) in place of what this held, reusing its memory.
+    pub(crate) fn refill(&mut self, isa: Isa, rhs: Rhs<'_>, k: usize, m: usize) {
+        let nr = isa.tile().1;
+        self.offsets.clear();
+        let mut len = 0;
+        for jc in (0..m).step_by(NC) {
+            let panels = NC.min(m - jc).div_ceil(nr);
+            let mut row = Vec::new();
+            for pc in (0..k).step_by(KC) {
+                row.push(len);
+                len += panels * nr * KC.min(k - pc);
+            }
+            self.offsets.push(row);
+        }
+        // Every element is written by the packing (panels are zero-padded there).
+        self.data.resize(len, 0.0);
+        for (jb, jc) in (0..m).step_by(NC).enumerate() {
+            let nc = NC.min(m - jc);
+            let panels = nc.div_ceil(nr);
+            for (pb, pc) in (0..k).step_by(KC).enumerate() {
+                let kc = KC.min(k - pc);
+                let start = self.offsets[jb][pb];
+                let out = &mut self.data[start..start + panels * nr * kc];
+                pack_b(isa, rhs, pc, kc, jc, nc, nr, out);
+            }
+        }
+        (self.isa, self.k, self.m) = (isa, k, m);
+    }
+
+    /// Whether columns `cols` and depths `depth` can be multiplied from the packed panels:
+    /// both start on a slice boundary (`cols` on a panel and within one `NC` block unless it
+    /// runs to the end; `depth` on a `KC` slice) and `depth` ends on one.
+    pub(crate) fn supports(
+        &self,
+        cols: &core::ops::Range<usize>,
+        depth: &core::ops::Range<usize>,
+    ) -> bool {
+        let nr = self.isa.tile().1;
+        let cols_ok = cols.start.is_multiple_of(nr)
+            && cols.end <= self.m
+            && (cols.end == self.m || cols.start / NC == (cols.end.max(1) - 1) / NC);
+        let depth_ok = depth.start.is_multiple_of(KC)
+            && depth.end <= self.k
+            && (depth.end == self.k || depth.end.is_multiple_of(KC));
+        cols_ok && depth_ok && cols.start < cols.end && depth.start < depth.end
+    }
+}
+
+/// `dst (+)= lhs · B[depth, cols] (+ bias)` from packed panels: `lhs` has `depth.len()`
+/// columns, `dst` has `cols.len()`. The caller checked [`Packed::supports`].
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the product's operands and options"
+)]
+pub(crate) fn gemm_packed(
+    mut dst: Dst<'_>,
+    lhs: Lhs<'_>,
+    packed: &Packed,
+    cols: core::ops::Range<usize>,
+    depth: core::ops::Range<usize>,
+    bias: Option<&[f32]>,
+    accumulate: bool,
+    threads: usize,
+) {
+    let isa = packed.isa;
+    let (mr, nr) = isa.tile();
+    let n = dst.rows;
+    if n == 0 || cols.is_empty() {
+        return;
+    }
+    let threads = threads.clamp(1, n.div_ceil(mr));
+    let mut start = cols.start;
+    while start < cols.end {
+        let jc = start / NC * NC;
+        let end = cols.end.min(jc + NC);
+        let block_cols = NC.min(packed.m - jc);
+        let panel0 = (start - jc) / nr;
+        let panels = (end - jc).div_ceil(nr) - panel0;
+        for pc in (depth.start..depth.end).step_by(KC) {
+            let kc = KC.min(packed.k - pc);
+            let slice = packed.offsets[jc / NC][pc / KC];
+            let first = slice + panel0 * nr * kc;
+            debug_assert!(first + panels * nr * kc <= slice + block_cols.div_ceil(nr) * nr * kc);
+            let dst_col = start - cols.start;
+            let shared = Shared {
+                isa,
+                lhs,
+                kc,
+                packed_b: &packed.data[first..first + panels * nr * kc],
+                jc: dst_col,
+                nc: end - start,
+                load_c: accumulate || pc > depth.start,
+                bias: if pc + kc >= depth.end {
+                    bias.map(|b| &b[dst_col..dst_col + (end - start)])
+                } else {
+                    None
+                },
+                pc: pc - depth.start,
+            };
+            bands(dst.reborrow(), 0, shared, threads);
+        }
+        start = end;
+    }
+}
+
 /// Splits `dst` (rows `row0 ..` of the whole `C`) into `parts` bands of whole tiles.
 fn bands(dst: Dst<'_>, row0: usize, shared: Shared<'_>, parts: usize) {
     let mr = shared.isa.tile().0;
