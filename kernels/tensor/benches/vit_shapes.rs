@@ -6,7 +6,8 @@
 //! `cargo bench -p unicorrn-tensor --bench vit_shapes` (prints GFLOP/s; no criterion).
 //! `VIT_SHAPES_SECS` sets the seconds spent per case (default 0.6), `VIT_SHAPES_ROWS` the
 //! token counts (default `768,1536`; `0` for none). It also times the element-wise work of
-//! a block (GELU, the attention's `exp`, LayerNorm) on one thread.
+//! a block (GELU, the attention's `exp`, LayerNorm) on one thread. The fusion, upsampler and
+//! decoder shapes follow (`VIT_SHAPES_ONLY=1` skips them).
 
 use std::time::Instant;
 
@@ -128,9 +129,29 @@ fn main() {
         96.0 * norm
     );
     println!("GFLOP/s, best wall (GFLOP per CPU-second); variants run round-robin");
-    println!("{:>22} {}", "", names.map(|n| format!("{n:>18}")).join(""));
-    for &n in &rows {
-        for &(name, k, m) in &shapes {
+    println!("{:>26} {}", "", names.map(|n| format!("{n:>18}")).join(""));
+    // The ViT shapes at each row count, then the model's other large products at their own
+    // rows: fusion (dim 768, both sides of an image pair), the 2D upsampler's MLP (1792 ->
+    // 7168 -> 8192 on one image's 768 tokens) and the decoder's projections (a 1024-query
+    // chunk, and 5000 queries at once).
+    let mut cases: Vec<(&str, usize, usize, usize)> = rows
+        .iter()
+        .flat_map(|&n| shapes.iter().map(move |&(name, k, m)| (name, n, k, m)))
+        .collect();
+    if std::env::var("VIT_SHAPES_ONLY").is_err() {
+        cases.extend([
+            ("fusion qkv", 1536, 768, 2304),
+            ("fusion fc1", 1536, 768, 3072),
+            ("fusion fc2", 1536, 3072, 768),
+            ("up fc1", 768, 1792, 7168),
+            ("up fc2", 768, 7168, 8192),
+            ("dec proj", 1024, 256, 256),
+            ("dec mlp", 1024, 256, 1024),
+            ("dec proj", 5000, 256, 256),
+        ]);
+    }
+    for (name, n, k, m) in cases {
+        {
             let x = filled(n, k, 1);
             let w = filled(m, k, 2);
             let wt = transposed(&w);
@@ -185,7 +206,7 @@ fn main() {
                     )
                 })
                 .collect();
-            println!("{:>22} {}", format!("{name} {n}x{k}x{m}"), cells.join(""));
+            println!("{:>26} {}", format!("{name} {n}x{k}x{m}"), cells.join(""));
         }
     }
 }
