@@ -50,7 +50,7 @@ fn a_complete_load_reports_no_problem_and_borrows() {
     let report = loader.finish(&[]).unwrap();
     assert_eq!(report.loaded(), 4);
     assert!(report.problems.is_empty());
-    assert_eq!(fc.weight().row(1), &[4.0, 5.0, 6.0]);
+    assert_eq!(fc.weight().expect("an f32 load").row(1), &[4.0, 5.0, 6.0]);
     assert_eq!(fc.bias(), Some(&[0.5, -0.5][..]));
 }
 

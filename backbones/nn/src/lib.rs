@@ -7,6 +7,9 @@
 //!   random weights with any shapes for benchmarks).
 //! * Layers: [`Linear`], [`LayerNorm`], [`Mlp`], [`SelfAttention`], [`CrossAttention`]
 //!   (with caller-owned [`AttentionBuffers`]); errors of a forward pass: [`ForwardError`].
+//! * [`Precision`]: f32 (the default, the parity path) or bf16 Linear layers, chosen at load
+//!   ([`Loader::bf16`]): the weight is packed once ([`PackedBf16`]) and the f32 tensor
+//!   dropped; [`bf16_linear`] is the product, [`counters`] time it for benchmarks.
 //! * [`Probe`]: receives named intermediates during a forward pass (parity tests record
 //!   them; production passes [`NoProbe`]).
 //!
@@ -20,19 +23,24 @@ extern crate alloc;
 extern crate std;
 
 mod attention;
+pub mod counters;
 mod error;
 mod layers;
 mod memory;
 mod param;
+mod precision;
 mod probe;
 mod weights;
 
 pub use attention::{AttentionBuffers, CrossAttention, CrossRope, SelfAttention};
 pub use error::ForwardError;
-pub use layers::{LayerNorm, Linear, Mlp, scratch_mat};
-pub use memory::MemoryWeights;
+pub use layers::{LayerNorm, Linear, Mlp, bf16_linear, scratch_mat};
+pub use memory::{MemoryWeights, RandomWeights};
 pub use param::{Param, Storage};
+pub use precision::{Precision, UnknownPrecision};
 pub use probe::{NoProbe, Probe};
+/// The bf16 kernel's backend and packed weight, for callers that choose or build them.
+pub use unicorrn_bf16_gemm::{Backend as Bf16Backend, PackedBf16};
 pub use weights::{
     DType, LoadError, LoadKind, LoadReport, Loaded, Loader, Problem, SourceError, WeightPath,
     WeightSource,

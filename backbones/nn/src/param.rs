@@ -80,6 +80,19 @@ impl Param {
         })
     }
 
+    /// The same tensor, owning its data: a borrowed one is copied out of the checkpoint's
+    /// buffer (so that it no longer keeps the buffer alive), an owned one is returned as is.
+    #[must_use]
+    pub fn detached(self) -> Self {
+        match self.data {
+            Data::Owned(_) => self,
+            Data::Borrowed { .. } => Self {
+                data: Data::Owned(self.data().into()),
+                shape: self.shape,
+            },
+        }
+    }
+
     /// The shape, outermost dimension first.
     pub fn shape(&self) -> &[usize] {
         &self.shape

@@ -16,7 +16,9 @@ use alloc::vec::Vec;
 use core::cell::RefCell;
 use core::fmt;
 
-use crate::Param;
+use unicorrn_bf16_gemm::Backend;
+
+use crate::{Param, Precision};
 
 /// Element type of a stored tensor.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -222,15 +224,43 @@ struct State {
 /// Hands out weight paths over one source and records what was taken.
 pub struct Loader<'s> {
     source: &'s dyn WeightSource,
+    /// The bf16 backend the Linear layers run on; `None` for an f32 load.
+    bf16: Option<Backend>,
     state: RefCell<State>,
 }
 
 impl<'s> Loader<'s> {
-    /// A loader over `source`.
+    /// A loader over `source`; every layer is f32.
     pub fn new(source: &'s dyn WeightSource) -> Self {
         Self {
             source,
+            bf16: None,
             state: RefCell::new(State::default()),
+        }
+    }
+
+    /// A loader whose [`Linear`](crate::Linear) layers (and sparse convolutions) are bf16,
+    /// computed on `backend` (the caller checks that it runs here:
+    /// [`Backend::check`]).
+    ///
+    /// Each such weight is packed to bf16 as it is loaded and its f32 tensor dropped, and
+    /// every other tensor (biases, norms, position encodings) is copied out of the
+    /// checkpoint's buffer, so that once the load ends the model holds no reference to the
+    /// checkpoint: a memory map is released with the source.
+    pub fn bf16(source: &'s dyn WeightSource, backend: Backend) -> Self {
+        Self {
+            source,
+            bf16: Some(backend),
+            state: RefCell::new(State::default()),
+        }
+    }
+
+    /// The precision the Linear layers loaded through this loader take.
+    pub fn precision(&self) -> Precision {
+        if self.bf16.is_some() {
+            Precision::Bf16
+        } else {
+            Precision::F32
         }
     }
 
@@ -242,7 +272,24 @@ impl<'s> Loader<'s> {
         }
     }
 
+    /// `key`, detached from the checkpoint's buffer when the load is not f32 (see
+    /// [`with_precision`](Self::with_precision)).
     fn take(&self, key: String, shape: &[usize]) -> Param {
+        let param = self.take_attached(key, shape);
+        if self.bf16.is_some() {
+            param.detached()
+        } else {
+            param
+        }
+    }
+
+    /// Records a problem found after a tensor was taken (a weight that could not be packed).
+    fn report(&self, problem: Problem) {
+        self.state.borrow_mut().report.problems.push(problem);
+    }
+
+    /// `key` as the source delivers it (possibly borrowing its buffer).
+    fn take_attached(&self, key: String, shape: &[usize]) -> Param {
         let placeholder = || {
             let n = crate::param::element_count(shape)?;
             Param::owned(shape.to_vec(), vec![0.0; n])
@@ -358,5 +405,30 @@ impl<'l> WeightPath<'l> {
     /// for [`Loader::finish`] and a zero tensor of the expected shape is returned meanwhile.
     pub fn param(&self, name: &str, shape: &[usize]) -> Param {
         self.loader.take(self.key(name), shape)
+    }
+
+    /// As [`param`](Self::param), but possibly still borrowing the checkpoint's buffer
+    /// whatever the precision: for a weight that is packed right away and then dropped (a
+    /// bf16 load copies every other tensor out of the buffer).
+    pub fn param_to_pack(&self, name: &str, shape: &[usize]) -> Param {
+        self.loader.take_attached(self.key(name), shape)
+    }
+
+    /// The precision of the load (what [`Linear::load`](crate::Linear::load) builds).
+    pub fn precision(&self) -> Precision {
+        self.loader.precision()
+    }
+
+    /// The bf16 backend of a bf16 load, `None` for f32.
+    pub fn bf16_backend(&self) -> Option<Backend> {
+        self.loader.bf16
+    }
+
+    /// Records that the tensor `name` could not be used as loaded (for [`Loader::finish`]).
+    pub fn report_corrupt(&self, name: &str, reason: impl Into<String>) {
+        self.loader.report(Problem::Corrupt {
+            key: self.key(name),
+            reason: reason.into(),
+        });
     }
 }

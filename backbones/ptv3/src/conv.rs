@@ -1,8 +1,10 @@
 //! Submanifold sparse 3D convolution as spconv 2.x `SubMConv3d` computes it.
 
+use alloc::format;
+use alloc::sync::Arc;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{ForwardError, Param, WeightPath, scratch_mat};
+use unicorrn_nn::{Bf16Backend, ForwardError, PackedBf16, Param, WeightPath, scratch_mat};
 use unicorrn_tensor::{MatMut, MatRef, Par, TensorError};
 
 use crate::NeighbourMap;
@@ -17,14 +19,25 @@ use crate::NeighbourMap;
 ///   trained CPE convs have one and the reference adds it).
 ///
 /// Computed tap by tap: gather the input rows of the tap's pairs, one GEMM with that tap's
-/// `(out, in)` weight slice, scatter-add into the outputs.
+/// `(out, in)` weight slice, scatter-add into the outputs. A bf16 load packs each tap's
+/// weight for the bf16 kernel (the gather and the scatter-add stay f32).
 #[derive(Clone, Debug)]
 pub struct SparseConv3d {
-    weight: Param,
+    weight: ConvWeight,
     bias: Option<Param>,
     kernel: usize,
     in_channels: usize,
     out_channels: usize,
+}
+
+/// The KRSC weight, or one packed bf16 `(out, in)` weight per flat tap (no f32 copy kept).
+#[derive(Clone, Debug)]
+enum ConvWeight {
+    F32(Param),
+    Bf16 {
+        taps: Arc<[PackedBf16]>,
+        backend: Bf16Backend,
+    },
 }
 
 /// Working memory of [`SparseConv3d::forward`] (grows, reused across calls).
@@ -35,7 +48,8 @@ pub struct ConvScratch {
 }
 
 impl SparseConv3d {
-    /// Loads `path.weight (out, K, K, K, in)` and, if `bias`, `path.bias (out)`.
+    /// Loads `path.weight (out, K, K, K, in)` and, if `bias`, `path.bias (out)`, in the
+    /// load's precision: a bf16 load packs every tap and drops the f32 weight.
     pub fn load(
         path: &WeightPath<'_>,
         in_channels: usize,
@@ -43,18 +57,88 @@ impl SparseConv3d {
         kernel: usize,
         bias: bool,
     ) -> Self {
-        let weight = path.param(
-            "weight",
-            &[out_channels, kernel, kernel, kernel, in_channels],
-        );
+        let shape = [out_channels, kernel, kernel, kernel, in_channels];
+        let weight = match path.bf16_backend() {
+            None => path.param("weight", &shape),
+            Some(_) => path.param_to_pack("weight", &shape),
+        };
         let bias = bias.then(|| path.param("bias", &[out_channels]));
-        Self {
-            weight,
+        let conv = Self {
+            weight: ConvWeight::F32(weight),
             bias,
             kernel,
             in_channels,
             out_channels,
+        };
+        let Some(backend) = path.bf16_backend() else {
+            return conv;
+        };
+        match conv.pack_taps() {
+            Ok(taps) => Self {
+                weight: ConvWeight::Bf16 { taps, backend },
+                ..conv
+            },
+            Err(e) => {
+                path.report_corrupt("weight", format!("cannot be packed to bf16: {e}"));
+                conv
+            }
         }
+    }
+
+    /// Loads the convolution in f32 whatever the load's precision: for the stem, whose input
+    /// is the raw coordinate stream (3 channels, a negligible share of the work).
+    pub fn load_f32(
+        path: &WeightPath<'_>,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: usize,
+        bias: bool,
+    ) -> Self {
+        let shape = [out_channels, kernel, kernel, kernel, in_channels];
+        Self {
+            weight: ConvWeight::F32(path.param("weight", &shape)),
+            bias: bias.then(|| path.param("bias", &[out_channels])),
+            kernel,
+            in_channels,
+            out_channels,
+        }
+    }
+
+    /// This convolution with every tap's weight rounded to bf16 and packed, computing on
+    /// `backend`; the f32 weight is dropped. A bf16 convolution is returned as it is.
+    ///
+    /// # Errors
+    /// [`TensorError`] naming `"sparse conv weight"` if a tap cannot be packed.
+    pub fn into_bf16(self, backend: Bf16Backend) -> Result<Self, TensorError> {
+        let taps = match &self.weight {
+            ConvWeight::Bf16 { taps, .. } => Arc::clone(taps),
+            ConvWeight::F32(_) => self.pack_taps()?,
+        };
+        Ok(Self {
+            weight: ConvWeight::Bf16 { taps, backend },
+            bias: self.bias.map(Param::detached),
+            ..self
+        })
+    }
+
+    /// Each flat tap's `(out, in)` weight, packed for the bf16 kernel.
+    fn pack_taps(&self) -> Result<Arc<[PackedBf16]>, TensorError> {
+        let volume = self.kernel * self.kernel * self.kernel;
+        let mut slice = Vec::with_capacity(self.out_channels * self.in_channels);
+        (0..volume)
+            .map(|t| {
+                let w = self.tap_weight(t)?;
+                slice.clear();
+                for row in w.iter_rows() {
+                    slice.extend_from_slice(row);
+                }
+                PackedBf16::from_f32(&slice, self.out_channels, self.in_channels).map_err(|_| {
+                    TensorError::Overflow {
+                        tensor: "sparse conv weight",
+                    }
+                })
+            })
+            .collect()
     }
 
     /// A convolution from parameters: `weight` of shape `(out, K, K, K, in)`, `bias (out)`.
@@ -74,7 +158,7 @@ impl SparseConv3d {
             TensorError::check_dim("bias", "len", out_channels, b.data().len())?;
         }
         Ok(Self {
-            weight,
+            weight: ConvWeight::F32(weight),
             bias,
             kernel,
             in_channels,
@@ -97,10 +181,43 @@ impl SparseConv3d {
         self.out_channels
     }
 
-    /// The `(out, in)` weight of flat tap `t`, a strided view into the KRSC tensor.
+    /// Whether the taps are bf16 (a bf16 load) or f32.
+    pub fn precision(&self) -> unicorrn_nn::Precision {
+        match self.weight {
+            ConvWeight::F32(_) => unicorrn_nn::Precision::F32,
+            ConvWeight::Bf16 { .. } => unicorrn_nn::Precision::Bf16,
+        }
+    }
+
+    /// `out = x W_tᵀ (+ b)` for flat tap `t`, in the convolution's precision.
+    fn tap_product(
+        &self,
+        t: usize,
+        x: MatRef<'_>,
+        bias: Option<&[f32]>,
+        out: MatMut<'_>,
+        par: Par,
+    ) -> Result<(), TensorError> {
+        match &self.weight {
+            ConvWeight::F32(_) => unicorrn_tensor::linear(x, self.tap_weight(t)?, bias, out, par),
+            ConvWeight::Bf16 { taps, backend } => {
+                let w = taps.get(t).ok_or(TensorError::Invalid {
+                    param: "sparse conv tap",
+                    requirement: "below the kernel volume",
+                })?;
+                unicorrn_nn::bf16_linear(x, w, bias, out, false, *backend, par)
+            }
+        }
+    }
+
+    /// The `(out, in)` weight of flat tap `t`, a strided view into the KRSC tensor (empty
+    /// for a bf16 convolution, which keeps no f32 weight).
     fn tap_weight(&self, t: usize) -> Result<MatRef<'_>, TensorError> {
         let volume = self.kernel * self.kernel * self.kernel;
-        let data = self.weight.data();
+        let data = match &self.weight {
+            ConvWeight::F32(w) => w.data(),
+            ConvWeight::Bf16 { .. } => &[],
+        };
         let start = t * self.in_channels;
         MatRef::with_row_stride(
             data.get(start..).unwrap_or(&[]),
@@ -141,7 +258,7 @@ impl SparseConv3d {
         TensorError::check_dim("sparse conv output", "cols", self.out_channels, out.cols())?;
         // Centre tap: every point reads itself; this also initialises `out` with the bias.
         let bias = self.bias.as_ref().map(Param::data);
-        unicorrn_tensor::linear(x, self.tap_weight(map.centre())?, bias, out.reborrow(), par)?;
+        self.tap_product(map.centre(), x, bias, out.reborrow(), par)?;
         for (t, tap) in map.taps().iter().enumerate() {
             let m = tap.input.len();
             if m == 0 {
@@ -152,7 +269,7 @@ impl SparseConv3d {
                 g.row_mut(r).copy_from_slice(x.row(j));
             }
             let mut y = scratch_mat(&mut scratch.product, m, self.out_channels)?;
-            unicorrn_tensor::linear(g.as_ref(), self.tap_weight(t)?, None, y.reborrow(), par)?;
+            self.tap_product(t, g.as_ref(), None, y.reborrow(), par)?;
             for (r, &i) in tap.output.iter().enumerate() {
                 for (o, v) in out.row_mut(i).iter_mut().zip(y.row(r)) {
                     *o += v;

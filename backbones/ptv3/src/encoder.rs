@@ -142,7 +142,8 @@ impl PtEncoder {
         }
         Ok(Self {
             config: config.clone(),
-            stem_conv: SparseConv3d::load(
+            // The stem reads the raw coordinates: f32 in every precision.
+            stem_conv: SparseConv3d::load_f32(
                 &stem.at("conv"),
                 config.in_channels,
                 c0,

@@ -3,7 +3,7 @@
 
 use proptest::prelude::*;
 
-use unicorrn_nn::{Loader, MemoryWeights, NoProbe, Param};
+use unicorrn_nn::{Bf16Backend, Loader, MemoryWeights, NoProbe, Param, Precision};
 use unicorrn_ptv3::{
     NeighbourMap, OrderSchedule, PointBatch, PtConfig, PtEncoder, PtScratch, SparseConv3d,
 };
@@ -139,6 +139,93 @@ proptest! {
             prop_assert!((got - want).abs() <= 1e-5 * scale * kernel.pow(3) as f32,
                 "{got} vs {want}");
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    /// A bf16 convolution (every tap packed, the gather and scatter-add in f32) is within
+    /// the bf16 bound of the brute-force f32 result on every backend: each product moves
+    /// by at most `2⁻⁷ + 2⁻¹⁶` of `|w x|` (both inputs rounded), plus f32 summation.
+    #[test]
+    fn bf16_sparse_conv_is_within_the_bf16_bound(
+        grid in sparse_grid(40, 5),
+        kernel in prop::sample::select(vec![1usize, 3]),
+        seed in any::<u64>(),
+    ) {
+        let n = grid.len();
+        let (cin, cout) = (5, 6);
+        let (c, w, b) = conv(kernel, cin, cout, seed);
+        let feat = values(n * cin, seed ^ 0xABCD);
+        let map = NeighbourMap::build(&grid, &[n], kernel).unwrap();
+        let batch = vec![0; n];
+        let want = brute_force(&grid, &batch, &feat, &w, &b, kernel, cin, cout);
+        let abs = |v: &[f32]| v.iter().map(|x| x.abs()).collect::<Vec<_>>();
+        let magnitude = brute_force(&grid, &batch, &abs(&feat), &abs(&w), &abs(&b), kernel, cin, cout);
+        let x = Mat::from_vec(feat.clone(), n, cin).unwrap();
+        for backend in Bf16Backend::ALL.into_iter().filter(|b| b.is_supported()) {
+            let bf16 = c.clone().into_bf16(backend).unwrap();
+            prop_assert_eq!(bf16.precision(), Precision::Bf16);
+            let mut out = Mat::zeros(n, cout);
+            bf16.forward(x.as_ref(), &map, out.as_mut(), &mut Default::default(), Par::threads(2)).unwrap();
+            let terms = (kernel.pow(3) * cin + 2) as f32;
+            for ((got, want), m) in out.data().iter().zip(&want).zip(&magnitude) {
+                let bound = (2f32.powi(-7) + 2f32.powi(-16) + terms * 2f32.powi(-23)) * m * 1.05 + 1e-6;
+                prop_assert!((got - want).abs() <= bound, "{backend}: {got} vs {want} (bound {bound})");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_bf16_load_packs_the_sparse_conv_and_keeps_the_stem_f32() {
+    let (cin, cout, kernel) = (4, 8, 3usize);
+    let mut weights = MemoryWeights::new();
+    let w = values(cout * kernel.pow(3) * cin, 3);
+    let shape = vec![cout, kernel, kernel, kernel, cin];
+    weights.insert(
+        "conv.weight",
+        Param::owned(shape.clone(), w.clone()).unwrap(),
+    );
+    weights.insert(
+        "conv.bias",
+        Param::owned(vec![cout], values(cout, 4)).unwrap(),
+    );
+    weights.insert("stem.weight", Param::owned(shape, w).unwrap());
+    let loader = Loader::bf16(&weights, Bf16Backend::Portable);
+    let conv = SparseConv3d::load(&loader.root().at("conv"), cin, cout, kernel, true);
+    let stem = SparseConv3d::load_f32(&loader.root().at("stem"), cin, cout, kernel, false);
+    loader.finish(&[]).unwrap();
+    assert_eq!(conv.precision(), Precision::Bf16);
+    assert_eq!(stem.precision(), Precision::F32);
+    let f32_conv = {
+        let loader = Loader::new(&weights);
+        let c = SparseConv3d::load(&loader.root().at("conv"), cin, cout, kernel, true);
+        let _ = SparseConv3d::load(&loader.root().at("stem"), cin, cout, kernel, false);
+        loader.finish(&[]).unwrap();
+        c
+    };
+    assert_eq!(f32_conv.precision(), Precision::F32);
+    let grid: Vec<[i32; 3]> = (0..30).map(|i| [i % 4, (i / 4) % 3, i / 12]).collect();
+    let map = NeighbourMap::build(&grid, &[30], kernel).unwrap();
+    let x = Mat::from_vec(values(30 * cin, 9), 30, cin).unwrap();
+    let run = |c: &SparseConv3d| {
+        let mut out = Mat::zeros(30, cout);
+        c.forward(
+            x.as_ref(),
+            &map,
+            out.as_mut(),
+            &mut Default::default(),
+            Par::Seq,
+        )
+        .unwrap();
+        out
+    };
+    let (a, b) = (run(&conv), run(&f32_conv));
+    assert_ne!(a, b, "the bf16 taps must have run");
+    for (p, q) in a.data().iter().zip(b.data()) {
+        assert!((p - q).abs() <= 0.05 * (1.0 + q.abs()), "{p} vs {q}");
     }
 }
 

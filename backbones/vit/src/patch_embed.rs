@@ -16,13 +16,15 @@ pub struct PatchEmbed {
 }
 
 impl PatchEmbed {
-    /// Loads `path.proj.weight (dim, 3, p, p)` and `path.proj.bias (dim)`.
+    /// Loads `path.proj.weight (dim, 3, p, p)` and `path.proj.bias (dim)`, in the load's
+    /// precision.
     pub fn load(path: &WeightPath<'_>, patch: usize, dim: usize) -> Self {
         let proj = path.at("proj");
-        let weight = proj.param("weight", &[dim, 3, patch, patch]);
+        // Packed right away by a bf16 load (the same tensor as `param` for f32).
+        let weight = proj.param_to_pack("weight", &[dim, 3, patch, patch]);
         let bias = proj.param("bias", &[dim]);
         Self {
-            proj: Linear::from_params(weight, Some(bias)),
+            proj: Linear::from_params_at(&proj, weight, Some(bias)),
             patch,
         }
     }

@@ -9,7 +9,7 @@ use unicorrn_abspe::BijectivePosEncoding;
 use unicorrn_knn::GaussianKnn;
 use unicorrn_nn::{Linear, Mlp, Probe, WeightPath};
 use unicorrn_rope::{Rope3d, RopeContinuous2d, RopeTable};
-use unicorrn_tensor::{Mat, MatRef, Par};
+use unicorrn_tensor::{Mat, MatRef, Par, TensorError};
 
 use crate::matching::block::{ChunkScratch, ChunkState, DecoderBlock, MemorySide, PositionValues};
 use crate::matching::sample::{sample_image, sample_points};
@@ -55,9 +55,16 @@ impl QueryDecoder {
         config.check()?;
         let (c, d, r) = (config.in_dim, config.query_dim, config.pos_dim);
         let encoding = |name: &str, dim: usize| -> Result<BijectivePosEncoding, MatchingError> {
-            let layer = Linear::load(&path.at(name).at("position_encoder"), dim, r, true);
+            // f32 in every precision: its pseudo-inverse decodes the predicted positions.
+            let layer = Linear::load_f32(&path.at(name).at("position_encoder"), dim, r, true);
             let bias = layer.bias().unwrap_or(&[]);
-            Ok(BijectivePosEncoding::new(layer.weight(), bias)?)
+            let weight = layer
+                .weight()
+                .ok_or(MatchingError::Tensor(TensorError::Invalid {
+                    param: "position encoder",
+                    requirement: "an f32 weight",
+                }))?;
+            Ok(BijectivePosEncoding::new(weight, bias)?)
         };
         // A 0-dim tensor; a missing one (zero placeholder) is reported by `finish`, and a
         // zero σ is refused by the 3D sampling.
