@@ -6,6 +6,7 @@
 )]
 
 mod architecture;
+mod bf16_model;
 mod load;
 mod parity_fusion;
 mod parity_matching;

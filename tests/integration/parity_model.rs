@@ -43,7 +43,7 @@ fn config(dir: &FixtureDir, file: &str) -> ModelConfig {
 }
 
 /// A recorded matrix with its last dimension as columns.
-fn mat(fx: &Fixture, key: &str) -> Mat {
+pub(crate) fn mat(fx: &Fixture, key: &str) -> Mat {
     let t = fx.f32(key);
     let cols = *t.shape.last().expect("a matrix");
     let rows = t.data.len() / cols.max(1);
@@ -51,13 +51,13 @@ fn mat(fx: &Fixture, key: &str) -> Mat {
 }
 
 /// One side's model input, from the fixture's `input.*` tensors only.
-enum Side {
+pub(crate) enum Side {
     Image(Image),
     Cloud(PointBatch),
 }
 
 impl Side {
-    fn of(fx: &Fixture, side: &str) -> Self {
+    pub(crate) fn of(fx: &Fixture, side: &str) -> Self {
         let key = format!("input.{side}_img");
         if fx.has(&key) {
             let t = fx.f32(&key);
@@ -67,7 +67,7 @@ impl Side {
         }
     }
 
-    fn input(&self) -> Input<'_> {
+    pub(crate) fn input(&self) -> Input<'_> {
         match self {
             Self::Image(i) => Input::Image(i),
             Self::Cloud(c) => Input::Cloud(c),

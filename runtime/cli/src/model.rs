@@ -3,8 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use clap::Args;
-use unicorrn_model::{ModelConfig, Preset, PthCheckpoint, SafetensorsFile, UniCorrn};
+use clap::{Args, ValueEnum};
+use unicorrn_model::{
+    LoadOptions, ModelConfig, Precision, Preset, PthCheckpoint, SafetensorsFile, UniCorrn,
+};
 use unicorrn_nn::{LoadReport, WeightSource};
 
 use crate::progress::{Verbosity, step};
@@ -28,6 +30,31 @@ pub struct ModelArgs {
     /// the converted download in the cache (`unicorrn download`).
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,
+    /// Arithmetic of the Linear layers: `f32` (exact, the parity path) or `bf16` (weights
+    /// packed to bf16 at load, f32 accumulation; AMX or AVX512-BF16 where the CPU has them,
+    /// `UNICORRN_BF16_BACKEND=amx|avx512bf16|portable` to force one).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
+}
+
+/// `--precision`.
+#[derive(ValueEnum, Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum PrecisionArg {
+    /// Exact f32, as the reference.
+    #[default]
+    F32,
+    /// bf16 weights and inputs of every Linear layer, f32 accumulation.
+    Bf16,
+}
+
+impl PrecisionArg {
+    /// The model's precision.
+    pub fn precision(self) -> Precision {
+        match self {
+            Self::F32 => Precision::F32,
+            Self::Bf16 => Precision::Bf16,
+        }
+    }
 }
 
 /// A loaded model and where it came from.
@@ -136,12 +163,14 @@ pub fn load(
                     .map_err(|e| CliError::new(format!("checkpoint {}: {e}", weights.display())))?,
             )
         };
-        let (model, report) = UniCorrn::load(&config, source.as_ref()).map_err(|e| {
-            CliError::new(format!(
-                "the weights {} do not fit the config {config_name}: {e}",
-                weights.display()
-            ))
-        })?;
+        let options = LoadOptions::with_precision(args.precision.precision());
+        let (model, report) =
+            UniCorrn::load_with(&config, source.as_ref(), &options).map_err(|e| {
+                CliError::new(format!(
+                    "the weights {} do not fit the config {config_name}: {e}",
+                    weights.display()
+                ))
+            })?;
         let parameters = count_parameters.then(|| parameter_count(source.as_ref()));
         Ok((model, report, parameters))
     });

@@ -120,6 +120,8 @@ fn model_json(m: &LoadedModel, ctx: &Context) -> Value {
         "config": m.config_name,
         "weights": m.weights.display().to_string(),
         "threads": ctx.threads,
+        "precision": m.model.precision().name(),
+        "bf16_backend": m.model.bf16_backend().map(|b| b.name()),
     })
 }
 
@@ -412,6 +414,8 @@ fn run_info(ctx: &Context, a: &InfoArgs) -> Result<(), CliError> {
         "copied_tensors": m.report.copied.len(),
         "converted_tensors": m.report.converted.len(),
         "threads": ctx.threads,
+        "precision": m.model.precision().name(),
+        "bf16_backend": m.model.bf16_backend().map(|b| b.name()),
         "cache_dir": download::default_cache_dir().ok().map(|d| d.display().to_string()),
     });
     let text = serde_json::to_string_pretty(&doc)

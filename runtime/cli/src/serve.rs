@@ -90,6 +90,10 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         .config
         .image_size()
         .map_err(|e| CliError::new(format!("config {}: {e}", m.config_name)))?;
+    let precision = match m.model.bf16_backend() {
+        Some(b) => format!("bf16 on {b}"),
+        None => "f32".to_owned(),
+    };
     let handler = ModelHandler::new(m.model, network, ctx.threads, args.query_chunk);
     let mut limits = Limits::default();
     limits.max_payload_bytes = args.max_request_mib.saturating_mul(1 << 20);
@@ -107,7 +111,7 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
     };
     let server = Server::start(config).map_err(CliError::new)?;
     eprintln!(
-        "serving {} on {:?} (network image {}x{}, {} clients, queue {}, {} threads)",
+        "serving {} ({precision}) on {:?} (network image {}x{}, {} clients, queue {}, {} threads)",
         m.config_name,
         args.service,
         network.0,

@@ -22,8 +22,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::Value;
 use unicorrn_model::{
-    ForwardOptions, Preset, RgbImage, SafetensorsFile, UniCorrn, decode_image, read_cloud_file,
-    read_ply,
+    ForwardOptions, LoadOptions, Precision, Preset, RgbImage, SafetensorsFile, UniCorrn,
+    decode_image, read_cloud_file, read_ply,
 };
 use unicorrn_nn::WeightSource as _;
 use unicorrn_pipeline::{
@@ -420,9 +420,16 @@ fn assert_same_as_library(rows: &[Row], set: &MatchSet) {
 
 /// The tiny model and the forward options `--threads 1 --seed 0` give.
 fn library_model() -> (UniCorrn, (usize, usize), ForwardOptions) {
+    library_model_in(Precision::F32)
+}
+
+/// [`library_model`] loaded with `--precision` (bf16 on the backend the binary picks too:
+/// the fastest here, or `UNICORRN_BF16_BACKEND`).
+fn library_model_in(precision: Precision) -> (UniCorrn, (usize, usize), ForwardOptions) {
     let config = Preset::Tiny.config().unwrap();
     let file = SafetensorsFile::open(weights()).unwrap();
-    let (model, _) = UniCorrn::load(&config, &file).unwrap();
+    let load = LoadOptions::with_precision(precision);
+    let (model, _) = UniCorrn::load_with(&config, &file, &load).unwrap();
     let options = ForwardOptions {
         par: Par::Seq,
         query_chunk: 1024,
@@ -750,6 +757,74 @@ fn match_coarse_equals_the_library_call() {
     let set = match_coarse(&model, &pa, &pb, &queries, &options).unwrap();
     let rows = check_doc(&doc, 2, 2, queries.len());
     assert_same_as_library(&rows, &set);
+}
+
+#[test]
+fn precision_bf16_runs_every_model_command_as_the_library_does() {
+    let (a, b) = photos();
+    let w = weights();
+    let (model, net, options) = library_model_in(Precision::Bf16);
+    assert_eq!(model.precision(), Precision::Bf16);
+    let doc = ok_json(&with(
+        &["--quiet", "--threads", "1", "match", s(&a), s(&b)],
+        &with(&tiny(&w), &["--grid", "64", "--precision", "bf16"]),
+    ));
+    assert_eq!(doc["model"]["precision"], "bf16", "{}", doc["model"]);
+    let backend = model.bf16_backend().unwrap().name();
+    assert_eq!(doc["model"]["bf16_backend"], backend);
+    let (ia, ib) = (decode(&a), decode(&b));
+    let pa = prepare_image(ia.width, ia.height, &ia.data, net).unwrap();
+    let pb = prepare_image(ib.width, ib.height, &ib.data, net).unwrap();
+    let queries = Queries2d::Integer(grid_queries(ia.width, ia.height, 64).unwrap());
+    let set = match_coarse(&model, &pa, &pb, &queries, &options).unwrap();
+    let rows = check_doc(&doc, 2, 2, queries.len());
+    assert_same_as_library(&rows, &set);
+    // The f32 default is untouched, and differs from bf16.
+    let f32_doc = ok_json(&with(
+        &["--quiet", "--threads", "1", "match", s(&a), s(&b)],
+        &with(&tiny(&w), &["--grid", "64"]),
+    ));
+    assert_eq!(f32_doc["model"]["precision"], "f32");
+    assert!(f32_doc["model"]["bf16_backend"].is_null());
+    assert_ne!(
+        f32_doc["matches"], doc["matches"],
+        "bf16 must change the arithmetic"
+    );
+
+    let (src, tgt) = (modelnet("src.ply"), modelnet("tgt.ply"));
+    let loc = ok_json(&with(
+        &["--quiet", "locate", s(&a), s(&tgt)],
+        &with(&tiny(&w), &["--grid", "128", "--precision", "bf16"]),
+    ));
+    assert_eq!(loc["model"]["precision"], "bf16");
+    let reg = ok_json(&with(
+        &["--quiet", "register", s(&src), s(&tgt)],
+        &with(&tiny(&w), &["--max-queries", "50", "--precision", "bf16"]),
+    ));
+    assert_eq!(reg["model"]["precision"], "bf16");
+    let info = ok_json(&with(
+        &["--quiet", "info"],
+        &with(&tiny(&w), &["--precision", "bf16"]),
+    ));
+    assert_eq!(info["precision"], "bf16");
+
+    fails(
+        &with(
+            &["match", s(&a), s(&b)],
+            &with(&tiny(&w), &["--precision", "f16"]),
+        ),
+        2,
+        &["f16"],
+    );
+    fails(&["bench", "--compare-f32"], 2, &["--precision bf16"]);
+    // A backend the override names but this CPU lacks (or an unknown one) is an error
+    // naming it, not a silent fallback.
+    let args = with(
+        &["--quiet", "match", s(&a), s(&b)],
+        &with(&tiny(&w), &["--precision", "bf16"]),
+    );
+    let out = unicorrn_env(&args, &[("UNICORRN_BF16_BACKEND", Path::new("tpu"))]);
+    assert_fails(&args, &out, 1, &["tpu"]);
 }
 
 /// 20 source points, evenly spaced in file order, as a CSV of their exact f32 values.

@@ -9,12 +9,12 @@
 //! `unicorrn bench` and `cargo bench -p unicorrn-model --bench large_directions` run on it,
 //! so the numbers need no download.
 
-use unicorrn_nn::MemoryWeights;
+use unicorrn_nn::RandomWeights;
 use unicorrn_ptv3::PointBatch;
 use unicorrn_tensor::Mat;
 use unicorrn_vit::Image;
 
-use crate::{Input, ModelError, Preset, UniCorrn, large_stage2_shapes};
+use crate::{Input, LoadOptions, ModelError, Preset, UniCorrn, large_stage2_shapes};
 
 /// Network image height of the timing inputs.
 pub const IMAGE_HEIGHT: usize = 384;
@@ -56,10 +56,19 @@ impl Direction {
 /// # Errors
 /// [`ModelError`] only if the shipped preset and shape list disagree (a build defect).
 pub fn random_large_model(seed: u64) -> Result<UniCorrn, ModelError> {
+    random_large_model_with(seed, &LoadOptions::default())
+}
+
+/// [`random_large_model`] with load options (bf16). The weights are made one tensor at a
+/// time as the model asks for them ([`RandomWeights`], the same values for every
+/// precision), so a bf16 build never holds the 2.4 GB of f32 weights at once.
+///
+/// # Errors
+/// As [`random_large_model`]; [`ModelError::Bf16`] when the bf16 backend cannot run here.
+pub fn random_large_model_with(seed: u64, options: &LoadOptions) -> Result<UniCorrn, ModelError> {
     let config = Preset::LargeStage2.config()?;
-    let weights = MemoryWeights::random(&large_stage2_shapes(), seed);
-    // The model keeps the parameters (reference counted); the map of them can go.
-    UniCorrn::load(&config, &weights).map(|(model, _)| model)
+    let weights = RandomWeights::new(&large_stage2_shapes(), seed);
+    UniCorrn::load_with(&config, &weights, options).map(|(model, _)| model)
 }
 
 /// The timing inputs, built once and borrowed by each direction.

@@ -22,6 +22,9 @@ pub enum ModelError {
         /// Its error.
         problem: String,
     },
+    /// bf16 was asked for and its kernel cannot run: the backend named (by the load options
+    /// or `UNICORRN_BF16_BACKEND`) is unknown or this CPU lacks it.
+    Bf16(String),
     /// An input the model cannot take (wrong cloud count, missing query columns, …).
     Input {
         /// Which input (`"src"`, `"tgt"`, `"queries"`).
@@ -46,6 +49,7 @@ impl fmt::Display for ModelError {
         match self {
             Self::Config(e) => e.fmt(f),
             Self::Load(e) => e.fmt(f),
+            Self::Bf16(e) => write!(f, "bf16: {e}"),
             Self::Forward { module, problem } => write!(f, "`{module}` forward: {problem}"),
             Self::Input { input, problem } => write!(f, "input `{input}`: {problem}"),
         }

@@ -2,6 +2,7 @@
 //! per-side trace a parity test reads.
 
 use unicorrn_decoder::matching::{Distance, PositionStream, RunOptions};
+use unicorrn_nn::{Bf16Backend, Precision};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch};
 use unicorrn_tensor::{Mat, Par};
 use unicorrn_vit::Image;
@@ -31,6 +32,48 @@ impl Input<'_> {
             Self::Image(_) => "img",
             Self::Cloud(_) => "pcd",
         }
+    }
+}
+
+/// Load-time choices: what the checkpoint's weights are turned into, once
+/// ([`UniCorrn::load_with`](crate::UniCorrn::load_with)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Arithmetic of every Linear layer and sparse convolution: f32 (the default, the parity
+    /// path) or bf16 (weights packed once at load, the f32 tensors dropped; LayerNorm,
+    /// softmax, the attention products, the coordinate streams, the position encodings and
+    /// the kNN pooling stay f32).
+    pub precision: Precision,
+    /// The bf16 kernel for [`Precision::Bf16`]; `None`: the `UNICORRN_BF16_BACKEND`
+    /// override if set, else the fastest this CPU has (AMX, AVX512-BF16, portable f32).
+    pub bf16_backend: Option<Bf16Backend>,
+}
+
+impl LoadOptions {
+    /// The default options with `precision`.
+    pub fn with_precision(precision: Precision) -> Self {
+        Self {
+            precision,
+            ..Self::default()
+        }
+    }
+
+    /// The backend a bf16 load runs on, checked on this CPU; `None` for f32.
+    ///
+    /// # Errors
+    /// [`ModelError::Bf16`](crate::ModelError::Bf16) when the backend asked for (here or
+    /// by `UNICORRN_BF16_BACKEND`) is unknown or cannot run on this CPU.
+    pub fn resolved_backend(&self) -> Result<Option<Bf16Backend>, crate::ModelError> {
+        if self.precision == Precision::F32 {
+            return Ok(None);
+        }
+        let backend = match self.bf16_backend {
+            Some(b) => b.check().map(|()| b),
+            None => Bf16Backend::selected(),
+        };
+        backend
+            .map(Some)
+            .map_err(|e| crate::ModelError::Bf16(e.to_string()))
     }
 }
 

@@ -7,9 +7,11 @@
 //!   LARGE stage-2 and tiny configs; [`large_stage2_shapes`]: the LARGE state dict's keys and
 //!   shapes, for random weights (benchmarks without the download).
 //! * [`UniCorrn`]: every module built from the config and the weights (a clean load of every
-//!   key); `forward` matches queries of one side ([`Input`]: an image or a cloud) into the
-//!   other for all four directions, returning [`Correspondences`] (corr and raw confidence)
-//!   and, through a probe and [`Trace`], every intermediate the fixtures record.
+//!   key), in f32 or, through [`UniCorrn::load_with`] and [`LoadOptions`], with bf16 Linear
+//!   layers ([`Precision`]); `forward` matches queries of one side ([`Input`]: an image or
+//!   a cloud) into the other for all four directions, returning [`Correspondences`] (corr
+//!   and raw confidence) and, through a probe and [`Trace`], every intermediate the
+//!   fixtures record.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
 //! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
@@ -43,7 +45,9 @@ mod timing;
 
 pub use config::{ConfigError, ModelConfig};
 pub use error::ModelError;
-pub use io::{CloudInput, Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
+pub use io::{
+    CloudInput, Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
+};
 pub use model::UniCorrn;
 pub use preprocess::{CLOUD_EXTENSIONS, read_cloud_file, read_pcd};
 pub use preprocess::{
@@ -55,3 +59,5 @@ pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
 pub use timing::{STAGE_NAMES, Stage, StageTimes};
+/// The arithmetic of the dense layers and the bf16 kernel's backend, chosen at load.
+pub use unicorrn_nn::{Bf16Backend, Precision};

@@ -6,12 +6,14 @@ use core::time::Duration;
 use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
 use unicorrn_decoder::matching::{Memory, QueryDecoder, Source, corr_to_pixels};
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
-use unicorrn_nn::{LoadReport, Loader, NoProbe, Probe, WeightSource};
+use unicorrn_nn::{Bf16Backend, LoadReport, Loader, NoProbe, Precision, Probe, WeightSource};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
 use unicorrn_tensor::{Mat, MatRef, Par};
 use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
 
-use crate::io::{Correspondences, ForwardOptions, ImageInput, Input, SideTrace, Trace};
+use crate::io::{
+    Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
+};
 use crate::timing::{Stage, StageClock, StageTimes};
 use crate::{ConfigError, ModelConfig, ModelError};
 
@@ -26,6 +28,8 @@ pub struct UniCorrn {
     image_upsampler: ImageUpsampler,
     point_upsampler: PointUpsampler,
     decoder: QueryDecoder,
+    /// The backend of a bf16 load; `None` for f32.
+    bf16: Option<Bf16Backend>,
 }
 
 /// A module refused its config at build time: the config's section names it.
@@ -80,12 +84,31 @@ impl UniCorrn {
         config: &ModelConfig,
         source: &dyn WeightSource,
     ) -> Result<(Self, LoadReport), ModelError> {
+        Self::load_with(config, source, &LoadOptions::default())
+    }
+
+    /// [`load`](Self::load) with load-time options: with [`Precision::Bf16`] every Linear
+    /// layer and sparse convolution (but the position encodings and the point stem) is
+    /// packed to bf16 once, and the model keeps no f32 copy of those weights nor any
+    /// reference to `source`'s buffer.
+    ///
+    /// # Errors
+    /// As [`load`](Self::load); [`ModelError::Bf16`] when the bf16 backend cannot run here.
+    pub fn load_with(
+        config: &ModelConfig,
+        source: &dyn WeightSource,
+        options: &LoadOptions,
+    ) -> Result<(Self, LoadReport), ModelError> {
+        let bf16 = options.resolved_backend()?;
         let vit = config.vit()?;
         let pt = config.ptv3()?;
         let fusion = config.fusion()?;
         let up = config.upsamplers()?;
         let dec = config.decoder()?;
-        let loader = Loader::new(source);
+        let loader = match bf16 {
+            Some(backend) => Loader::bf16(source, backend),
+            None => Loader::new(source),
+        };
         let root = loader.root();
         let fe = root.at("feat_encoder");
         let model = Self {
@@ -104,9 +127,23 @@ impl UniCorrn {
                 .map_err(|e| refused("FEAT_ENCODER.PCD_UPSAMPLER", &e))?,
             decoder: QueryDecoder::load(&root.at("decoder"), &dec)
                 .map_err(|e| refused("DECODER", &e))?,
+            bf16,
         };
         let report = loader.finish(&[])?;
         Ok((model, report))
+    }
+
+    /// The arithmetic of the Linear layers, chosen at load.
+    pub fn precision(&self) -> Precision {
+        match self.bf16 {
+            Some(_) => Precision::Bf16,
+            None => Precision::F32,
+        }
+    }
+
+    /// The bf16 kernel the model runs on; `None` for an f32 model.
+    pub fn bf16_backend(&self) -> Option<Bf16Backend> {
+        self.bf16
     }
 
     /// Pixels of one upsampled image cell (`PATCH_SIZE / UPSCALE_FACTOR`).

@@ -10,7 +10,7 @@
 //! `non_finite_point` with the float's index, and the queries are checked where they become
 //! the pipeline's queries.
 
-use unicorrn_model::{ForwardOptions, UniCorrn};
+use unicorrn_model::{ForwardOptions, LoadOptions, UniCorrn};
 use unicorrn_pipeline::{
     CloudRole, Coords, GRID_SIZE, MatchSet, Queries2d, fine::FineOptions, grid_queries, locate,
     locate_reverse, match_coarse, match_coarse_to_fine, match_cycle, prepare_cloud, prepare_image,
@@ -66,13 +66,33 @@ impl ModelHandler {
         threads: usize,
         query_chunk: usize,
     ) -> Result<Self, String> {
+        Self::load_with(
+            config,
+            weights,
+            threads,
+            query_chunk,
+            &LoadOptions::default(),
+        )
+    }
+
+    /// [`load`](Self::load) with load options (`--precision bf16`).
+    ///
+    /// # Errors
+    /// As [`load`](Self::load), and when the bf16 backend cannot run here.
+    pub fn load_with(
+        config: &std::path::Path,
+        weights: &std::path::Path,
+        threads: usize,
+        query_chunk: usize,
+        options: &LoadOptions,
+    ) -> Result<Self, String> {
         let text = std::fs::read_to_string(config)
             .map_err(|e| format!("cannot read {}: {e}", config.display()))?;
         let config_value = unicorrn_model::ModelConfig::from_json(&text)
             .map_err(|e| format!("{}: {e}", config.display()))?;
         let file = unicorrn_model::SafetensorsFile::open(weights)
             .map_err(|e| format!("{}: {e}", weights.display()))?;
-        let (model, _) = UniCorrn::load(&config_value, &file).map_err(|e| {
+        let (model, _) = UniCorrn::load_with(&config_value, &file, options).map_err(|e| {
             format!(
                 "{} does not fit {}: {e}",
                 weights.display(),

@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{TESTKIT, scratch, unique_service};
-use unicorrn_model::ForwardOptions;
+use unicorrn_model::{ForwardOptions, LoadOptions, Precision};
 use unicorrn_pipeline::{
     CloudRole, Coords, GRID_SIZE, MatchSet, Queries2d, grid_queries, locate, locate_reverse,
     match_coarse, match_cycle, prepare_cloud, prepare_image, register,
@@ -292,6 +292,109 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         &reply,
         &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
         "img2pcd after the refusals",
+    );
+
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// `unicorrn serve --precision bf16`: the served bf16 model answers exactly what the same
+/// bf16 model answers locally (same backend: the fastest here, or `UNICORRN_BF16_BACKEND`
+/// in both processes; the bf16 products do not depend on the thread count).
+#[test]
+fn a_served_bf16_model_equals_the_local_bf16_model() {
+    let dir = fixture_dir();
+    let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
+    let service = unique_service("model-bf16");
+    let scratch_dir = scratch(&service);
+    let log = scratch_dir.join("server.log");
+    let mut child = Command::new(TESTKIT)
+        .args(["model-server", &service])
+        .arg(&config)
+        .arg(&weights)
+        .arg("--bf16")
+        .env("UNICORRN_SERVE_THREADS", THREADS.to_string())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("testkit runs");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().expect("piped")),
+        &mut line,
+    )
+    .expect("ready");
+    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+
+    let bf16 = LoadOptions::with_precision(Precision::Bf16);
+    let local = ModelHandler::load_with(&config, &weights, THREADS, 1024, &bf16).expect("tiny");
+    let model = local.model();
+    assert_eq!(model.precision(), Precision::Bf16);
+    let net = (128, 96);
+    let (w, h) = (160u32, 120u32);
+    let rgb_a: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37) % 251) as u8).collect();
+    let rgb_b: Vec<u8> = (0..w * h * 3).map(|i| ((i * 11 + 5) % 253) as u8).collect();
+    let cloud_a: Vec<[f32; 3]> = (0..300)
+        .map(|i| {
+            let t = i as f32 * 0.05;
+            [t.sin(), t.cos(), 0.01 * i as f32]
+        })
+        .collect();
+    let cloud_b: Vec<[f32; 3]> = cloud_a
+        .iter()
+        .map(|p| [p[0] + 0.1, p[1] - 0.05, p[2] * 1.1])
+        .collect();
+    let (image_a, image_b) = (
+        Image {
+            width: w,
+            height: h,
+            rgb: &rgb_a,
+        },
+        Image {
+            width: w,
+            height: h,
+            rgb: &rgb_b,
+        },
+    );
+    let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
+    let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
+    let ra = prepare_cloud("a", &cloud_a, CloudRole::Registration, GRID_SIZE).expect("cloud a");
+    let rb = prepare_cloud("b", &cloud_b, CloudRole::Registration, GRID_SIZE).expect("cloud b");
+    let cb = prepare_cloud("b", &cloud_b, CloudRole::Localisation, GRID_SIZE).expect("cloud b");
+    let timeout = Duration::from_secs(120);
+    let mut client = Client::connect(&service).expect("connect");
+    let seed = 5;
+    client.set_options(PipelineOptions {
+        seed,
+        ..PipelineOptions::default()
+    });
+    let o = local_options(seed);
+
+    let reply = client
+        .match_images(image_a, image_b, QuerySpec::Grid(32), timeout)
+        .expect("img2img");
+    let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
+    assert_same(
+        &reply,
+        &match_coarse(model, &pa, &pb, &grid, &o).expect("local"),
+        "bf16 img2img",
+    );
+    let reply = client
+        .locate(image_a, &cloud_b, QuerySpec::Grid(32), timeout)
+        .expect("img2pcd");
+    assert_same(
+        &reply,
+        &locate(model, &pa, &cb, &grid, &o).expect("local"),
+        "bf16 img2pcd",
+    );
+    let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
+    let reply = client
+        .register(&cloud_a, &cloud_b, QuerySpec::Grid(25), timeout)
+        .expect("pcd2pcd");
+    assert_same(
+        &reply,
+        &register(model, &ra, &rb, &point_q, None, &o).expect("local"),
+        "bf16 pcd2pcd",
     );
 
     let _ = child.kill();

@@ -6,14 +6,14 @@
 //! unicorrn-serve-testkit server SERVICE [--queue N] [--gate DIR] [--validate-only] [--quiet]
 //! unicorrn-serve-testkit client SERVICE SEED REQUESTS
 //! unicorrn-serve-testkit bare-server SERVICE RESPONSE_FLOATS
-//! unicorrn-serve-testkit model-server SERVICE CONFIG WEIGHTS [--quiet]
+//! unicorrn-serve-testkit model-server SERVICE CONFIG WEIGHTS [--quiet] [--bf16]
 //! ```
 //! `server` runs the echo handler (or none with `--validate-only`) and prints `ready`. With
 //! `--gate DIR` every request first creates `DIR/started-<n>` (n counts from 1) and waits for
 //! `DIR/open`. `client` sends REQUESTS checked requests of every direction built from SEED and
 //! prints `ok <k>` per answer. `bare-server` is the plain iceoryx2 ping-pong the benchmark
 //! compares against: no headers, no validation, same services and QoS. `model-server` runs
-//! the model handler.
+//! the model handler (`--bf16`: the model loaded with bf16 Linear layers).
 #![allow(
     clippy::std_instead_of_core,
     clippy::std_instead_of_alloc,
@@ -261,7 +261,14 @@ fn model_server(args: &[String]) -> Result<(), String> {
         .ok()
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
-    let handler = unicorrn_serve::ModelHandler::load(&config, &weights, threads, 1024)?;
+    // `--bf16`: the model with bf16 Linear layers, as `unicorrn serve --precision bf16`.
+    let options = if args.iter().any(|a| a == "--bf16") {
+        unicorrn_model::LoadOptions::with_precision(unicorrn_model::Precision::Bf16)
+    } else {
+        unicorrn_model::LoadOptions::default()
+    };
+    let handler =
+        unicorrn_serve::ModelHandler::load_with(&config, &weights, threads, 1024, &options)?;
     let mut server_config = ServerConfig::new(service);
     server_config.log = !args.iter().any(|a| a == "--quiet");
     server_config.network_size = Some(handler.network_size());
