@@ -198,6 +198,17 @@ fn bf16_model_agrees_with_f32_on_every_backend() {
             }
         }
     }
+    // The bf16 loads released the pages of every packed weight of the (memory-mapped)
+    // checkpoint that the f32 model still borrows: they fault back in, unchanged.
+    for (fx, want) in fixtures.iter().zip(&reference) {
+        let again = forward(&f32_model, fx);
+        assert_eq!(
+            (&again.corr, &again.info),
+            (&want.corr, &want.info),
+            "{}",
+            fx.name()
+        );
+    }
 }
 
 #[test]

@@ -15,6 +15,14 @@ use unicorrn_tensor::{MatRef, TensorError};
 pub trait Storage: Send + Sync {
     /// The whole buffer.
     fn bytes(&self) -> &[u8];
+
+    /// A hint that the bytes `range` will not be read again soon (a bf16 load has packed
+    /// the tensor stored there): a memory map may drop those pages from the process's
+    /// resident memory, so that converting a checkpoint does not hold all of it at once.
+    /// Reading the range later must still return the same bytes. The default does nothing.
+    fn release(&self, range: core::ops::Range<usize>) {
+        let _ = range;
+    }
 }
 
 impl Storage for Vec<u8> {
@@ -90,6 +98,20 @@ impl Param {
                 data: Data::Owned(self.data().into()),
                 shape: self.shape,
             },
+        }
+    }
+
+    /// Drops the parameter; a borrowed one first tells its storage that its bytes are no
+    /// longer needed ([`Storage::release`]: a memory map lets the pages go). For a weight
+    /// that was just packed into another form.
+    pub fn release(self) {
+        if let Data::Borrowed {
+            storage,
+            offset,
+            len,
+        } = &self.data
+        {
+            storage.release(*offset..*offset + *len * 4);
         }
     }
 

@@ -9,8 +9,9 @@
     reason = "tests"
 )]
 
-use std::sync::Arc;
+use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 use proptest::prelude::*;
 use unicorrn_nn::{
@@ -193,15 +194,20 @@ fn shape_errors_name_the_tensor() {
     assert!(err.to_string().contains("`output`"), "{err}");
 }
 
-/// A checkpoint buffer that says when it is dropped.
+/// A checkpoint buffer that says when it is dropped and which ranges were released.
 struct Flagged {
     bytes: Vec<u8>,
     dropped: Arc<AtomicBool>,
+    released: Arc<Mutex<Vec<Range<usize>>>>,
 }
 
 impl Storage for Flagged {
     fn bytes(&self) -> &[u8] {
         &self.bytes
+    }
+
+    fn release(&self, range: Range<usize>) {
+        self.released.lock().unwrap().push(range);
     }
 }
 
@@ -238,6 +244,13 @@ impl WeightSource for Borrowing {
 }
 
 fn borrowing_source(dropped: &Arc<AtomicBool>) -> Borrowing {
+    borrowing_source_releasing(dropped, &Arc::default())
+}
+
+fn borrowing_source_releasing(
+    dropped: &Arc<AtomicBool>,
+    released: &Arc<Mutex<Vec<Range<usize>>>>,
+) -> Borrowing {
     // fc.weight (4, 3), fc.bias (4), norm.weight (3), norm.bias (3).
     let floats: Vec<f32> = (0..12 + 4 + 3 + 3).map(|i| i as f32 * 0.25 - 1.0).collect();
     let bytes = floats.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -245,6 +258,7 @@ fn borrowing_source(dropped: &Arc<AtomicBool>) -> Borrowing {
         storage: Arc::new(Flagged {
             bytes,
             dropped: Arc::clone(dropped),
+            released: Arc::clone(released),
         }),
         tensors: vec![
             ("fc.weight", 0, vec![4, 3]),
@@ -305,6 +319,31 @@ fn a_bf16_load_keeps_no_reference_to_the_checkpoint() {
         .unwrap();
     for (a, b) in bf16_out.data().iter().zip(f32_out.data()) {
         assert!((a - b).abs() <= 0.02 * (1.0 + b.abs()), "{a} vs {b}");
+    }
+}
+
+#[test]
+fn a_bf16_load_releases_each_packed_weights_bytes_and_nothing_else() {
+    for bf16 in [false, true] {
+        let released = Arc::default();
+        let source = borrowing_source_releasing(&Arc::new(AtomicBool::new(false)), &released);
+        let loader = if bf16 {
+            Loader::bf16(&source, Bf16Backend::Portable)
+        } else {
+            Loader::new(&source)
+        };
+        let _fc = Linear::load(&loader.root().at("fc"), 3, 4, true);
+        let _norm = LayerNorm::load(&loader.root().at("norm"), 3, 1e-6);
+        loader.finish(&[]).unwrap();
+        // fc.weight is bytes 0..48; f32 layers read the buffer as they go.
+        let got: Vec<(usize, usize)> = released
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|r| (r.start, r.end))
+            .collect();
+        let want: &[(usize, usize)] = if bf16 { &[(0, 48)] } else { &[] };
+        assert_eq!(got, want, "bf16 = {bf16}");
     }
 }
 

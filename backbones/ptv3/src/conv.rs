@@ -74,10 +74,18 @@ impl SparseConv3d {
             return conv;
         };
         match conv.pack_taps() {
-            Ok(taps) => Self {
-                weight: ConvWeight::Bf16 { taps, backend },
-                ..conv
-            },
+            Ok(taps) => {
+                let packed = Self {
+                    weight: ConvWeight::Bf16 { taps, backend },
+                    bias: conv.bias.clone(),
+                    ..conv
+                };
+                // The checkpoint's pages of the f32 weight are not needed any more.
+                if let ConvWeight::F32(w) = conv.weight {
+                    w.release();
+                }
+                packed
+            }
             Err(e) => {
                 path.report_corrupt("weight", format!("cannot be packed to bf16: {e}"));
                 conv

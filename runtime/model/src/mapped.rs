@@ -11,6 +11,34 @@ impl Storage for Mapped {
     fn bytes(&self) -> &[u8] {
         &self.0
     }
+
+    /// Drops the pages of `range` from this process (`MADV_DONTNEED`); they stay in the page
+    /// cache. A bf16 load calls it after packing each weight, so that its peak memory is the
+    /// packed model plus about one tensor, not the packed model plus the whole file.
+    fn release(&self, range: core::ops::Range<usize>) {
+        #[cfg(unix)]
+        {
+            let len = range.end.saturating_sub(range.start);
+            if range.end > self.0.len() || len == 0 {
+                return;
+            }
+            #[allow(
+                unsafe_code,
+                reason = "MADV_DONTNEED is memmap2's unchecked advice; it keeps bf16 loads small"
+            )]
+            // SAFETY: the map is read-only and file-backed, and no page of it was ever written,
+            // so MADV_DONTNEED only unmaps the pages from this process: the next read of any
+            // byte (through any borrow of the map) faults the same bytes back in from the page
+            // cache or the file. Nothing is zeroed or lost. (The range is widened to whole
+            // pages, which at worst makes a neighbouring tensor fault back in.)
+            let _ = unsafe {
+                self.0
+                    .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, range.start, len)
+            };
+        }
+        #[cfg(not(unix))]
+        let _ = range;
+    }
 }
 
 /// Opens and maps `path`.
