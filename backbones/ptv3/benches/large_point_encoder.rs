@@ -4,12 +4,14 @@
 //!
 //! `cargo bench -p unicorrn-ptv3 --bench large_point_encoder` (prints figures; no criterion:
 //! one pass takes seconds). `UNICORRN_BENCH_THREADS` sets the threads (default 2),
-//! `UNICORRN_BENCH_REPS` the timed repetitions (default 3).
+//! `UNICORRN_BENCH_REPS` the timed repetitions (default 3), `UNICORRN_BENCH_PRECISION=bf16`
+//! loads the Linear layers and sparse convolutions in bf16 (on `UNICORRN_BF16_BACKEND`, else
+//! the fastest backend).
 
 use std::time::Instant;
 
 use unicorrn_model::{Preset, large_stage2_shapes};
-use unicorrn_nn::{Loader, MemoryWeights, NoProbe, Param};
+use unicorrn_nn::{Bf16Backend, Loader, MemoryWeights, NoProbe, Param, Precision};
 use unicorrn_ptv3::{
     ConvScratch, NeighbourMap, OrderSchedule, PointBatch, PtEncoder, PtScratch, SparseConv3d,
 };
@@ -70,15 +72,24 @@ fn main() {
         .collect();
     let t = Instant::now();
     let weights = MemoryWeights::random(&shapes, 7);
-    let loader = Loader::new(&weights);
+    let precision: Precision = std::env::var("UNICORRN_BENCH_PRECISION")
+        .map_or(Ok(Precision::F32), |v| v.parse())
+        .expect("UNICORRN_BENCH_PRECISION is f32 or bf16");
+    let bf16 = (precision == Precision::Bf16)
+        .then(|| Bf16Backend::selected().expect("a bf16 backend runs here"));
+    let loader = match bf16 {
+        Some(backend) => Loader::bf16(&weights, backend),
+        None => Loader::new(&weights),
+    };
     let encoder = PtEncoder::load(&loader.root().at("pcd_encoder"), &config)
         .expect("LARGE config is consistent");
     let report = loader
         .finish(&["pcd_encoder"])
         .expect("random weights have the official shapes");
     println!(
-        "built LARGE point encoder ({} tensors) with random weights in {:.1} s",
+        "built LARGE point encoder ({} tensors, {precision}{}) with random weights in {:.1} s",
         report.loaded(),
+        bf16.map_or(String::new(), |b| format!(" on {b}")),
         t.elapsed().as_secs_f64()
     );
 
@@ -128,6 +139,10 @@ fn main() {
         .expect("shape matches");
         let bias = Param::owned(vec![c], vec![0.01; c]).expect("shape matches");
         let conv = SparseConv3d::from_params(weight, Some(bias)).expect("KRSC weight");
+        let conv = match bf16 {
+            Some(backend) => conv.into_bf16(backend).expect("packs"),
+            None => conv,
+        };
         let mut y = Mat::zeros(l.grid.len(), c);
         let mut conv_scratch = ConvScratch::default();
         conv.forward(l.feat.as_ref(), &map, y.as_mut(), &mut conv_scratch, par)
