@@ -265,7 +265,7 @@ pub fn bf16_linear(
     let out = F32ViewMut::with_row_stride(os, rows, cols, o_stride)
         .map_err(|e| tensor_error(e.named("output")))?;
     let multiply_adds = rows * cols * weight.in_features();
-    crate::counters::timed(multiply_adds, || {
+    unicorrn_tensor::counters::count_bf16(multiply_adds, || {
         #[cfg(feature = "std")]
         let done = unicorrn_bf16_gemm::linear_bf16_par(
             x,

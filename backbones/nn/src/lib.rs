@@ -9,7 +9,7 @@
 //!   (with caller-owned [`AttentionBuffers`]); errors of a forward pass: [`ForwardError`].
 //! * [`Precision`]: f32 (the default, the parity path) or bf16 Linear layers, chosen at load
 //!   ([`Loader::bf16`]): the weight is packed once ([`PackedBf16`]) and the f32 tensor
-//!   dropped; [`bf16_linear`] is the product, [`counters`] time it for benchmarks.
+//!   dropped; [`bf16_linear`] is the product (timed by `unicorrn_tensor::counters`).
 //! * [`Probe`]: receives named intermediates during a forward pass (parity tests record
 //!   them; production passes [`NoProbe`]).
 //!
@@ -23,7 +23,6 @@ extern crate alloc;
 extern crate std;
 
 mod attention;
-pub mod counters;
 mod error;
 mod layers;
 mod memory;

@@ -1,5 +1,6 @@
 //! GEMM throughput counters for benchmarks: how many multiply-adds [`linear`](crate::linear)
-//! and [`matmul`](crate::matmul) did and how long they took.
+//! and [`matmul`](crate::matmul) did and how long they took, and the same for the bf16
+//! products other crates report through [`count_bf16`].
 //!
 //! Off by default (one relaxed atomic load per call); `start` turns them on and clears them,
 //! `take` reads them and turns them off. Calls given several threads are timed on the wall
@@ -21,6 +22,11 @@ pub struct GemmCounters {
     pub single_flops: f64,
     /// Seconds those calls took, summed over the threads that made them.
     pub single_seconds: f64,
+    /// Floating-point operations of the bf16 products other crates report through
+    /// [`count_bf16`] (the bf16 Linear layers).
+    pub bf16_flops: f64,
+    /// Wall seconds of those products, summed over calls.
+    pub bf16_seconds: f64,
 }
 
 impl GemmCounters {
@@ -33,12 +39,17 @@ impl GemmCounters {
     pub fn single_gflops(&self) -> f64 {
         self.single_flops / self.single_seconds / 1e9
     }
+
+    /// GFLOP/s of the bf16 products (NaN when there were none).
+    pub fn bf16_gflops(&self) -> f64 {
+        self.bf16_flops / self.bf16_seconds / 1e9
+    }
 }
 
 #[cfg(feature = "std")]
 static ON: AtomicBool = AtomicBool::new(false);
 #[cfg(feature = "std")]
-static COUNTS: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
+static COUNTS: [AtomicU64; 6] = [const { AtomicU64::new(0) }; 6];
 
 /// Clears the counters and starts counting.
 pub fn start() {
@@ -62,6 +73,8 @@ pub fn take() -> GemmCounters {
             parallel_seconds: get(1) * 1e-9,
             single_flops: get(2),
             single_seconds: get(3) * 1e-9,
+            bf16_flops: get(4),
+            bf16_seconds: get(5) * 1e-9,
         }
     }
     #[cfg(not(feature = "std"))]
@@ -76,6 +89,18 @@ pub fn take() -> GemmCounters {
     allow(dead_code, reason = "only the std GEMM paths are counted")
 )]
 pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() -> R) -> R {
+    let slot = if threads > 1 { 0 } else { 2 };
+    counted(slot, multiply_adds, f)
+}
+
+/// Runs `f`, a bf16 product of `multiply_adds` made by another crate (`unicorrn-nn`'s bf16
+/// Linear layers), and counts it under [`GemmCounters::bf16_flops`] when on.
+pub fn count_bf16<R>(multiply_adds: usize, f: impl FnOnce() -> R) -> R {
+    counted(4, multiply_adds, f)
+}
+
+/// Adds the operations of `f` to counter `slot` and its wall time to `slot + 1`.
+fn counted<R>(slot: usize, multiply_adds: usize, f: impl FnOnce() -> R) -> R {
     #[cfg(feature = "std")]
     {
         if !ON.load(Ordering::Relaxed) {
@@ -84,7 +109,6 @@ pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() ->
         let start = std::time::Instant::now();
         let r = f();
         let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        let slot = if threads > 1 { 0 } else { 2 };
         let flops = u64::try_from(multiply_adds)
             .unwrap_or(u64::MAX)
             .saturating_mul(2);
@@ -94,7 +118,7 @@ pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() ->
     }
     #[cfg(not(feature = "std"))]
     {
-        let _ = (multiply_adds, threads);
+        let _ = (slot, multiply_adds);
         f()
     }
 }

@@ -163,84 +163,72 @@ enum PackedRepr {
 impl PackedMat {
     /// `B = wᵀ` for `w (m × k)`: the form of `q · kᵀ`, with `w` the keys.
     pub fn transposed(w: MatRef<'_>) -> Self {
-        #[cfg(feature = "std")]
-        if let Some(isa) = crate::gemm::selected()
-            && w.rows() > 0
-            && w.cols() > 0
-        {
-            let (data, stride) = w.raw_parts();
-            let rhs = crate::gemm::Rhs::Transposed { w: data, stride };
-            return Self {
-                repr: PackedRepr::Panels(crate::gemm::Packed::new(isa, rhs, w.cols(), w.rows())),
-            };
-        }
-        let mut plain = crate::Mat::zeros(w.cols(), w.rows());
-        for (i, row) in w.iter_rows().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                plain.row_mut(j)[i] = v;
-            }
-        }
-        Self {
-            repr: PackedRepr::Plain(plain),
-        }
+        let mut packed = Self::empty();
+        packed.refill(w, true);
+        packed
+    }
+
+    /// `B = b` for `b (k × m)`: the form of `p · v`.
+    pub fn plain(b: MatRef<'_>) -> Self {
+        let mut packed = Self::empty();
+        packed.refill(b, false);
+        packed
     }
 
     /// Packs `B = wᵀ` in place of what this held, reusing its memory (see
     /// [`transposed`](Self::transposed)).
     pub fn refill_transposed(&mut self, w: MatRef<'_>) {
-        #[cfg(feature = "std")]
-        if let (PackedRepr::Panels(p), Some(isa)) = (&mut self.repr, crate::gemm::selected())
-            && w.rows() > 0
-            && w.cols() > 0
-        {
-            let (data, stride) = w.raw_parts();
-            p.refill(
-                isa,
-                crate::gemm::Rhs::Transposed { w: data, stride },
-                w.cols(),
-                w.rows(),
-            );
-            return;
-        }
-        *self = Self::transposed(w);
+        self.refill(w, true);
     }
 
     /// Packs `B = b` in place of what this held, reusing its memory (see
     /// [`plain`](Self::plain)).
     pub fn refill_plain(&mut self, b: MatRef<'_>) {
-        #[cfg(feature = "std")]
-        if let (PackedRepr::Panels(p), Some(isa)) = (&mut self.repr, crate::gemm::selected())
-            && b.rows() > 0
-            && b.cols() > 0
-        {
-            let (data, stride) = b.raw_parts();
-            p.refill(
-                isa,
-                crate::gemm::Rhs::Plain { b: data, stride },
-                b.rows(),
-                b.cols(),
-            );
-            return;
-        }
-        *self = Self::plain(b);
+        self.refill(b, false);
     }
 
-    /// `B = b` for `b (k × m)`: the form of `p · v`.
-    pub fn plain(b: MatRef<'_>) -> Self {
+    fn empty() -> Self {
+        Self {
+            repr: PackedRepr::Plain(crate::Mat::zeros(0, 0)),
+        }
+    }
+
+    /// Packs `B = source` (or `sourceᵀ` when `transposed`): the micro-kernel's panels where
+    /// our GEMM runs (reusing the panels' memory), else a row-major copy.
+    fn refill(&mut self, source: MatRef<'_>, transposed: bool) {
         #[cfg(feature = "std")]
         if let Some(isa) = crate::gemm::selected()
-            && b.rows() > 0
-            && b.cols() > 0
+            && source.rows() > 0
+            && source.cols() > 0
         {
-            let (data, stride) = b.raw_parts();
-            let rhs = crate::gemm::Rhs::Plain { b: data, stride };
-            return Self {
-                repr: PackedRepr::Panels(crate::gemm::Packed::new(isa, rhs, b.rows(), b.cols())),
+            let (data, stride) = source.raw_parts();
+            let (rhs, k, m) = if transposed {
+                let rhs = crate::gemm::Rhs::Transposed { w: data, stride };
+                (rhs, source.cols(), source.rows())
+            } else {
+                let rhs = crate::gemm::Rhs::Plain { b: data, stride };
+                (rhs, source.rows(), source.cols())
             };
+            match &mut self.repr {
+                PackedRepr::Panels(p) => p.refill(isa, rhs, k, m),
+                PackedRepr::Plain(_) => {
+                    self.repr = PackedRepr::Panels(crate::gemm::Packed::new(isa, rhs, k, m));
+                }
+            }
+            return;
         }
-        Self {
-            repr: PackedRepr::Plain(b.to_mat()),
-        }
+        let plain = if transposed {
+            let mut t = crate::Mat::zeros(source.cols(), source.rows());
+            for (i, row) in source.iter_rows().enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    t.row_mut(j)[i] = v;
+                }
+            }
+            t
+        } else {
+            source.to_mat()
+        };
+        self.repr = PackedRepr::Plain(plain);
     }
 
     /// Rows of `B` (the inner dimension `k`).

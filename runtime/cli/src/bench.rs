@@ -34,7 +34,6 @@ use unicorrn_model::{
     Correspondences, ForwardOptions, LoadOptions, Precision, STAGE_NAMES, Stage, StageTimes,
     UniCorrn,
 };
-use unicorrn_nn::counters::{self as bf16_counters, Bf16Counters};
 use unicorrn_tensor::{Par, counters};
 
 use crate::CliError;
@@ -97,8 +96,8 @@ struct DirectionReport {
     /// CPU seconds of each forward, summed over threads.
     cpu_seconds: Vec<f64>,
     stages: StageTimes,
+    /// Every dense product's counts: the f32 GEMMs and the bf16 Linear layers.
     gemm: counters::GemmCounters,
-    bf16_gemm: Bf16Counters,
     peak_rss_mib: Option<f64>,
     /// With `--compare-f32`: the error against the f32 forward.
     vs_f32: Option<Deviation>,
@@ -222,9 +221,9 @@ impl DirectionReport {
                 "tile_gflop": self.gemm.single_flops / 1e9,
             },
             "bf16_gemm": {
-                "gflops": finite(self.bf16_gemm.gflops()),
-                "seconds": self.bf16_gemm.seconds,
-                "gflop": self.bf16_gemm.flops / 1e9,
+                "gflops": finite(self.gemm.bf16_gflops()),
+                "seconds": self.gemm.bf16_seconds,
+                "gflop": self.gemm.bf16_flops / 1e9,
             },
             "peak_rss_mib": self.peak_rss_mib,
             "vs_f32": self.vs_f32.map(|d| d.json()),
@@ -317,7 +316,6 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
                 ));
             };
             counters::start();
-            bf16_counters::start();
             let cpu_start = cpu_seconds();
             let start = Instant::now();
             let (out, stages) = model
@@ -326,7 +324,6 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
             let seconds = start.elapsed().as_secs_f64();
             let cpu = cpu_seconds() - cpu_start;
             let gemm = counters::take();
-            let bf16_gemm = bf16_counters::take();
             if out.info.iter().any(|v| !v.is_finite()) {
                 return Err(CliError::new(format!(
                     "{name}: the forward gave non-finite confidences"
@@ -344,7 +341,6 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
                 seconds,
                 stages,
                 gemm,
-                bf16_gemm,
                 cpu,
             });
         }
@@ -357,7 +353,6 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
             cpu_seconds: runs.iter().map(|r| r.cpu).collect(),
             stages: middle.stages,
             gemm: middle.gemm,
-            bf16_gemm: middle.bf16_gemm,
             peak_rss_mib: peak_rss_mib(),
             vs_f32: None,
         });
@@ -398,8 +393,8 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
 struct Run {
     seconds: f64,
     stages: StageTimes,
+    /// Every dense product's counts: the f32 GEMMs and the bf16 Linear layers.
     gemm: counters::GemmCounters,
-    bf16_gemm: Bf16Counters,
     cpu: f64,
 }
 
@@ -496,7 +491,7 @@ fn print_table(reports: &[DirectionReport], threads: usize, arithmetic: &str) {
             stages.join(""),
             r.gemm.parallel_gflops(),
             r.gemm.single_gflops(),
-            r.bf16_gemm.gflops(),
+            r.gemm.bf16_gflops(),
             r.peak_rss_mib.map_or("?".into(), |m| format!("{m:.0}")),
         );
     }
