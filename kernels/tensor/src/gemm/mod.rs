@@ -237,12 +237,13 @@ pub(crate) fn gemm(
 }
 
 /// `B` packed once into the micro-kernel's panels, for many products: slice `(jc, pc)` —
-/// columns `jc .. jc + NC`, depths `pc .. pc + KC` — lies at `offsets[jc / NC][pc / KC]`.
+/// columns `jc .. jc + NC`, depths `pc .. pc + KC` — starts at
+/// `offsets[(jc / NC) · ⌈k / KC⌉ + pc / KC]`.
 #[derive(Clone, Debug)]
 pub(crate) struct Packed {
     pub(crate) isa: Isa,
     data: Vec<f32>,
-    offsets: Vec<Vec<usize>>,
+    offsets: Vec<usize>,
     /// Depth (rows of `B`).
     pub(crate) k: usize,
     /// Columns of `B`.
@@ -270,26 +271,29 @@ impl Packed {
         let mut len = 0;
         for jc in (0..m).step_by(NC) {
             let panels = NC.min(m - jc).div_ceil(nr);
-            let mut row = Vec::new();
             for pc in (0..k).step_by(KC) {
-                row.push(len);
+                self.offsets.push(len);
                 len += panels * nr * KC.min(k - pc);
             }
-            self.offsets.push(row);
         }
         // Every element is written by the packing (panels are zero-padded there).
         self.data.resize(len, 0.0);
+        (self.isa, self.k, self.m) = (isa, k, m);
         for (jb, jc) in (0..m).step_by(NC).enumerate() {
             let nc = NC.min(m - jc);
             let panels = nc.div_ceil(nr);
             for (pb, pc) in (0..k).step_by(KC).enumerate() {
                 let kc = KC.min(k - pc);
-                let start = self.offsets[jb][pb];
+                let start = self.offsets[self.slice(jb, pb)];
                 let out = &mut self.data[start..start + panels * nr * kc];
                 pack_b(isa, rhs, pc, kc, jc, nc, nr, out);
             }
         }
-        (self.isa, self.k, self.m) = (isa, k, m);
+    }
+
+    /// Index in `offsets` of the slice of column block `jb` and depth slice `pb`.
+    fn slice(&self, jb: usize, pb: usize) -> usize {
+        jb * self.k.div_ceil(KC) + pb
     }
 
     /// Whether columns `cols` and depths `depth` can be multiplied from the packed panels:
@@ -343,7 +347,7 @@ pub(crate) fn gemm_packed(
         let panels = (end - jc).div_ceil(nr) - panel0;
         for pc in (depth.start..depth.end).step_by(KC) {
             let kc = KC.min(packed.k - pc);
-            let slice = packed.offsets[jc / NC][pc / KC];
+            let slice = packed.offsets[packed.slice(jc / NC, pc / KC)];
             let first = slice + panel0 * nr * kc;
             debug_assert!(first + panels * nr * kc <= slice + block_cols.div_ceil(nr) * nr * kc);
             let dst_col = start - cols.start;
