@@ -132,30 +132,22 @@ impl Linear {
     /// a weight that cannot be packed is reported for [`Loader::finish`](crate::Loader::finish)
     /// (which then refuses the model) and kept in f32.
     fn packed_or_reported(self, path: &WeightPath<'_>, backend: Backend) -> Self {
-        let Self { weight, bias } = self;
-        let weight = match weight {
-            Weight::F32(w) => w,
-            bf16 @ Weight::Bf16 { .. } => return Self { weight: bf16, bias },
+        let f32_weight = match &self.weight {
+            Weight::F32(w) => w.clone(),
+            Weight::Bf16 { .. } => return self,
         };
-        let m = weight.mat();
-        match PackedBf16::from_f32(weight.data(), m.rows(), m.cols()) {
-            Ok(packed) => {
+        match self.clone().into_bf16(backend) {
+            Ok(layer) => {
                 // The checkpoint's pages of this weight are not needed any more.
-                weight.release();
+                f32_weight.release();
                 Self {
-                    weight: Weight::Bf16 {
-                        packed: Arc::new(packed),
-                        backend,
-                    },
-                    bias: bias.map(Param::detached),
+                    bias: layer.bias.map(Param::detached),
+                    ..layer
                 }
             }
             Err(e) => {
                 path.report_corrupt("weight", format!("cannot be packed to bf16: {e}"));
-                Self {
-                    weight: Weight::F32(weight),
-                    bias,
-                }
+                self
             }
         }
     }
