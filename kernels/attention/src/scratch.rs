@@ -15,7 +15,8 @@ use crate::AttentionError;
 /// accumulators (plus two `block_q` vectors for the running maximum and sum), and, for the
 /// Gaussian kernel, `‖k‖²` for every key and head (`keys × heads` floats, computed once per
 /// call). For the decoder (256 × 256 tiles, value streams 256 + 4, 12288 keys) that is
-/// about 0.5 MB per thread plus 48 kB.
+/// about 0.5 MB per thread, plus 48 kB of norms and 192 kB for the coordinate stream
+/// transposed (narrow streams are summed in the softmax loop).
 ///
 /// The blocks are 256 queries × 256 keys by default (all keys, up to 1024, in one block): a
 /// query block streams all keys and values once and packs each key block for its products,
@@ -34,6 +35,9 @@ pub struct AttentionScratch {
     /// Keys and values packed once per call for the GEMM kernel: per head `Kₕᵀ`, then per
     /// value stream and head `Vₕ` (see [`Packs`]).
     pub(crate) packed: Vec<PackedMat>,
+    /// Narrow value streams (a few columns per head, as the decoder's coordinates),
+    /// transposed once per call: per stream, head and column, that column for every key.
+    pub(crate) narrow: Vec<f32>,
 }
 
 /// Refills `packed[i]` from `sources[i]` (`true`: packed transposed), on up to `threads`
@@ -130,6 +134,7 @@ impl AttentionScratch {
             key_norms: Vec::new(),
             workers: Vec::new(),
             packed: Vec::new(),
+            narrow: Vec::new(),
         }
     }
 
@@ -177,6 +182,7 @@ impl AttentionScratch {
     /// Bytes currently held.
     pub fn allocated_bytes(&self) -> usize {
         let floats = self.key_norms.capacity()
+            + self.narrow.capacity()
             + self
                 .workers
                 .iter()
@@ -234,8 +240,9 @@ impl AttentionScratch {
         for v in values {
             let width = v.cols() / heads;
             for h in 0..heads {
-                // A zero-width stream is never multiplied: a placeholder keeps the indices.
-                let m = if width == 0 {
+                // A zero-width stream is never multiplied, and a narrow one is summed in the
+                // softmax loop: a placeholder keeps the indices.
+                let m = if width == 0 || crate::stream::is_narrow(width) {
                     empty.as_ref()
                 } else {
                     v.columns(h * width, width)?
@@ -362,8 +369,9 @@ mod tests {
             .unwrap();
         };
         run(&mut scratch, Par::Seq);
-        // One worker: 4 × 5 logits, 4 × 3 accumulators, 4 + 4 running stats; 9 × 2 norms.
-        let floats = 20 + 12 + 8 + 18;
+        // One worker: 4 × 5 logits, 4 × 3 accumulators, 4 + 4 running stats; 9 × 2 norms;
+        // the 3-column stream (narrow) transposed: 2 heads × 3 columns × 9 keys.
+        let floats = 20 + 12 + 8 + 18 + 54;
         assert_eq!(scratch.allocated_bytes(), floats * 4);
         run(&mut scratch, Par::Seq);
         assert_eq!(scratch.allocated_bytes(), floats * 4);

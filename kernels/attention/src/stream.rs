@@ -44,10 +44,7 @@ pub(crate) fn attend(
     if queries == 0 || outputs.is_empty() {
         return Ok(());
     }
-    // Threads take whole query blocks; shrink the blocks so that every thread gets one.
-    let threads = thread_budget(par).min(queries);
-    let rows = scratch.query_block().min(queries.div_ceil(threads));
-    let rows_per_thread = queries.div_ceil(rows).div_ceil(threads) * rows;
+    let (rows, rows_per_thread) = split_queries(queries, thread_budget(par), scratch.query_block());
     let threads = queries.div_ceil(rows_per_thread);
     let tiles = Tiles {
         rows,
@@ -72,10 +69,12 @@ pub(crate) fn attend(
             thread_budget(par),
         )?;
     }
+    transpose_narrow(problem, &mut scratch.narrow);
     let AttentionScratch {
         key_norms,
         workers,
         packed,
+        narrow,
         ..
     } = scratch;
     let key_norms = &mut key_norms[..norms_len];
@@ -87,6 +86,7 @@ pub(crate) fn attend(
     let workers = &mut workers[..threads];
     let shared = Shared {
         key_norms,
+        narrow,
         tiles,
         packs,
     };
@@ -99,6 +99,27 @@ pub(crate) fn attend(
     }
 }
 
+/// Query rows per block and per thread for `queries` queries on up to `threads` threads
+/// with blocks of at most `max_block` rows: every thread gets the same number of blocks of
+/// one size, a multiple of the GEMM tile's 12 rows where possible. (Whole blocks of
+/// `max_block` would leave a thread idle: 768 queries in blocks of 256 split 512 / 256.)
+/// The blocking of the queries does not change any result: each query row is computed
+/// alone.
+fn split_queries(queries: usize, threads: usize, max_block: usize) -> (usize, usize) {
+    const TILE_ROWS: usize = 12;
+    let threads = threads.clamp(1, queries.max(1));
+    let per_thread = queries.div_ceil(threads);
+    let blocks = per_thread.div_ceil(max_block.max(1));
+    let rows = per_thread.div_ceil(blocks);
+    // Blocks after the first start on a tile boundary; a lone block needs no rounding.
+    let rows = if blocks > 1 && rows.next_multiple_of(TILE_ROWS) <= max_block {
+        rows.next_multiple_of(TILE_ROWS)
+    } else {
+        rows
+    };
+    (rows, rows * blocks)
+}
+
 /// Depth of the GEMM kernel's packed slices: key blocks that are a multiple of it can be
 /// multiplied from keys and values packed once per call.
 const PACK_SLICE: usize = 256;
@@ -107,6 +128,8 @@ const PACK_SLICE: usize = 256;
 #[derive(Clone, Copy)]
 struct Shared<'a> {
     key_norms: &'a [f32],
+    /// The narrow value streams, transposed (see [`transpose_narrow`]).
+    narrow: &'a [f32],
     tiles: Tiles,
     packs: Option<Packs<'a>>,
 }
@@ -122,6 +145,65 @@ fn thread_budget(par: Par) -> usize {
         let _ = par;
         1
     }
+}
+
+/// Value streams at most this many columns wide per head (the decoder's 2–4 coordinates)
+/// are summed in the softmax loop, `Σ_j w_ij v_jc` as one dot product per column, instead
+/// of by a GEMM whose 32-column register tile would be mostly padding.
+const NARROW_MAX: usize = 8;
+
+/// Whether a value stream of `width` columns per head is summed in the softmax loop.
+pub(crate) fn is_narrow(width: usize) -> bool {
+    (1..=NARROW_MAX).contains(&width)
+}
+
+/// Fills `narrow` with every narrow value stream transposed: stream by stream (in order),
+/// head by head, column by column, the column's value for every key — so that the softmax
+/// loop reads a column as a contiguous run of keys.
+fn transpose_narrow(problem: &Problem<'_>, narrow: &mut Vec<f32>) {
+    let Plan { keys, heads, .. } = problem.plan;
+    let total: usize = problem
+        .values
+        .iter()
+        .map(|v| v.cols() / heads)
+        .filter(|&w| is_narrow(w))
+        .map(|w| w * heads * keys)
+        .sum();
+    narrow.clear();
+    narrow.reserve_exact(total);
+    for v in problem.values {
+        let width = v.cols() / heads;
+        if !is_narrow(width) {
+            continue;
+        }
+        for h in 0..heads {
+            for c in 0..width {
+                narrow.extend(iter_rows(*v).map(|row| row[h * width + c]));
+            }
+        }
+    }
+    debug_assert_eq!(narrow.len(), total);
+}
+
+/// `Σ a_i b_i` over equal-length slices in 16 running sums, added in a fixed order at the
+/// end: the same result on every CPU (no fused multiply-add, which only some have), and
+/// vectorised by the compiler.
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let (mut ca, mut cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for ((s, &x), &y) in lanes.iter_mut().zip(x).zip(y) {
+            *s += x * y;
+        }
+    }
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    lanes.iter().sum::<f32>() + tail
 }
 
 /// `key_norms[h · keys + j] = ‖k_j‖²` restricted to head `h`: once per key, not per block.
@@ -191,6 +273,7 @@ fn attend_rows(
 ) -> Result<(), AttentionError> {
     let Shared {
         key_norms,
+        narrow,
         tiles,
         packs,
     } = shared;
@@ -248,15 +331,29 @@ fn attend_rows(
                         let row = weights.row_mut(i);
                         problem.logits.finish_row(row, norms);
                         let rescale = softmax_step(row, &mut max[i], &mut sum[i]);
+                        let acc_row = acc.row_mut(i);
                         if rescale < 1.0 {
-                            acc.row_mut(i).iter_mut().for_each(|a| *a *= rescale);
+                            acc_row.iter_mut().for_each(|a| *a *= rescale);
+                        }
+                        // The narrow streams' columns: one dot product each over this block.
+                        let (mut offset, mut column) = (0, 0);
+                        for v in problem.values {
+                            let width = v.cols() / heads;
+                            if is_narrow(width) {
+                                for c in 0..width {
+                                    let start = (column + h * width + c) * keys + j0;
+                                    acc_row[offset + c] += dot(row, &narrow[start..start + m]);
+                                }
+                                column += heads * width;
+                            }
+                            offset += width;
                         }
                     }
                 });
                 let mut offset = 0;
                 for (s, v) in problem.values.iter().enumerate() {
                     let width = v.cols() / heads;
-                    if width > 0 {
+                    if width > 0 && !is_narrow(width) {
                         let dst = acc.columns_mut(offset, width)?;
                         let packed_values = packs
                             .map(|p| p.values(s, h))
@@ -334,4 +431,41 @@ fn lane_max(values: &[f32]) -> f32 {
         .copied()
         .fold(f32::NEG_INFINITY, f32::max);
     lanes.iter().copied().fold(tail, f32::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_queries;
+
+    #[test]
+    fn query_split_balances_the_threads() {
+        // 768 ViT queries on 2 threads: 384 each, in two blocks of 192 (not 512 / 256).
+        assert_eq!(split_queries(768, 2, 256), (192, 384));
+        // 5000 decoder queries: 10 blocks of 252 per thread (2520 + 2480).
+        assert_eq!(split_queries(5000, 2, 256), (252, 2520));
+        // One thread keeps the largest blocks that split the rows evenly.
+        assert_eq!(split_queries(768, 1, 256), (256, 768));
+        // Few queries: one small block per thread.
+        assert_eq!(split_queries(5, 2, 256), (3, 3));
+        assert_eq!(split_queries(1, 8, 256), (1, 1));
+    }
+
+    #[test]
+    fn query_split_covers_every_query_within_the_block_limit() {
+        for queries in 1..700 {
+            for threads in 1..5 {
+                for max_block in [1, 7, 12, 64, 256] {
+                    let (rows, per_thread) = split_queries(queries, threads, max_block);
+                    assert!(
+                        rows >= 1 && rows <= max_block,
+                        "{queries} {threads} {max_block}"
+                    );
+                    assert_eq!(per_thread % rows, 0);
+                    let used = queries.div_ceil(per_thread);
+                    assert!(used <= threads, "{queries} {threads} {max_block}: {used}");
+                    assert!(used * per_thread >= queries);
+                }
+            }
+        }
+    }
 }

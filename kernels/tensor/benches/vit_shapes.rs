@@ -1,7 +1,7 @@
-//! `linear` at the ViT-L shapes (768 or 1536 tokens), against faer's `matmul` called
-//! directly on the same operands — with its own two-thread parallelism, and with the weight
-//! pre-transposed to column-major (the layout faer's kernel reads without packing) — to see
-//! what the wrapper and its thread split cost or gain.
+//! `linear` at the ViT-L shapes (768 or 1536 tokens), one thread and two; the same product
+//! from weights packed once (`PackedMat`, one thread, and two threads on halves of the rows
+//! with no barrier between them); and faer's `matmul` with its own two-thread parallelism,
+//! as `linear` ran before it had its own kernel.
 //!
 //! `cargo bench -p unicorrn-tensor --bench vit_shapes` (prints GFLOP/s; no criterion).
 //! `VIT_SHAPES_SECS` sets the seconds spent per case (default 0.6), `VIT_SHAPES_ROWS` the
@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef};
-use unicorrn_tensor::{Mat, Par, gelu_inplace, layer_norm_inplace, linear, math};
+use unicorrn_tensor::{Mat, Par, gelu_inplace, layer_norm_inplace, linear, math, matmul_packed};
 
 fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
     let mut m = Mat::zeros(rows, cols);
@@ -56,16 +56,6 @@ fn cpu_seconds() -> f64 {
     ns as f64 * 1e-9
 }
 
-fn transposed(m: &Mat) -> Mat {
-    let mut t = Mat::zeros(m.cols(), m.rows());
-    for i in 0..m.rows() {
-        for (j, &v) in m.as_ref().row(i).iter().enumerate() {
-            t.as_mut().row_mut(j)[i] = v;
-        }
-    }
-    t
-}
-
 fn main() {
     let secs: f64 = std::env::var("VIT_SHAPES_SECS")
         .ok()
@@ -83,13 +73,7 @@ fn main() {
         ("fc1", 1024, 4096),
         ("fc2", 4096, 1024),
     ];
-    let names = [
-        "ours seq",
-        "ours 2t",
-        "faer 2t",
-        "faer Wt seq",
-        "faer Wt 2t",
-    ];
+    let names = ["ours seq", "ours 2t", "packed seq", "packed 2t", "faer 2t"];
     // The element-wise work of one ViT-L block on one image, one thread (as the block runs it).
     // In-place ops start from the same input every run (repeated GELU would drift to zero and
     // repeated exp saturate); the copy is part of the time, as it is small next to the op.
@@ -154,7 +138,7 @@ fn main() {
         {
             let x = filled(n, k, 1);
             let w = filled(m, k, 2);
-            let wt = transposed(&w);
+            let packed = unicorrn_tensor::PackedMat::transposed(w.as_ref());
             let b = vec![0.1; m];
             let mut out = Mat::zeros(n, m);
             let flops = 2.0 * (n * k * m) as f64;
@@ -166,18 +150,32 @@ fn main() {
                         .expect("shapes agree");
                 }
                 2 => {
+                    matmul_packed(x.as_ref(), &packed, 0..k, 0..m, out.as_mut(), false)
+                        .expect("shapes agree");
+                }
+                3 => {
+                    // Weights packed once: each thread takes half the rows, no barrier.
+                    let half = (n / 2).next_multiple_of(12).min(n);
+                    let (top, bottom) = out.data_mut().split_at_mut(half * m);
+                    let (xt, xb) = x.data().split_at(half * k);
+                    std::thread::scope(|s| {
+                        for (xs, os) in [(xt, top), (xb, bottom)] {
+                            let packed = &packed;
+                            s.spawn(move || {
+                                let rows = xs.len() / k;
+                                let xs = unicorrn_tensor::MatRef::new(xs, rows, k).expect("shape");
+                                let os = unicorrn_tensor::MatMut::new(os, rows, m).expect("shape");
+                                matmul_packed(xs, packed, 0..k, 0..m, os, false).expect("shapes");
+                            });
+                        }
+                    });
+                }
+                _ => {
                     // What `linear` did before: faer's own parallel matmul.
                     let dst = MatMut::from_column_major_slice_mut(out.data_mut(), m, n);
                     let rhs = MatRef::from_column_major_slice(x.data(), k, n);
                     let lhs = MatRef::from_column_major_slice(w.data(), k, m).transpose();
                     matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, two);
-                }
-                _ => {
-                    let dst = MatMut::from_column_major_slice_mut(out.data_mut(), m, n);
-                    let rhs = MatRef::from_column_major_slice(x.data(), k, n);
-                    let lhs = MatRef::from_column_major_slice(wt.data(), m, k);
-                    let par = if v == 3 { faer::Par::Seq } else { two };
-                    matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, par);
                 }
             };
             let mut best = vec![f64::INFINITY; names.len()];

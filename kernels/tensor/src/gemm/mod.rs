@@ -3,9 +3,10 @@
 //!
 //! The loop nest is the classic one (Goto / BLIS): for each `KC`-deep slice of the inner
 //! dimension, `B` is packed into panels `NR` columns wide, `A` into panels `MR` rows tall,
-//! and the micro-kernel keeps an `MR × NR` block of `C` in registers for the whole slice. A
-//! `B` panel (`KC × NR`) stays in L1 while every `A` panel of an `MC`-row block streams
-//! past it from L2.
+//! and the micro-kernel keeps an `MR × NR` block of `C` in registers for the whole slice.
+//! The micro-kernel broadcasts `A` and loads `B` as vectors, so the `A` panel (`MR × KC`,
+//! 12 KiB) is the one kept in L1: each `A` panel meets every `B` panel of the slice, which
+//! stream from L2 (the transposed form of BLIS's order, where the broadcast operand is `B`).
 //!
 //! Every element of `C` sums its products in the same order whatever the ISA, the thread
 //! split or the tile position — `k` ascending within each `KC` slice, one fused multiply-add
@@ -399,12 +400,12 @@ fn band(mut dst: Dst<'_>, row0: usize, s: Shared<'_>) {
         let rows = mc.min(dst.rows - ic);
         let packed_a = aligned(&mut a_buf, rows.div_ceil(mr) * mr * s.kc);
         pack_a(s.isa, s.lhs, row0 + ic, rows, s.pc, s.kc, mr, packed_a);
-        for (pj, b_panel) in s.packed_b.chunks_exact(nr * s.kc).enumerate() {
-            let j0 = pj * nr;
-            let cols = nr.min(s.nc - j0);
-            let bias = s.bias.map(|b| &b[j0..j0 + cols]);
-            for (pi, a_panel) in packed_a.chunks_exact(mr * s.kc).enumerate() {
-                let i0 = pi * mr;
+        for (pi, a_panel) in packed_a.chunks_exact(mr * s.kc).enumerate() {
+            let i0 = pi * mr;
+            for (pj, b_panel) in s.packed_b.chunks_exact(nr * s.kc).enumerate() {
+                let j0 = pj * nr;
+                let cols = nr.min(s.nc - j0);
+                let bias = s.bias.map(|b| &b[j0..j0 + cols]);
                 let tile = Tile {
                     row: ic + i0,
                     col: s.jc + j0,
