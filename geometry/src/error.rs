@@ -66,6 +66,18 @@ pub enum GeometryError {
         /// Which decomposition.
         what: &'static str,
     },
+    /// A coordinate is finite but so large that the arithmetic on it would overflow (the
+    /// squared distances of [`crate::normalize_coord`], for instance).
+    CoordinateTooLarge {
+        /// Name of the input.
+        input: &'static str,
+        /// Index of the first offending element (a point, for a cloud).
+        index: usize,
+        /// The offending value.
+        value: f64,
+        /// The largest magnitude accepted.
+        bound: f64,
+    },
     /// A grid coordinate does not fit in an `i32`.
     GridOverflow {
         /// Index of the first offending point.
@@ -102,6 +114,15 @@ impl fmt::Display for GeometryError {
             ),
             Self::NoSolution { solver } => write!(f, "{solver}: no valid solution"),
             Self::Decomposition { what } => write!(f, "{what} did not converge"),
+            Self::CoordinateTooLarge {
+                input,
+                index,
+                value,
+                bound,
+            } => write!(
+                f,
+                "`{input}`[{index}] has a coordinate {value:e}, beyond the bound ±{bound:e}"
+            ),
             Self::GridOverflow { index } => {
                 write!(f, "grid coordinate of point {index} does not fit in i32")
             }

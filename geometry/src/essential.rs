@@ -151,6 +151,40 @@ pub fn essential_five_point<P: Point2>(points1: &[P], points2: &[P]) -> Result<V
     Ok(out)
 }
 
+/// A fixed Householder reflection `I − 2·v·vᵀ/‖v‖²` with `v = (1, 2, 3, 4)`: orthogonal,
+/// and no entry is zero.
+const MIX: [[f64; 4]; 4] = {
+    let v = [1.0, 2.0, 3.0, 4.0];
+    let norm_sq = 30.0;
+    let mut m = [[0.0; 4]; 4];
+    let mut i = 0;
+    while i < 4 {
+        let mut j = 0;
+        while j < 4 {
+            let identity = if i == j { 1.0 } else { 0.0 };
+            m[i][j] = identity - 2.0 * v[i] * v[j] / norm_sq;
+            j += 1;
+        }
+        i += 1;
+    }
+    m
+};
+
+/// The null-space basis `X, Y, Z, W` turned by [`MIX`].
+///
+/// The solver looks for `E = x·X + y·Y + z·Z + W`, so it cannot see a solution without a `W`
+/// component (a point at infinity of that chart), and such a solution also makes the
+/// elimination's cubic block singular. Exact data can put the true `E` there: noise-free
+/// sideways motion (`q₂.y = q₁.y`) makes two columns of the constraint matrix equal, the
+/// SVD returned an `X` and a `Z` that differ only in those two entries, and the true `E` was
+/// `X − Z` exactly: no solution came out at all. Mixed by a fixed reflection with no zero
+/// entry, each vector is a combination of all four, and such an `E` gets a `W` component.
+fn generic_basis(svd: &[Vec<f64>]) -> [[f64; 9]; 4] {
+    core::array::from_fn(|i| {
+        core::array::from_fn(|k| (0..4).map(|j| MIX[i][j] * svd[j][k]).sum::<f64>())
+    })
+}
+
 /// The solver on the correspondences `idx` (≥ 5); pushes solutions into `out`.
 pub(crate) fn solve(q1: &[DVec2], q2: &[DVec2], idx: &[usize], out: &mut Vec<DMat3>) {
     let rows: Vec<f64> = idx
@@ -159,9 +193,10 @@ pub(crate) fn solve(q1: &[DVec2], q2: &[DVec2], idx: &[usize], out: &mut Vec<DMa
         .collect();
     // The SVD's orthonormal null-space basis: a Gauss-Jordan basis of a minimal sample is
     // cheaper but loses digits when its pivot block is ill-conditioned.
-    let Some(basis) = smallest_right_singular_vectors(&rows, 9, 4) else {
+    let Some(svd_basis) = smallest_right_singular_vectors(&rows, 9, 4) else {
         return;
     };
+    let basis = generic_basis(&svd_basis);
     // Entries of E as linear polynomials x·X + y·Y + z·Z + W.
     let e: [Linear; 9] =
         core::array::from_fn(|k| [basis[0][k], basis[1][k], basis[2][k], basis[3][k]]);

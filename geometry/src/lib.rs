@@ -95,7 +95,9 @@ pub use grid::grid_sample;
 pub use homography::{apply_homography, homography_dlt, homography_ransac};
 pub use intrinsics::Intrinsics;
 pub use kabsch::{kabsch, umeyama};
-pub use normalize::{NORMALIZE_EPS, NormMeta, denormalize, normalize_coord};
+pub use normalize::{
+    MAX_COORDINATE, NORMALIZE_EPS, NormMeta, denormalize, first_too_large, normalize_coord,
+};
 pub use p3p::p3p;
 pub use pnp::{PNP_MIN_CORRESPONDENCES, pnp_ransac, refine_pnp};
 pub use point::{Point2, Point3};
