@@ -18,6 +18,7 @@ use crate::error::{ErrorCode, Field, Violation};
 use crate::header::{
     Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, PixelFormat, QueryMode, RequestHeader, Section,
 };
+use crate::rules::{pixel_query_inside, point_index_inside};
 use crate::{MAGIC, PROTOCOL_VERSION};
 
 /// What a server accepts. Requests past any of these are refused with their own code.
@@ -206,7 +207,10 @@ impl ValidRequest<'_> {
                 out[1] = (row * step as usize) as f32;
             }
             (Queries::Grid { step }, Side::Cloud(points)) => {
-                let p = i * step as usize;
+                let p = i.checked_mul(step as usize)?;
+                if !point_index_inside(p, points.len() / 3) {
+                    return None;
+                }
                 out.copy_from_slice(points.get(p * 3..p * 3 + 3)?);
             }
             (
@@ -274,8 +278,9 @@ impl ValidRequest<'_> {
 
     /// The value rules of the queries: every explicit coordinate finite
     /// ([`ErrorCode::NonFiniteQuery`], detail: the float's index), then every pixel query
-    /// inside `[0, W] × [0, H]` ([`ErrorCode::QueryOutsideImage`], detail: the query's
-    /// index). Grid queries pass by construction.
+    /// on a pixel of the image, `[0, W) × [0, H)` ([`pixel_query_inside`], the rule the
+    /// model's pre-processing applies too; [`ErrorCode::QueryOutsideImage`], detail: the
+    /// query's index). Grid queries pass by construction.
     ///
     /// # Errors
     /// The first broken rule.
@@ -287,10 +292,10 @@ impl ValidRequest<'_> {
             return Err(Violation::new(ErrorCode::NonFiniteQuery, Field::Queries, i));
         }
         if let Side::Image(image) = self.source {
-            let (w, h) = (image.width as f32, image.height as f32);
+            let (w, h) = (image.width as usize, image.height as usize);
             let outside = q
                 .chunks_exact(2)
-                .position(|xy| !(0.0..=w).contains(&xy[0]) || !(0.0..=h).contains(&xy[1]));
+                .position(|xy| !pixel_query_inside(f64::from(xy[0]), f64::from(xy[1]), w, h));
             if let Some(i) = outside {
                 return Err(Violation::new(
                     ErrorCode::QueryOutsideImage,

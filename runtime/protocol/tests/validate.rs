@@ -61,8 +61,8 @@ fn well_formed(
     let (w, hgt) = (h.source_width.max(1), h.source_height.max(1));
     for (i, f) in payload.floats_mut(h.queries).iter_mut().enumerate() {
         *f = if h.source_width > 0 {
-            // Pixel queries inside [0, W] × [0, H].
-            (value(i) % if i % 2 == 0 { w + 1 } else { hgt + 1 }) as f32
+            // Pixel queries on a pixel: [0, W) × [0, H).
+            (value(i) % if i % 2 == 0 { w } else { hgt }) as f32
         } else {
             value(i) as f32 / 100.0
         };
@@ -535,4 +535,221 @@ fn a_cycle_grid_is_laid_on_the_network_image() {
         .on_network_grid((16, 12), &tight)
         .expect_err("12 > 11");
     assert_eq!((v.code, v.detail), (ErrorCode::TooManyQueries, 12));
+}
+
+/// Reads little-endian fields off a byte slice, front to back.
+struct Fields<'a>(&'a [u8]);
+
+impl Fields<'_> {
+    fn u32(&mut self) -> u32 {
+        let (head, rest) = self.0.split_at(4);
+        self.0 = rest;
+        u32::from_le_bytes(head.try_into().expect("4 bytes"))
+    }
+    fn u64(&mut self) -> u64 {
+        let (head, rest) = self.0.split_at(8);
+        self.0 = rest;
+        u64::from_le_bytes(head.try_into().expect("8 bytes"))
+    }
+    fn section(&mut self) -> Section {
+        Section {
+            offset: self.u64(),
+            len: self.u64(),
+        }
+    }
+}
+
+/// The header a server would see if a client wrote these 184 bytes into shared memory: the
+/// fields in `PROTOCOL.md` order, little-endian.
+fn header_from_bytes(b: &[u8; 184]) -> RequestHeader {
+    let mut f = Fields(b);
+    RequestHeader {
+        magic: f.u32(),
+        version: f.u32(),
+        request_id: f.u64(),
+        direction: f.u32(),
+        query_mode: f.u32(),
+        flags: f.u32(),
+        grid_step: f.u32(),
+        source_width: f.u32(),
+        source_height: f.u32(),
+        source_format: f.u32(),
+        target_width: f.u32(),
+        target_height: f.u32(),
+        target_format: f.u32(),
+        source_point_count: f.u32(),
+        target_point_count: f.u32(),
+        query_count: f.u32(),
+        deadline_ms: f.u32(),
+        cycle_radius: f32::from_bits(f.u32()),
+        voxel_size: f32::from_bits(f.u32()),
+        seed: f.u64(),
+        client_listener_lo: f.u64(),
+        client_listener_hi: f.u64(),
+        source_image: f.section(),
+        target_image: f.section(),
+        source_points: f.section(),
+        target_points: f.section(),
+        queries: f.section(),
+    }
+}
+
+/// Everything a handler may call on a request that passed: none of it may panic.
+fn exercise(valid: &unicorrn_protocol::ValidRequest<'_>) {
+    let mut q = [0f32; 3];
+    for i in [0, 1, valid.row_count / 2, valid.row_count.saturating_sub(1)] {
+        let _ = valid.query(i, &mut q);
+    }
+    let _ = valid.query(valid.row_count, &mut q);
+    let _ = valid.check_queries();
+    let _ = valid.check_values();
+    let _ = valid.response_floats();
+}
+
+proptest! {
+    /// Arbitrary header bytes and arbitrary payload bytes, the payload sometimes one byte
+    /// off its alignment: `validate_request` and the value rules answer, never panic.
+    #[test]
+    fn arbitrary_bytes_never_panic(
+        head in proptest::collection::vec(any::<u8>(), 184),
+        valid_magic in any::<bool>(),
+        body in proptest::collection::vec(any::<u8>(), 0..4096),
+        misalign in any::<bool>(),
+    ) {
+        let mut bytes = [0u8; 184];
+        bytes.copy_from_slice(&head);
+        if valid_magic {
+            // Past the first two checks, so that the rest of the header is looked at.
+            bytes[..4].copy_from_slice(&unicorrn_protocol::MAGIC.to_le_bytes());
+            bytes[4..8].copy_from_slice(&unicorrn_protocol::PROTOCOL_VERSION.to_le_bytes());
+        }
+        let header = header_from_bytes(&bytes);
+        let mut payload = Payload::zeroed(body.len() + 1);
+        payload.bytes_mut()[usize::from(misalign)..][..body.len()].copy_from_slice(&body);
+        let slice = &payload.bytes()[usize::from(misalign)..][..body.len()];
+        if let Ok(valid) = validate_request(&header, slice, &Limits::default()) {
+            exercise(&valid);
+        }
+    }
+
+    /// A well-formed request with random bytes of its header overwritten, and random
+    /// payload contents (NaN and infinite floats among them).
+    #[test]
+    fn corrupted_good_requests_never_panic(
+        source in side(), target in side(), queries in query_shape(),
+        flips in proptest::collection::vec((0usize..184, any::<u8>()), 1..6),
+        noise in proptest::collection::vec((any::<usize>(), any::<u8>()), 0..64),
+    ) {
+        let (h, mut payload) = well_formed(source, target, queries, 5);
+        let mut bytes = header_bytes(&h);
+        for (at, v) in flips {
+            bytes[at] = v;
+        }
+        let header = header_from_bytes(&bytes);
+        let len = payload.bytes().len();
+        if len > 0 {
+            for (at, v) in noise {
+                payload.bytes_mut()[at % len] = v;
+            }
+        }
+        if let Ok(valid) = validate_request(&header, payload.bytes(), &Limits::default()) {
+            exercise(&valid);
+        }
+    }
+}
+
+/// The inverse of [`header_from_bytes`].
+fn header_bytes(h: &RequestHeader) -> [u8; 184] {
+    let mut out = Vec::with_capacity(184);
+    out.extend(h.magic.to_le_bytes());
+    out.extend(h.version.to_le_bytes());
+    out.extend(h.request_id.to_le_bytes());
+    for v in [
+        h.direction,
+        h.query_mode,
+        h.flags,
+        h.grid_step,
+        h.source_width,
+        h.source_height,
+        h.source_format,
+        h.target_width,
+        h.target_height,
+        h.target_format,
+        h.source_point_count,
+        h.target_point_count,
+        h.query_count,
+        h.deadline_ms,
+        h.cycle_radius.to_bits(),
+        h.voxel_size.to_bits(),
+    ] {
+        out.extend(v.to_le_bytes());
+    }
+    for v in [h.seed, h.client_listener_lo, h.client_listener_hi] {
+        out.extend(v.to_le_bytes());
+    }
+    for s in [
+        h.source_image,
+        h.target_image,
+        h.source_points,
+        h.target_points,
+        h.queries,
+    ] {
+        out.extend(s.offset.to_le_bytes());
+        out.extend(s.len.to_le_bytes());
+    }
+    out.try_into().expect("184 bytes")
+}
+
+#[test]
+fn header_bytes_round_trip() {
+    let (h, _) = well_formed(
+        SideShape::Image {
+            width: 20,
+            height: 10,
+        },
+        SideShape::Cloud { points: 30 },
+        QueryShape::Explicit { count: 4 },
+        0,
+    );
+    assert_eq!(header_from_bytes(&header_bytes(&h)), h);
+}
+
+/// One rule for pixel queries (`unicorrn_protocol::rules`): `[0, W) × [0, H)` on the wire
+/// too, at the boundary values.
+#[test]
+fn pixel_queries_at_the_image_boundary() {
+    let (h, mut payload) = well_formed(
+        SideShape::Image {
+            width: 20,
+            height: 10,
+        },
+        SideShape::Image {
+            width: 20,
+            height: 10,
+        },
+        QueryShape::Explicit { count: 1 },
+        0,
+    );
+    let below_w = f32::from_bits(20f32.to_bits() - 1);
+    let below_h = f32::from_bits(10f32.to_bits() - 1);
+    let cases: [([f32; 2], Option<ErrorCode>); 8] = [
+        ([0.0, 0.0], None),
+        ([-0.0, -0.0], None),
+        ([below_w, below_h], None),
+        ([19.0, 9.0], None),
+        ([20.0, 0.0], Some(ErrorCode::QueryOutsideImage)),
+        ([0.0, 10.0], Some(ErrorCode::QueryOutsideImage)),
+        ([-1e-30, 0.0], Some(ErrorCode::QueryOutsideImage)),
+        ([f32::NAN, 0.0], Some(ErrorCode::NonFiniteQuery)),
+    ];
+    for (xy, expected) in cases {
+        payload.floats_mut(h.queries).copy_from_slice(&xy);
+        let valid = validate_request(&h, payload.bytes(), &Limits::default()).expect("sound");
+        let got = valid.check_queries().err().map(|v| v.code);
+        assert_eq!(got, expected, "query {xy:?} of a 20×10 image");
+        // The same answer as the shared rule.
+        let inside =
+            unicorrn_protocol::pixel_query_inside(f64::from(xy[0]), f64::from(xy[1]), 20, 10);
+        assert_eq!(inside, expected.is_none(), "{xy:?}");
+    }
 }
