@@ -3,14 +3,47 @@
 
 use std::path::Path;
 
-use unicorrn_model::{RgbImage, decode_image};
+use unicorrn_model::{
+    MAX_IMAGE_FILE_BYTES, MAX_TABLE_FILE_BYTES, RgbImage, decode_image, parse_npy,
+    read_file_sniffed,
+};
 use unicorrn_pipeline::Queries2d;
 
 use crate::CliError;
 
-fn read(path: &Path, what: &str) -> Result<Vec<u8>, CliError> {
-    std::fs::read(path)
-        .map_err(|e| CliError::new(format!("cannot read the {what} {}: {e}", path.display())))
+/// The whole file, refused by name when it is a directory, longer than `limit`, or when
+/// its first bytes fail `check` (before the rest is read).
+fn read(
+    path: &Path,
+    what: &'static str,
+    limit: u64,
+    check: &dyn Fn(&[u8]) -> Result<(), String>,
+) -> Result<Vec<u8>, CliError> {
+    read_file_sniffed(path, what, limit, check).map_err(|e| CliError::new(e.to_string()))
+}
+
+/// A PNG or JPEG signature.
+fn image_signature(first: &[u8]) -> Result<(), String> {
+    if first.starts_with(b"\x89PNG\r\n\x1a\n") || first.starts_with(&[0xFF, 0xD8, 0xFF]) {
+        Ok(())
+    } else {
+        Err(format!(
+            "cannot decode it: not a PNG or JPEG file (it starts with {:02x?})",
+            &first[..first.len().min(8)]
+        ))
+    }
+}
+
+/// NPY, or text (no NUL byte among the first bytes).
+fn table_signature(first: &[u8]) -> Result<(), String> {
+    if first.starts_with(b"\x93NUMPY") || !first.contains(&0) {
+        Ok(())
+    } else {
+        Err(format!(
+            "neither NPY nor text (it starts with {:02x?})",
+            &first[..first.len().min(8)]
+        ))
+    }
 }
 
 /// Decodes a PNG or JPEG file to RGB8.
@@ -18,7 +51,7 @@ fn read(path: &Path, what: &str) -> Result<Vec<u8>, CliError> {
 /// # Errors
 /// [`CliError`] naming the file when it is missing or not a readable image.
 pub fn read_image(path: &Path) -> Result<RgbImage, CliError> {
-    let bytes = read(path, "image")?;
+    let bytes = read(path, "image", MAX_IMAGE_FILE_BYTES, &image_signature)?;
     decode_image(&bytes).map_err(|e| CliError::new(format!("image {}: {e}", path.display())))
 }
 
@@ -48,13 +81,17 @@ pub enum QueryFile {
 /// # Errors
 /// [`CliError`] naming the file, and the row for a malformed one.
 pub fn read_queries(path: &Path) -> Result<QueryFile, CliError> {
-    let bytes = read(path, "query file")?;
+    let bytes = read(path, "query file", MAX_TABLE_FILE_BYTES, &table_signature)?;
     let named = |problem: String| CliError::new(format!("queries {}: {problem}", path.display()));
     let (rows, cols, integer) = if bytes.starts_with(b"\x93NUMPY") {
         npy_table(&bytes).map_err(named)?
     } else {
-        let text =
-            std::str::from_utf8(&bytes).map_err(|_| named("not UTF-8 text or NPY".into()))?;
+        let text = std::str::from_utf8(&bytes).map_err(|e| {
+            named(format!(
+                "neither NPY nor UTF-8 text (byte {} is not part of a UTF-8 character)",
+                e.valid_up_to()
+            ))
+        })?;
         text_table(text).map_err(named)?
     };
     match cols {
@@ -92,6 +129,7 @@ fn text_table(text: &str) -> Result<(Vec<f64>, usize, bool), String> {
     let mut values = Vec::new();
     let mut cols = None;
     let mut integer = true;
+    let mut seen_content = false;
     for (n, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
@@ -102,11 +140,19 @@ fn text_table(text: &str) -> Result<(Vec<f64>, usize, bool), String> {
             .filter(|f| !f.is_empty())
             .collect();
         let parsed: Result<Vec<f64>, _> = fields.iter().map(|f| f.parse::<f64>()).collect();
+        // Only the first line with content may be a header: a file whose every line fails
+        // to parse (a `;`-separated one) must name its first data line, not read as empty.
+        let may_be_header = !seen_content;
+        seen_content = true;
         let Ok(row) = parsed else {
-            if values.is_empty() && cols.is_none() {
+            if may_be_header {
                 continue; // a header line
             }
-            return Err(format!("line {}: not numbers: `{line}`", n + 1));
+            return Err(format!(
+                "line {}: not numbers: `{line}`{}",
+                n + 1,
+                separator_hint(line)
+            ));
         };
         match cols {
             None => cols = Some(row.len()),
@@ -126,77 +172,31 @@ fn text_table(text: &str) -> Result<(Vec<f64>, usize, bool), String> {
     Ok((values, cols, integer))
 }
 
-/// A little-endian NPY `(N, d)` or `(1, N, d)` of f4/f8/i4/i8.
+/// A hint for a line that does not parse because of its separator (`;`, `|`, tabs are fine).
+pub(crate) fn separator_hint(line: &str) -> &'static str {
+    if line.contains(';') {
+        " (fields are separated by `,` or spaces; this line uses `;`)"
+    } else if line.contains('|') {
+        " (fields are separated by `,` or spaces; this line uses `|`)"
+    } else {
+        ""
+    }
+}
+
+/// A little-endian NPY `(N, d)` or `(1, N, d)` of f4/f8/i4/i8, read by the model crate's
+/// NPY reader (the one the point clouds use).
 fn npy_table(bytes: &[u8]) -> Result<(Vec<f64>, usize, bool), String> {
-    let major = *bytes.get(6).ok_or("truncated NPY header")?;
-    let (len, start) = match major {
-        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
-        2 | 3 => {
-            let b = bytes.get(8..12).ok_or("truncated NPY header")?;
-            (u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize, 12)
-        }
-        v => return Err(format!("NPY version {v} is not supported")),
-    };
-    let header = bytes
-        .get(start..start + len)
-        .and_then(|h| std::str::from_utf8(h).ok())
-        .ok_or("truncated NPY header")?;
-    let field = |name: &str| -> Option<&str> {
-        let i = header.find(&format!("'{name}'"))?;
-        Some(header[i + name.len() + 2..].trim_start_matches([':', ' ']))
-    };
-    let descr = field("descr").ok_or("NPY header without descr")?;
-    let (size, integer) = match descr.get(..5) {
-        Some("'<f4'") => (4, false),
-        Some("'<f8'") => (8, false),
-        Some("'<i4'") => (4, true),
-        Some("'<i8'") => (8, true),
-        _ => {
+    // The reader's errors say "npy: …" themselves.
+    let array = parse_npy(bytes).map_err(|e| e.to_string())?;
+    let cols = match array.shape[..] {
+        [_, d] | [1, _, d] => d,
+        ref other => {
             return Err(format!(
-                "NPY dtype {descr:.8} is not one of <f4 <f8 <i4 <i8"
+                "npy: shape {other:?}: expected (N, d) or (1, N, d)"
             ));
         }
     };
-    if field("fortran_order").is_some_and(|f| f.starts_with("True")) {
-        return Err("Fortran-ordered NPY arrays are not supported".into());
-    }
-    let shape_text = field("shape").ok_or("NPY header without shape")?;
-    let shape_text = shape_text
-        .strip_prefix('(')
-        .and_then(|s| s.split(')').next())
-        .ok_or("malformed NPY shape")?;
-    let shape: Vec<usize> = shape_text
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| {
-            s.parse::<usize>()
-                .map_err(|_| format!("malformed NPY shape ({shape_text})"))
-        })
-        .collect::<Result<_, _>>()?;
-    let (n, cols) = match shape.as_slice() {
-        &[n, d] | &[1, n, d] => (n, d),
-        other => return Err(format!("NPY shape {other:?}: expected (N, d) or (1, N, d)")),
-    };
-    let count = n.checked_mul(cols).ok_or("NPY shape overflows")?;
-    let data = &bytes[start + len..];
-    if data.len() != count * size {
-        return Err(format!(
-            "NPY data holds {} bytes where the shape needs {}",
-            data.len(),
-            count * size
-        ));
-    }
-    let values = data
-        .chunks_exact(size)
-        .map(|c| match (size, integer) {
-            (4, false) => f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
-            (8, false) => f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]),
-            (4, true) => f64::from(i32::from_le_bytes([c[0], c[1], c[2], c[3]])),
-            _ => i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f64,
-        })
-        .collect();
-    Ok((values, cols, integer))
+    Ok((array.values_f64(), cols, array.dtype.is_integer()))
 }
 
 #[cfg(test)]
@@ -231,5 +231,14 @@ mod tests {
         assert_eq!(npy_table(&b).unwrap(), (vec![1.0, 2.0, 3.0, 4.0], 2, true));
         b.pop();
         assert!(npy_table(&b).unwrap_err().contains("bytes"));
+        // The preamble alone: truncated, not a panic.
+        let e = npy_table(b"\x93NUMPY\x01").unwrap_err();
+        assert!(e.contains("truncated at byte 7"), "{e}");
+    }
+
+    #[test]
+    fn a_semicolon_separated_line_is_named() {
+        let e = text_table("1;2\n3;4\n").unwrap_err();
+        assert!(e.contains("line 2") && e.contains("`;`"), "{e}");
     }
 }

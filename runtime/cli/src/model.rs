@@ -80,9 +80,12 @@ pub struct LoadedModel {
 /// [`CliError`] for an unknown preset or an unreadable / malformed config file.
 pub fn resolve_config(args: &ModelArgs) -> Result<(ModelConfig, String), CliError> {
     if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            CliError::new(format!("cannot read the config {}: {e}", path.display()))
-        })?;
+        let text = unicorrn_model::read_text_bounded(
+            path,
+            "config",
+            unicorrn_model::MAX_CONFIG_FILE_BYTES,
+        )
+        .map_err(|e| CliError::new(e.to_string()))?;
         let is_yaml = path
             .extension()
             .is_some_and(|x| x.eq_ignore_ascii_case("yaml") || x.eq_ignore_ascii_case("yml"));

@@ -5,10 +5,16 @@
 
 use serde_json::{Map, Value};
 
+/// Deepest nesting of mappings and block lists accepted. The official configs nest four
+/// levels; the bound keeps the recursive reader (and serde_json after it, whose own limit
+/// is 128) far from the end of the stack.
+pub const MAX_DEPTH: usize = 32;
+
 /// Converts config YAML to the JSON value [`unicorrn_model::ModelConfig`] reads.
 ///
 /// # Errors
-/// A message naming the line and what is not understood.
+/// A message naming the line and what is not understood, including nesting deeper than
+/// [`MAX_DEPTH`] and numbers that are not finite.
 pub fn to_json(text: &str) -> Result<Value, String> {
     let lines: Vec<(usize, usize, &str)> = text
         .lines()
@@ -20,7 +26,7 @@ pub fn to_json(text: &str) -> Result<Value, String> {
         })
         .collect();
     let mut pos = 0;
-    let value = block(&lines, &mut pos, 0)?;
+    let value = block(&lines, &mut pos, 0, 0)?;
     match lines.get(pos) {
         None => Ok(value),
         Some((n, _, _)) => Err(format!("line {n}: unexpected indentation")),
@@ -41,11 +47,22 @@ fn strip_comment(line: &str) -> &str {
     line
 }
 
-/// One block (a mapping or a list) whose lines are indented exactly `indent`.
-fn block(lines: &[(usize, usize, &str)], pos: &mut usize, indent: usize) -> Result<Value, String> {
-    let Some(&(_, first_indent, first)) = lines.get(*pos) else {
+/// One block (a mapping or a list) whose lines are indented exactly `indent`, `depth`
+/// blocks deep.
+fn block(
+    lines: &[(usize, usize, &str)],
+    pos: &mut usize,
+    indent: usize,
+    depth: usize,
+) -> Result<Value, String> {
+    let Some(&(line, first_indent, first)) = lines.get(*pos) else {
         return Ok(Value::Null);
     };
+    if depth > MAX_DEPTH {
+        return Err(format!(
+            "line {line}: nested more than {MAX_DEPTH} levels deep"
+        ));
+    }
     if first_indent != indent {
         return Ok(Value::Null);
     }
@@ -58,7 +75,7 @@ fn block(lines: &[(usize, usize, &str)], pos: &mut usize, indent: usize) -> Resu
             *pos += 1;
             let rest = body[1..].trim();
             if rest.is_empty() {
-                items.push(nested(lines, pos, indent, n)?);
+                items.push(nested(lines, pos, indent, depth)?);
             } else {
                 items.push(scalar_or_flow(rest, n)?);
             }
@@ -78,7 +95,7 @@ fn block(lines: &[(usize, usize, &str)], pos: &mut usize, indent: usize) -> Resu
         };
         *pos += 1;
         let value = if rest.is_empty() {
-            nested(lines, pos, indent, n)?
+            nested(lines, pos, indent, depth)?
         } else {
             scalar_or_flow(rest, n)?
         };
@@ -94,14 +111,11 @@ fn nested(
     lines: &[(usize, usize, &str)],
     pos: &mut usize,
     indent: usize,
-    line: usize,
+    depth: usize,
 ) -> Result<Value, String> {
     match lines.get(*pos) {
-        Some(&(_, ind, _)) if ind > indent => block(lines, pos, ind),
-        _ => {
-            let _ = line;
-            Ok(Value::Null)
-        }
+        Some(&(_, ind, _)) if ind > indent => block(lines, pos, ind, depth + 1),
+        _ => Ok(Value::Null),
     }
 }
 
@@ -154,6 +168,10 @@ fn scalar(text: &str, line: usize) -> Result<Value, String> {
             if let Ok(i) = text.parse::<i64>() {
                 Value::from(i)
             } else if let Some(f) = parse_float(text) {
+                // JSON has no infinity: `1e999` would silently become null.
+                if !f.is_finite() {
+                    return Err(format!("line {line}: `{text}` is not a finite number"));
+                }
                 Value::from(f)
             } else {
                 Value::String(text.to_owned())
@@ -198,10 +216,32 @@ mod tests {
             ("A: &x 1\n", "line 1"),
             ("A: 1\nA: 2\n", "line 2"),
             ("just text\n", "line 1"),
+            ("A: 1e999\n", "line 1"),
         ] {
             let e = to_json(text).unwrap_err();
             assert!(e.contains(line), "{text:?}: {e}");
         }
+    }
+
+    #[test]
+    fn deep_nesting_is_refused_by_line_not_by_the_stack() {
+        let mut text = String::new();
+        for level in 0..10_000 {
+            text.push_str(&" ".repeat(level));
+            text.push_str("A:\n");
+        }
+        let e = to_json(&text).unwrap_err();
+        assert!(
+            e.contains(&format!("line {}", MAX_DEPTH + 2)) && e.contains("nested"),
+            "{e}"
+        );
+        // Block lists nest the same way.
+        let mut text = String::new();
+        for level in 0..10_000 {
+            text.push_str(&" ".repeat(2 * level));
+            text.push_str("-\n");
+        }
+        assert!(to_json(&text).unwrap_err().contains("nested"));
     }
 
     /// Writes a JSON value in the official configs' style (block mappings, flow lists).

@@ -34,6 +34,7 @@
 pub mod bench;
 mod config;
 mod error;
+mod files;
 mod io;
 mod mapped;
 mod model;
@@ -43,17 +44,22 @@ mod pth;
 mod safetensors_file;
 mod timing;
 
-pub use config::{ConfigError, ModelConfig};
+pub use config::{ConfigError, ModelConfig, bounds as config_bounds};
 pub use error::ModelError;
+pub use files::{
+    FileError, FileProblem, MAX_CLOUD_FILE_BYTES, MAX_CONFIG_FILE_BYTES, MAX_IMAGE_FILE_BYTES,
+    MAX_TABLE_FILE_BYTES, SNIFF_BYTES, read_file_bounded, read_file_sniffed, read_text_bounded,
+};
 pub use io::{
     CloudInput, Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
 };
 pub use model::UniCorrn;
-pub use preprocess::{CLOUD_EXTENSIONS, read_cloud_file, read_pcd};
+pub use preprocess::{CLOUD_EXTENSIONS, NpyArray, NpyDtype, parse_npy, read_cloud_file, read_pcd};
 pub use preprocess::{
-    IMAGENET_MEAN, IMAGENET_STD, PlanarImage, PreprocessError, RgbImage, check_queries,
-    decode_image, downscale_int_queries, normalize_imagenet, normalize_imagenet_rgb8, read_npy,
-    read_ply, read_xyz, resize_bilinear, upscale_int_queries, upscale_predictions,
+    IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,
+    check_queries, decode_image, downscale_int_queries, normalize_imagenet,
+    normalize_imagenet_rgb8, normalize_resize_rgb8, read_npy, read_ply, read_xyz, resize_bilinear,
+    upscale_int_queries, upscale_predictions,
 };
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};

@@ -44,9 +44,24 @@ impl Storage for Mapped {
 /// Opens and maps `path`.
 ///
 /// # Errors
-/// The I/O error of opening or mapping it.
+/// The I/O error of opening or mapping it; a directory or a file that is not a regular one
+/// (a device, a pipe) is refused by name first, since mapping one fails with an error that
+/// names neither ("No such device").
 pub(crate) fn map_file(path: &Path) -> std::io::Result<Mapped> {
     let file = std::fs::File::open(path)?;
+    let meta = file.metadata()?;
+    if meta.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "is a directory, not a checkpoint file",
+        ));
+    }
+    if !meta.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "is not a regular file (a device, pipe or socket); checkpoints are memory-mapped",
+        ));
+    }
     #[allow(
         unsafe_code,
         reason = "memory-mapping a checkpoint is what makes loading zero-copy"

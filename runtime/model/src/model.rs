@@ -100,6 +100,10 @@ impl UniCorrn {
         options: &LoadOptions,
     ) -> Result<(Self, LoadReport), ModelError> {
         let bf16 = options.resolved_backend()?;
+        // Every config value within its bounds and the block counts and patch embedding
+        // as the checkpoint has them, before any module allocates from them.
+        config.check()?;
+        config.check_weights(source)?;
         let vit = config.vit()?;
         let pt = config.ptv3()?;
         let fusion = config.fusion()?;

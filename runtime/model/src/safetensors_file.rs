@@ -180,12 +180,32 @@ fn dtype_name(d: Dtype) -> &'static str {
     }
 }
 
+/// Refuses a tensor holding NaN or an infinity: a broken checkpoint is reported at load,
+/// by tensor (the loader names the key), instead of surfacing later as a non-finite
+/// activation or query.
+pub(crate) fn finite(loaded: Loaded) -> Result<Loaded, SourceError> {
+    match loaded.param.data().iter().position(|v| !v.is_finite()) {
+        None => Ok(loaded),
+        Some(i) => Err(SourceError::Corrupt(format!(
+            "element {i} of shape {:?} is {}, not a finite number",
+            loaded.param.shape(),
+            loaded.param.data()[i]
+        ))),
+    }
+}
+
 impl WeightSource for SafetensorsFile {
     fn keys(&self) -> Vec<String> {
         self.entries.keys().cloned().collect()
     }
 
     fn load(&self, key: &str) -> Result<Loaded, SourceError> {
+        self.load_unchecked(key).and_then(finite)
+    }
+}
+
+impl SafetensorsFile {
+    fn load_unchecked(&self, key: &str) -> Result<Loaded, SourceError> {
         let e = self.entries.get(key).ok_or(SourceError::Missing)?;
         let bytes = self
             .storage

@@ -246,9 +246,15 @@ pub fn match_coarse_to_fine(
             .collect();
         Ok((preds, out.info))
     };
+    // The crops come from the normalised full-resolution images, as the reference crops
+    // the normalised tensor: made here, for this mode only.
+    let (full_a, full_b) = (
+        unicorrn_model::normalize_imagenet(&a.full),
+        unicorrn_model::normalize_imagenet(&b.full),
+    );
     let fine = fine::coarse_to_fine(
-        &a.full,
-        &b.full,
+        &full_a,
+        &full_b,
         &queries.to_f64(),
         &rounded,
         window,

@@ -3,9 +3,7 @@
 //! normalised to the unit sphere and put on the 2 cm grid.
 
 use unicorrn_geometry::{NormMeta, grid_sample, normalize_coord};
-use unicorrn_model::{
-    CloudInput, ImageInput, PlanarImage, normalize_imagenet_rgb8, resize_bilinear,
-};
+use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
 
 use crate::PipelineError;
 
@@ -17,8 +15,9 @@ pub const GRID_SIZE: f64 = 0.02;
 pub struct PreparedImage {
     /// The normalised image at the network size.
     pub network: ImageInput,
-    /// The normalised image at its own size (coarse-to-fine crops come from it).
-    pub full: PlanarImage,
+    /// The 8-bit image at its own size (coarse-to-fine crops come from it). Kept as RGB8,
+    /// 3 bytes a pixel, not as normalised f32 (12 bytes a pixel).
+    pub full: RgbImage,
 }
 
 impl PreparedImage {
@@ -35,6 +34,7 @@ impl PreparedImage {
 
 /// Normalises borrowed RGB8 pixels (HWC) with the ImageNet statistics, then resizes the
 /// normalised image to `network = (width, height)` with torch's bilinear (no antialias).
+/// Both happen in one pass ([`normalize_resize_rgb8`]): no full-size f32 image is made.
 ///
 /// # Errors
 /// [`PipelineError::Preprocess`] for an empty image or a byte count that is not
@@ -45,8 +45,8 @@ pub fn prepare_image(
     rgb: &[u8],
     (net_w, net_h): (usize, usize),
 ) -> Result<PreparedImage, PipelineError> {
-    let full = normalize_imagenet_rgb8(width, height, rgb)?;
-    let resized = resize_bilinear(&full, net_h, net_w)?;
+    let resized = normalize_resize_rgb8(width, height, rgb, net_h, net_w)?;
+    let full = RgbImage::new(width, height, rgb.to_vec())?;
     let network = resized
         .into_vit()
         .map_err(|e| PipelineError::input("image", e.to_string()))?;

@@ -44,70 +44,33 @@ pub fn read_xyz(text: &str) -> Result<Vec<[f64; 3]>, PreprocessError> {
     Ok(points)
 }
 
-/// Reads a `.npy` array of shape `(N, 3)`, little-endian f32 or f64, C order.
+/// Reads a `.npy` array of shape `(N, 3)`, little-endian f32 or f64, C order (through
+/// [`parse_npy`](super::parse_npy), the workspace's one NPY reader).
 ///
 /// # Errors
 /// [`PreprocessError::Cloud`] for a bad magic or header, another dtype, Fortran order,
-/// another shape, or a truncated body.
+/// another shape, or a truncated body, naming the field.
 pub fn read_npy(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
-    let err = |p: &str| bad("npy", p);
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(err("no NUMPY magic"));
+    let array = super::parse_npy(bytes)?;
+    if array.dtype.is_integer() {
+        return Err(bad(
+            "npy",
+            std::format!(
+                "dtype `{}`: point coordinates must be <f4 or <f8",
+                array.dtype.name()
+            ),
+        ));
     }
-    let (len, start) = match bytes[6] {
-        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        _ => return Err(err("unsupported version")),
-    };
-    let header = bytes
-        .get(start..start + len)
-        .and_then(|h| core::str::from_utf8(h).ok())
-        .ok_or_else(|| err("truncated header"))?;
-    let body = &bytes[start + len..];
-    let width = if header.contains("'<f4'") {
-        4
-    } else if header.contains("'<f8'") {
-        8
-    } else {
-        return Err(err("dtype is not little-endian f32 or f64"));
-    };
-    if !header.contains("'fortran_order': False") {
-        return Err(err("not C order"));
+    if !matches!(array.shape[..], [_, 3]) {
+        return Err(bad(
+            "npy",
+            std::format!("shape {:?} is not (N, 3)", array.shape),
+        ));
     }
-    let shape = header
-        .split("'shape':")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .map(|s| s.trim().trim_start_matches('(').to_string())
-        .ok_or_else(|| err("no shape"))?;
-    let dims: Vec<&str> = shape
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .collect();
-    let n = match dims[..] {
-        [n, "3"] => n.parse::<usize>().map_err(|_| err("bad shape"))?,
-        _ => return Err(err("shape is not (N, 3)")),
-    };
-    if n.checked_mul(3 * width) != Some(body.len()) {
-        return Err(err("body length does not match the shape"));
-    }
-    Ok(body
-        .chunks_exact(3 * width)
-        .map(|row| {
-            let mut p = [0.0; 3];
-            for (v, c) in p.iter_mut().zip(row.chunks_exact(width)) {
-                *v = match *c {
-                    [a, b, c, d] => f64::from(f32::from_le_bytes([a, b, c, d])),
-                    [a, b, c, d, e, f, g, h] => f64::from_le_bytes([a, b, c, d, e, f, g, h]),
-                    _ => 0.0,
-                };
-            }
-            p
-        })
+    Ok(array
+        .values_f64()
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
         .collect())
 }
 
@@ -216,7 +179,10 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     let Some(big_endian) = format else {
         let text = core::str::from_utf8(body).map_err(|_| err("body not UTF-8"))?;
         let mut rows = text.lines().filter(|l| !l.trim().is_empty());
-        let skip: usize = elements[..at].iter().map(|e| e.count).sum();
+        let skip = elements[..at]
+            .iter()
+            .try_fold(0usize, |sum, e| sum.checked_add(e.count))
+            .ok_or_else(|| err("the counts of the elements before the vertices overflow"))?;
         for _ in 0..skip {
             rows.next().ok_or_else(|| err("truncated body"))?;
         }
@@ -239,7 +205,8 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     };
     let stride_of = |e: &PlyElement<'_>| -> Result<usize, PreprocessError> {
         e.props.iter().try_fold(0usize, |sum, p| {
-            p.0.map(|s| sum + s).ok_or_else(|| {
+            // Sizes are at most 8, but a header may list any number of properties.
+            p.0.map(|s| sum.saturating_add(s)).ok_or_else(|| {
                 err(&std::format!(
                     "element {} has a list property and precedes the vertices in a binary file",
                     e.name
@@ -259,9 +226,9 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     let offsets: Vec<usize> = vertex
         .props
         .iter()
-        .scan(0, |o, p| {
+        .scan(0usize, |o, p| {
             let at = *o;
-            *o += p.0.unwrap_or(0);
+            *o = o.saturating_add(p.0.unwrap_or(0));
             Some(at)
         })
         .collect();
@@ -429,14 +396,24 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
                 f.count
             )));
         }
-        value_at[k] = fields[..i].iter().map(|f| f.count).sum();
-        byte_at[k] = fields[..i].iter().map(|f| f.size * f.count).sum();
+        value_at[k] = fields[..i]
+            .iter()
+            .try_fold(0usize, |sum, f| sum.checked_add(f.count))
+            .ok_or_else(|| err(std::format!("the COUNTs before field {axis} overflow")))?;
+        byte_at[k] = byte_offset(&fields[..i]).ok_or_else(|| {
+            err(std::format!(
+                "SIZE × COUNT of the fields before {axis} overflows"
+            ))
+        })?;
         size_of[k] = f.size;
     }
     let mut cloud = Vec::with_capacity(n.min(1 << 20));
     match data.as_str() {
         "ascii" => {
-            let per_row: usize = fields.iter().map(|f| f.count).sum();
+            let per_row = fields
+                .iter()
+                .try_fold(0usize, |sum, f| sum.checked_add(f.count))
+                .ok_or_else(|| err("the sum of COUNT overflows".to_string()))?;
             let text = core::str::from_utf8(rest).map_err(|_| err("body not UTF-8".to_string()))?;
             let mut rows = text.lines().filter(|l| !l.trim().is_empty());
             for row in 0..n {
@@ -463,7 +440,8 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
             }
         }
         "binary" => {
-            let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
+            let stride = byte_offset(&fields)
+                .ok_or_else(|| err("the row size (SIZE × COUNT summed) overflows".to_string()))?;
             let need = n
                 .checked_mul(stride)
                 .ok_or_else(|| err("POINTS · row size overflows".to_string()))?;
@@ -497,6 +475,13 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     }
     cloud.retain(|p| !p.iter().any(|v| v.is_nan()));
     Ok(cloud)
+}
+
+/// Bytes of `fields` in one binary row (`Σ SIZE · COUNT`), `None` when it overflows.
+fn byte_offset(fields: &[PcdField<'_>]) -> Option<usize> {
+    fields.iter().try_fold(0usize, |sum, f| {
+        f.size.checked_mul(f.count).and_then(|b| sum.checked_add(b))
+    })
 }
 
 /// The extensions [`read_cloud_file`] reads, as its errors list them.
@@ -535,10 +520,11 @@ pub fn read_cloud_file(path: &Path) -> Result<Vec<[f64; 3]>, PreprocessError> {
             });
         }
     };
-    let bytes = std::fs::read(path).map_err(|e| PreprocessError::Io {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let bytes = crate::read_file_bounded(path, "point cloud", crate::MAX_CLOUD_FILE_BYTES)
+        .map_err(|e| PreprocessError::Io {
+            path: path.to_path_buf(),
+            reason: e.problem.to_string(),
+        })?;
     read(&bytes)
 }
 

@@ -15,6 +15,15 @@ pub enum PreprocessError {
     },
     /// An image with zero width or height.
     EmptyImage,
+    /// An image whose header claims more pixels than the decoder accepts.
+    ImageTooLarge {
+        /// Width from the header.
+        width: usize,
+        /// Height from the header.
+        height: usize,
+        /// The limit in pixels ([`MAX_IMAGE_PIXELS`](crate::MAX_IMAGE_PIXELS)).
+        limit: u64,
+    },
     /// A buffer whose length is not what its stated shape needs.
     Shape {
         /// Which buffer.
@@ -65,6 +74,16 @@ impl fmt::Display for PreprocessError {
         match self {
             Self::ImageDecode { reason } => write!(f, "cannot decode the image: {reason}"),
             Self::EmptyImage => write!(f, "the image has no pixels"),
+            Self::ImageTooLarge {
+                width,
+                height,
+                limit,
+            } => write!(
+                f,
+                "the image is {width}×{height} = {} pixels, more than the limit of {limit} \
+                 pixels (MAX_IMAGE_PIXELS); shrink it first",
+                (*width as u64) * (*height as u64)
+            ),
             Self::Shape {
                 what,
                 expected: Some(e),

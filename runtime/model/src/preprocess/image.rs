@@ -78,19 +78,87 @@ fn check_shape(
     Ok(())
 }
 
+/// Largest image decoded, in pixels (100 megapixels, e.g. 12 000 × 8 333). The size is
+/// read from the header and a larger image is refused before any pixel buffer exists: the
+/// decoded RGB8 image alone takes `3 · W · H` bytes (300 MB at the limit).
+pub const MAX_IMAGE_PIXELS: u64 = 100_000_000;
+
+/// The decoder's allocation ceiling: the largest output it may produce (16-bit RGBA, 8 bytes
+/// a pixel, at [`MAX_IMAGE_PIXELS`]) plus room for its own tables.
+const MAX_DECODER_ALLOC: u64 = MAX_IMAGE_PIXELS * 8 + (64 << 20);
+
 /// Decodes PNG or JPEG bytes to 8-bit RGB (grey, alpha and 16-bit inputs are converted
 /// as PIL's `convert("RGB")` would: alpha dropped, 16-bit scaled to 8).
 ///
+/// The width and height are read from the header first: an image of more than
+/// [`MAX_IMAGE_PIXELS`] is refused before it is decoded, so a small file that claims a huge
+/// image (a decompression bomb) costs nothing. Peak memory is the decoder's output (at most
+/// 8 bytes a pixel, for 16-bit RGBA) plus the RGB8 result.
+///
 /// # Errors
-/// [`PreprocessError::ImageDecode`] for missing, truncated or unsupported data;
+/// [`PreprocessError::ImageTooLarge`] for more than [`MAX_IMAGE_PIXELS`];
+/// [`PreprocessError::ImageDecode`] for missing, truncated (a JPEG without its end marker,
+/// a PNG cut inside its pixel data) or unsupported data;
 /// [`PreprocessError::EmptyImage`] for a zero-sized image.
 pub fn decode_image(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
-    let decoded = image::load_from_memory(bytes).map_err(|e| PreprocessError::ImageDecode {
+    let decode_err = |e: image::ImageError| PreprocessError::ImageDecode {
         reason: e.to_string(),
-    })?;
-    let rgb = decoded.into_rgb8();
+    };
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| PreprocessError::ImageDecode {
+            reason: e.to_string(),
+        })?;
+    let format = reader.format();
+    if !matches!(
+        format,
+        Some(image::ImageFormat::Png | image::ImageFormat::Jpeg)
+    ) {
+        return Err(PreprocessError::ImageDecode {
+            reason: "not a PNG or JPEG file (the first bytes are neither signature)".into(),
+        });
+    }
+    let mut decoder = reader.into_decoder().map_err(decode_err)?;
+    let (width, height) = image::ImageDecoder::dimensions(&decoder);
+    if u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS {
+        return Err(PreprocessError::ImageTooLarge {
+            width: width as usize,
+            height: height as usize,
+            limit: MAX_IMAGE_PIXELS,
+        });
+    }
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(MAX_DECODER_ALLOC);
+    image::ImageDecoder::set_limits(&mut decoder, limits).map_err(decode_err)?;
+    // The JPEG decoder fills a truncated scan with grey and says nothing; refuse it here.
+    if format == Some(image::ImageFormat::Jpeg) && !jpeg_has_end_marker(bytes) {
+        return Err(PreprocessError::ImageDecode {
+            reason: format!(
+                "truncated JPEG: no end-of-image marker (FF D9) after the last scan \
+                 ({} bytes read)",
+                bytes.len()
+            ),
+        });
+    }
+    let decoded = image::DynamicImage::from_decoder(decoder).map_err(decode_err)?;
+    // 8-bit RGB already: no copy. Grey, alpha or 16-bit: one conversion, after which the
+    // decoder's buffer is dropped.
+    let rgb = match decoded {
+        image::DynamicImage::ImageRgb8(rgb) => rgb,
+        other => other.into_rgb8(),
+    };
     let (width, height) = (rgb.width() as usize, rgb.height() as usize);
     RgbImage::new(width, height, rgb.into_raw())
+}
+
+/// Whether a JPEG stream ends properly: an end-of-image marker `FF D9` after the start of
+/// its last scan (`FF DA`). Inside entropy-coded data every `FF` byte is followed by `00`
+/// or a restart marker, so neither marker can appear by accident there; a file cut inside
+/// (or right after) its last scan has no `FF D9` after it.
+fn jpeg_has_end_marker(bytes: &[u8]) -> bool {
+    let last_scan = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let tail = last_scan.map_or(bytes, |at| &bytes[at..]);
+    tail.windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// `to_tensor` then `normalize`: `(v/255 − mean)/std` per channel, in f32 like torch.
@@ -114,13 +182,17 @@ pub fn normalize_imagenet_rgb8(
     Ok(normalize_plane(width, height, data))
 }
 
+/// One channel value of `to_tensor` then `normalize`.
+fn normalized(channel: usize, v: u8) -> f32 {
+    (f32::from(v) / 255.0 - IMAGENET_MEAN[channel]) / IMAGENET_STD[channel]
+}
+
 fn normalize_plane(width: usize, height: usize, rgb: &[u8]) -> PlanarImage {
     let plane = width * height;
     let mut data = vec![0.0f32; 3 * plane];
     for (p, px) in rgb.chunks_exact(3).enumerate() {
         for c in 0..3 {
-            let v = f32::from(px[c]) / 255.0;
-            data[c * plane + p] = (v - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+            data[c * plane + p] = normalized(c, px[c]);
         }
     }
     PlanarImage {
@@ -176,6 +248,53 @@ pub fn resize_bilinear(
                 // Torch's order: interpolate along W within each row, then blend the rows.
                 let top = r0[x0] * (1.0 - lx) + r0[x1] * lx;
                 let bottom = r1[x0] * (1.0 - lx) + r1[x1] * lx;
+                data.push(top * (1.0 - ly) + bottom * ly);
+            }
+        }
+    }
+    Ok(PlanarImage {
+        width: out_w,
+        height: out_h,
+        data,
+    })
+}
+
+/// [`resize_bilinear`] of [`normalize_imagenet_rgb8`], without the full-size f32 image in
+/// between: each output value is interpolated from the normalised values of its four
+/// source pixels, looked up from the 8-bit pixel (a 256-entry table per channel holds
+/// exactly the value [`normalize_imagenet`] would have stored). The result is bit for bit
+/// the same as normalising and then resizing, but memory is the 8-bit input plus the
+/// network-size output.
+///
+/// # Errors
+/// [`PreprocessError::EmptyImage`] for a zero input or output size,
+/// [`PreprocessError::Shape`] when `rgb` is not `height · width · 3` bytes.
+pub fn normalize_resize_rgb8(
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+    out_h: usize,
+    out_w: usize,
+) -> Result<PlanarImage, PreprocessError> {
+    check_shape("rgb image", width, height, rgb.len())?;
+    if out_h == 0 || out_w == 0 {
+        return Err(PreprocessError::EmptyImage);
+    }
+    if out_h == height && out_w == width {
+        return Ok(normalize_plane(width, height, rgb));
+    }
+    let table: [[f32; 256]; 3] =
+        core::array::from_fn(|c| core::array::from_fn(|v| normalized(c, v as u8)));
+    let rows = taps(height, out_h);
+    let cols = taps(width, out_w);
+    let mut data = Vec::with_capacity(3 * out_h * out_w);
+    for (c, lut) in table.iter().enumerate() {
+        let value = |y: usize, x: usize| lut[usize::from(rgb[(y * width + x) * 3 + c])];
+        for &(y0, y1, ly) in &rows {
+            for &(x0, x1, lx) in &cols {
+                // The same expression, in the same order, as `resize_bilinear`.
+                let top = value(y0, x0) * (1.0 - lx) + value(y0, x1) * lx;
+                let bottom = value(y1, x0) * (1.0 - lx) + value(y1, x1) * lx;
                 data.push(top * (1.0 - ly) + bottom * ly);
             }
         }

@@ -4,12 +4,14 @@
 mod cloud;
 mod error;
 mod image;
+mod npy;
 mod queries;
 
 pub use cloud::{CLOUD_EXTENSIONS, read_cloud_file, read_npy, read_pcd, read_ply, read_xyz};
 pub use error::PreprocessError;
 pub use image::{
-    IMAGENET_MEAN, IMAGENET_STD, PlanarImage, RgbImage, decode_image, normalize_imagenet,
-    normalize_imagenet_rgb8, resize_bilinear,
+    IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, RgbImage, decode_image,
+    normalize_imagenet, normalize_imagenet_rgb8, normalize_resize_rgb8, resize_bilinear,
 };
+pub use npy::{NpyArray, NpyDtype, parse_npy};
 pub use queries::{check_queries, downscale_int_queries, upscale_int_queries, upscale_predictions};

@@ -535,6 +535,13 @@ impl WeightSource for PthCheckpoint {
     }
 
     fn load(&self, key: &str) -> Result<Loaded, SourceError> {
+        self.load_unchecked(key)
+            .and_then(crate::safetensors_file::finite)
+    }
+}
+
+impl PthCheckpoint {
+    fn load_unchecked(&self, key: &str) -> Result<Loaded, SourceError> {
         let e = self.entries.get(key).ok_or(SourceError::Missing)?;
         let corrupt = |_| SourceError::Corrupt("element count disagrees with the shape".into());
         match e.elem {
