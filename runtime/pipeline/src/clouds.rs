@@ -6,6 +6,7 @@ use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::OrderSchedule;
 use unicorrn_tensor::Mat;
 
+use crate::finite;
 use crate::images::{query_mat, to_image_pixels, to_network};
 use crate::{Coords, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d};
 
@@ -13,7 +14,11 @@ fn points_mat(what: &'static str, p: &[[f32; 3]]) -> Result<Mat, PipelineError> 
     if p.is_empty() {
         return Err(PipelineError::input(what, "no query points were given"));
     }
-    if let Some(i) = p.iter().position(|q| q.iter().any(|v| !v.is_finite())) {
+    // The one rule for point queries (`unicorrn_protocol::rules`): finite coordinates.
+    if let Some(i) = p
+        .iter()
+        .position(|q| !unicorrn_protocol::point_query_valid(q))
+    {
         return Err(PipelineError::input(
             what,
             format!("query {i} is not finite: {:?}", p[i]),
@@ -21,6 +26,30 @@ fn points_mat(what: &'static str, p: &[[f32; 3]]) -> Result<Mat, PipelineError> 
     }
     Mat::from_vec(p.iter().flatten().copied().collect(), p.len(), 3)
         .map_err(|e| PipelineError::input(what, e.to_string()))
+}
+
+/// Point queries (checked by [`points_mat`]) in `cloud`'s normalised
+/// frame. A finite query far enough from a small cloud overflows there: refused by name.
+fn normalise_queries(
+    cloud: &PreparedCloud,
+    queries: &[[f32; 3]],
+) -> Result<Vec<[f32; 3]>, PipelineError> {
+    points_mat("queries", queries)?;
+    let normalised = cloud.normalize(queries);
+    if let Some(i) = normalised
+        .iter()
+        .position(|q| q.iter().any(|v| !v.is_finite()))
+    {
+        return Err(PipelineError::input(
+            "queries",
+            format!(
+                "query {i} {:?} is too far from the cloud (centroid {:?}, radius {}): \
+                 normalised by its radius it overflows",
+                queries[i], cloud.meta.centroid, cloud.meta.length
+            ),
+        ));
+    }
+    Ok(normalised)
 }
 
 fn rows3(m: &Mat) -> Vec<[f32; 3]> {
@@ -57,13 +86,15 @@ pub fn locate(
         options,
         &mut NoProbe,
     )?;
+    let out = finite::model_output(out, "the model (image → cloud)")?;
     let matches = cloud.denormalize(&rows3(&out.corr));
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Pixels(queries.to_f64()),
         matches: Coords::Points(widen3(&matches)),
         confidence: out.info,
         index: (0..queries.len()).collect(),
-    })
+    }
+    .checked("de-normalising the matches into the cloud's frame")
 }
 
 /// Cloud points to image pixels (pcd2img): `queries` in the cloud's own frame; matches in
@@ -78,8 +109,7 @@ pub fn locate_reverse(
     queries: &[[f32; 3]],
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
-    points_mat("queries", queries)?;
-    let normalised = cloud.normalize(queries);
+    let normalised = normalise_queries(cloud, queries)?;
     let out = model.forward(
         Input::Cloud(&cloud.batch),
         Input::Image(&image.network),
@@ -87,13 +117,15 @@ pub fn locate_reverse(
         options,
         &mut NoProbe,
     )?;
+    let out = finite::model_output(out, "the model (cloud → image)")?;
     let preds = to_image_pixels(&out.corr, image.network_size(), image.original_size());
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Points(widen3(queries)),
         matches: Coords::Pixels(preds.iter().map(|p| p.map(f64::from)).collect()),
         confidence: out.info,
         index: (0..queries.len()).collect(),
-    })
+    }
+    .checked("scaling the matches to the image's pixels")
 }
 
 /// Cloud to cloud (pcd2pcd): `queries` in the source's own frame, matches in the target's.
@@ -112,8 +144,7 @@ pub fn register(
     cycle_radius: Option<f64>,
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
-    points_mat("queries", queries)?;
-    let normalised = src.normalize(queries);
+    let normalised = normalise_queries(src, queries)?;
     let forward = model.forward(
         Input::Cloud(&src.batch),
         Input::Cloud(&tgt.batch),
@@ -121,6 +152,7 @@ pub fn register(
         options,
         &mut NoProbe,
     )?;
+    let forward = finite::model_output(forward, "the model (source cloud → target cloud)")?;
     let matches = tgt.denormalize(&rows3(&forward.corr));
     let mut kept: Vec<usize> = (0..queries.len()).collect();
     if let Some(radius) = cycle_radius {
@@ -136,6 +168,8 @@ pub fn register(
             &back_options,
             &mut NoProbe,
         )?;
+        // A NaN returned point would silently fail the radius test: refused as well.
+        let back = finite::model_output(back, "the model (back from target → source)")?;
         let returned = src.denormalize(&rows3(&back.corr));
         // The official filter compares against the de-normalised source points.
         let origin = src.denormalize(&normalised);
@@ -147,12 +181,13 @@ pub fn register(
             f64::from(d) <= radius
         });
     }
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Points(kept.iter().map(|&i| queries[i].map(f64::from)).collect()),
         matches: Coords::Points(kept.iter().map(|&i| matches[i].map(f64::from)).collect()),
         confidence: kept.iter().map(|&i| forward.info[i]).collect(),
         index: kept,
-    })
+    }
+    .checked("de-normalising the matches into the target cloud's frame")
 }
 
 /// A seeded schedule moved on by `by` (the backward pass draws new orders); explicit

@@ -23,6 +23,16 @@ pub enum PipelineError {
     },
     /// The coarse-to-fine stage refused its inputs.
     Fine(FineError),
+    /// A stage produced a NaN or an infinity: refused here rather than written out as
+    /// `null` or `NaN` by the commands.
+    NonFinite {
+        /// The stage that produced it (`"the model (source → target)"`, …).
+        stage: &'static str,
+        /// Which value (`"match"`, `"confidence"`, `"returned match"`, …).
+        what: &'static str,
+        /// Its row (the query's position).
+        index: usize,
+    },
     /// An input no stage can take (named, with the reason).
     Input {
         /// Which input (`"source cloud"`, `"queries"`, …).
@@ -52,6 +62,9 @@ impl fmt::Display for PipelineError {
             Self::Model(e) => e.fmt(f),
             Self::Geometry { stage, error } => write!(f, "{stage}: {error}"),
             Self::Fine(e) => write!(f, "coarse-to-fine: {e}"),
+            Self::NonFinite { stage, what, index } => {
+                write!(f, "{stage}: {what} {index} is NaN or infinite")
+            }
             Self::Input { input, problem } => write!(f, "{input}: {problem}"),
         }
     }

@@ -7,6 +7,7 @@ use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Mat;
 
 use crate::fine::{self, FineOptions};
+use crate::finite;
 use crate::{Coords, MatchSet, PipelineError, PreparedImage};
 
 /// Query pixels of the source image in its own resolution.
@@ -84,8 +85,9 @@ pub(crate) fn scale(image: usize, network: usize) -> f32 {
 }
 
 /// User queries in network pixels, by the official dtype rules: integer queries are
-/// truncated toward zero, sub-pixel ones are not. Sub-pixel queries may lie anywhere in the
-/// closed image rectangle `[0, W] × [0, H]` (x = W is the right edge of the last pixel).
+/// truncated toward zero, sub-pixel ones are not. Both must lie on the image, edges
+/// included: `[0, W] × [0, H]` (`unicorrn_protocol::rules`; x = W is the right edge of the
+/// last pixel).
 pub(crate) fn to_network(
     queries: &Queries2d,
     image: &PreparedImage,
@@ -104,34 +106,12 @@ pub(crate) fn to_network(
             .map(|[x, y]| [x as f32, y as f32])
             .collect()),
         Queries2d::Subpixel(q) => {
-            check_closed(q, w, h)?;
+            // The one rule for pixel queries (the integer path checks it in the scaling).
+            unicorrn_model::check_queries(q, w, h)?;
             let (sx, sy) = (scale(w, net.0), scale(h, net.1));
             Ok(q.iter()
                 .map(|&[x, y]| [x as f32 / sx, y as f32 / sy])
                 .collect())
-        }
-    }
-}
-
-/// Every query inside `[0, W] × [0, H]` (NaN is outside).
-fn check_closed(q: &[[f64; 2]], w: usize, h: usize) -> Result<(), PipelineError> {
-    let (wf, hf) = (w as f64, h as f64);
-    match q
-        .iter()
-        .position(|&[x, y]| !((0.0..=wf).contains(&x) && (0.0..=hf).contains(&y)))
-    {
-        None => Ok(()),
-        // Reported by the pre-processing error, which names the index and the image size.
-        Some(index) => {
-            let [x, y] = q[index];
-            Err(unicorrn_model::PreprocessError::QueryOutsideImage {
-                index,
-                x,
-                y,
-                width: w,
-                height: h,
-            }
-            .into())
         }
     }
 }
@@ -183,13 +163,15 @@ pub fn match_coarse(
         options,
         &mut NoProbe,
     )?;
+    let out = finite::model_output(out, "the model (image A → image B)")?;
     let preds = to_image_pixels(&out.corr, b.network_size(), b.original_size());
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Pixels(queries.to_f64()),
         matches: Coords::Pixels(widen(&preds)),
         confidence: out.info,
         index: (0..queries.len()).collect(),
-    })
+    }
+    .checked("scaling the matches to image B's pixels")
 }
 
 /// Coarse, then refined in network-size crops of the full-resolution images (§8.3).
@@ -238,6 +220,7 @@ pub fn match_coarse_to_fine(
             options,
             &mut NoProbe,
         )?;
+        let out = finite::model_output(out, "the model (crop of A → crop of B)")?;
         let preds = (0..out.corr.rows())
             .map(|i| {
                 let r = out.corr.row(i);
@@ -265,12 +248,13 @@ pub fn match_coarse_to_fine(
         fine::CoarseToFineError::Fine(e) => PipelineError::Fine(e),
         fine::CoarseToFineError::Model { error, .. } => error,
     })?;
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Pixels(fine.queries),
         matches: Coords::Pixels(fine.matches),
         confidence: fine.info,
         index: fine.query_index,
-    })
+    }
+    .checked("refining the matches in crops")
 }
 
 /// Cycle-consistent matching (§8.4): matches `a → b → a` over one encoding and keeps the
@@ -303,7 +287,7 @@ pub fn match_cycle(
                 ));
             }
             let f = q.to_f64();
-            check_queries_closed(&f, orig_a)?;
+            unicorrn_model::check_queries(&f, orig_a.0, orig_a.1)?;
             let (sx, sy) = (scale(orig_a.0, net_a.0), scale(orig_a.1, net_a.1));
             f.iter()
                 .map(|&[x, y]| {
@@ -321,6 +305,9 @@ pub fn match_cycle(
         .collect();
     let (fwd, back) =
         model.forward_bidirectional(&a.network, &b.network, query_mat(&qf)?.as_ref(), options)?;
+    let fwd = finite::model_output(fwd, "the model (image A → image B)")?;
+    // A NaN returned match would silently fail the radius test: refused as well.
+    let back = finite::model_output(back, "the model (back from image B → image A)")?;
     let mut kept = Vec::new();
     for (i, q) in qf.iter().enumerate() {
         let r = back.corr.row(i);
@@ -344,14 +331,11 @@ pub fn match_cycle(
             kept.iter().map(|&i| f[i]).collect()
         }
     };
-    Ok(MatchSet {
+    MatchSet {
         queries: Coords::Pixels(kept_queries),
         matches: Coords::Pixels(kept.iter().map(|&i| preds[i].map(f64::from)).collect()),
         confidence: kept.iter().map(|&i| fwd.info[i]).collect(),
         index: kept,
-    })
-}
-
-fn check_queries_closed(q: &[[f64; 2]], (w, h): (usize, usize)) -> Result<(), PipelineError> {
-    check_closed(q, w, h)
+    }
+    .checked("scaling the matches to image B's pixels")
 }

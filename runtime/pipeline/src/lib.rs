@@ -22,6 +22,7 @@
 mod clouds;
 mod error;
 pub mod fine;
+mod finite;
 mod images;
 mod matches;
 mod pose;

@@ -1,6 +1,8 @@
 //! What every pipeline returns: the kept queries, their matches and confidences, in the
 //! user's own coordinates (pixels of the original image, or the cloud's own metric frame).
 
+use crate::PipelineError;
+
 /// Coordinates of one side, in that side's original units.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Coords {
@@ -73,6 +75,40 @@ impl MatchSet {
     /// `true` when nothing was kept.
     pub fn is_empty(&self) -> bool {
         self.confidence.is_empty()
+    }
+
+    /// The first NaN or infinite value, as `(column, row)` with the column `"query"`,
+    /// `"match"` or `"confidence"`; `None` when every value is finite.
+    pub fn first_non_finite(&self) -> Option<(&'static str, usize)> {
+        let coords = |c: &Coords, name: &'static str| {
+            (0..c.len())
+                .find(|&i| c.get(i).is_some_and(|v| v.iter().any(|x| !x.is_finite())))
+                .map(|i| (name, i))
+        };
+        coords(&self.queries, "query")
+            .or_else(|| coords(&self.matches, "match"))
+            .or_else(|| {
+                self.confidence
+                    .iter()
+                    .position(|c| !c.is_finite())
+                    .map(|i| ("confidence", i))
+            })
+    }
+
+    /// `self` when every value is finite; else [`PipelineError::NonFinite`] naming `stage`
+    /// and the first bad row (by its query's position in the caller's list).
+    ///
+    /// # Errors
+    /// [`PipelineError::NonFinite`].
+    pub fn checked(self, stage: &'static str) -> Result<Self, PipelineError> {
+        match self.first_non_finite() {
+            None => Ok(self),
+            Some((what, row)) => Err(PipelineError::NonFinite {
+                stage,
+                what,
+                index: self.index.get(row).copied().unwrap_or(row),
+            }),
+        }
     }
 
     /// Keeps the matches whose confidence is at least `min` (all when `min` is `None`).

@@ -2,7 +2,7 @@
 //! (spec §8.1, §8.6): images normalised then resized to the network size, clouds
 //! normalised to the unit sphere and put on the 2 cm grid.
 
-use unicorrn_geometry::{NormMeta, grid_sample, normalize_coord};
+use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, grid_sample, normalize_coord};
 use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
 
 use crate::PipelineError;
@@ -111,7 +111,8 @@ impl PreparedCloud {
 ///
 /// # Errors
 /// [`PipelineError::Input`] naming `what` for fewer than two points, a non-finite
-/// coordinate (with its index) or points that all coincide;
+/// coordinate (with its index), a coordinate beyond ±[`MAX_COORDINATE`] or points that all
+/// coincide;
 /// [`PipelineError::Geometry`] when a grid index does not fit an `i32`.
 pub fn prepare_cloud(
     what: &'static str,
@@ -133,6 +134,15 @@ pub fn prepare_cloud(
         return Err(PipelineError::input(
             what,
             format!("point {index} is not finite: {:?}", points[index]),
+        ));
+    }
+    if let Some((index, value)) = first_too_large(points) {
+        return Err(PipelineError::input(
+            what,
+            format!(
+                "point {index} has a coordinate {value:e}, beyond the bound ±{MAX_COORDINATE:e} \
+                 (normalising the cloud would overflow)"
+            ),
         ));
     }
     let (normalised, meta) =

@@ -57,7 +57,7 @@ pub enum ErrorCode {
     NonFinitePoint = 20,
     /// A query coordinate is NaN or infinite. Detail: the index of the float.
     NonFiniteQuery = 21,
-    /// A pixel query lies outside `[0, W) × [0, H)` (see [`crate::rules`]). Detail: the
+    /// A pixel query lies outside `[0, W] × [0, H]` (see [`crate::rules`]). Detail: the
     /// query's index.
     QueryOutsideImage = 22,
     /// The payload is larger than the server allows. Detail: its length.

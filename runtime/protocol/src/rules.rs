@@ -2,25 +2,26 @@
 //! format's validation, the model's pre-processing and the pipelines all depend on (this
 //! one is `no_std` without `alloc`, so every user can afford it).
 //!
-//! - A **pixel query** `(x, y)` of a `W × H` image names a pixel of it: `0 ≤ x < W` and
-//!   `0 ≤ y < H` (the pixel `⌊x⌋, ⌊y⌋` exists). `-0.0` is `0`; NaN and the infinities are
-//!   outside. Integer and sub-pixel queries follow the same rule, so x = W is refused
-//!   whatever form it comes in: it is the right edge of the last pixel, not a pixel.
+//! - A **pixel query** `(x, y)` of a `W × H` image is a position on the image:
+//!   `0 ≤ x ≤ W` and `0 ≤ y ≤ H`, with x = 0 the left edge of the first pixel and x = W the
+//!   right edge of the last (the closed rectangle: the official fixtures query the corner
+//!   `(W, H)` of the network image). `-0.0` is `0`; NaN and the infinities are outside.
+//!   Integer and sub-pixel queries follow the same rule, whatever form they come in.
 //! - A **point query** of a cloud is a position in the cloud's own frame: every coordinate
 //!   finite. How far from the cloud it may lie is the pipeline's business (it normalises the
 //!   query with the cloud's statistics and refuses what overflows).
 //! - A **point-index query** (the grid over a cloud's points) names point `i` of an
 //!   `N`-point cloud: `i < N`.
 
-/// Whether the pixel query `(x, y)` lies on a pixel of a `width × height` image:
-/// `0 ≤ x < width` and `0 ≤ y < height` (NaN is outside, `-0.0` inside).
+/// Whether the pixel query `(x, y)` lies on a `width × height` image, edges included:
+/// `0 ≤ x ≤ width` and `0 ≤ y ≤ height` (NaN is outside, `-0.0` inside).
 ///
 /// The comparison is made in f64, where every f32 and every image size up to 2⁵³ is exact,
 /// so an f32 wire query and the same query read from a file get the same answer.
 #[must_use]
 pub fn pixel_query_inside(x: f64, y: f64, width: usize, height: usize) -> bool {
     // `as f64` is exact for any size an image can have (below 2⁵³).
-    (0.0..width as f64).contains(&x) && (0.0..height as f64).contains(&y)
+    (0.0..=width as f64).contains(&x) && (0.0..=height as f64).contains(&y)
 }
 
 /// Whether a point query (a position in a cloud's own frame) is usable: every coordinate
@@ -45,22 +46,21 @@ mod tests {
         let (w, h) = (640, 480);
         assert!(pixel_query_inside(0.0, 0.0, w, h));
         assert!(pixel_query_inside(-0.0, -0.0, w, h));
-        // The largest f64 below W is inside, W itself is not.
         let below = f64::from_bits(640f64.to_bits() - 1);
         assert!(pixel_query_inside(below, 479.5, w, h));
-        assert!(pixel_query_inside(639.0, 479.0, w, h));
-        assert!(!pixel_query_inside(640.0, 0.0, w, h));
-        assert!(!pixel_query_inside(0.0, 480.0, w, h));
+        // The right and bottom edges are on the image; the next value past them is not.
+        assert!(pixel_query_inside(640.0, 480.0, w, h));
+        let above = f64::from_bits(640f64.to_bits() + 1);
+        assert!(!pixel_query_inside(above, 0.0, w, h));
+        assert!(!pixel_query_inside(0.0, 480.5, w, h));
         assert!(!pixel_query_inside(-f64::MIN_POSITIVE, 0.0, w, h));
         assert!(!pixel_query_inside(f64::NAN, 0.0, w, h));
         assert!(!pixel_query_inside(0.0, f64::NAN, w, h));
         assert!(!pixel_query_inside(f64::INFINITY, 0.0, w, h));
         assert!(!pixel_query_inside(f64::NEG_INFINITY, 0.0, w, h));
-        // A zero-sized image has no pixel at all.
-        assert!(!pixel_query_inside(0.0, 0.0, 0, h));
-        // The f32 just below W (as the wire carries it) is inside too.
-        let below32 = f32::from_bits(640f32.to_bits() - 1);
-        assert!(pixel_query_inside(f64::from(below32), 0.0, w, h));
+        // The f32 just above W (as the wire carries it) is outside too.
+        let above32 = f32::from_bits(640f32.to_bits() + 1);
+        assert!(!pixel_query_inside(f64::from(above32), 0.0, w, h));
     }
 
     #[test]

@@ -278,9 +278,9 @@ impl ValidRequest<'_> {
 
     /// The value rules of the queries: every explicit coordinate finite
     /// ([`ErrorCode::NonFiniteQuery`], detail: the float's index), then every pixel query
-    /// on a pixel of the image, `[0, W) × [0, H)` ([`pixel_query_inside`], the rule the
-    /// model's pre-processing applies too; [`ErrorCode::QueryOutsideImage`], detail: the
-    /// query's index). Grid queries pass by construction.
+    /// on the image, `[0, W] × [0, H]` ([`pixel_query_inside`], the rule the model's
+    /// pre-processing applies too; [`ErrorCode::QueryOutsideImage`], detail: the query's
+    /// index). Grid queries pass by construction.
     ///
     /// # Errors
     /// The first broken rule.

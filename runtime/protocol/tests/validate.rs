@@ -61,8 +61,8 @@ fn well_formed(
     let (w, hgt) = (h.source_width.max(1), h.source_height.max(1));
     for (i, f) in payload.floats_mut(h.queries).iter_mut().enumerate() {
         *f = if h.source_width > 0 {
-            // Pixel queries on a pixel: [0, W) × [0, H).
-            (value(i) % if i % 2 == 0 { w } else { hgt }) as f32
+            // Pixel queries on the image, edges included: [0, W] × [0, H].
+            (value(i) % if i % 2 == 0 { w + 1 } else { hgt + 1 }) as f32
         } else {
             value(i) as f32 / 100.0
         };
@@ -714,7 +714,7 @@ fn header_bytes_round_trip() {
     assert_eq!(header_from_bytes(&header_bytes(&h)), h);
 }
 
-/// One rule for pixel queries (`unicorrn_protocol::rules`): `[0, W) × [0, H)` on the wire
+/// One rule for pixel queries (`unicorrn_protocol::rules`): `[0, W] × [0, H]` on the wire
 /// too, at the boundary values.
 #[test]
 fn pixel_queries_at_the_image_boundary() {
@@ -731,16 +731,18 @@ fn pixel_queries_at_the_image_boundary() {
         0,
     );
     let below_w = f32::from_bits(20f32.to_bits() - 1);
-    let below_h = f32::from_bits(10f32.to_bits() - 1);
-    let cases: [([f32; 2], Option<ErrorCode>); 8] = [
+    let above_w = f32::from_bits(20f32.to_bits() + 1);
+    let above_h = f32::from_bits(10f32.to_bits() + 1);
+    let cases: [([f32; 2], Option<ErrorCode>); 9] = [
         ([0.0, 0.0], None),
         ([-0.0, -0.0], None),
-        ([below_w, below_h], None),
-        ([19.0, 9.0], None),
-        ([20.0, 0.0], Some(ErrorCode::QueryOutsideImage)),
-        ([0.0, 10.0], Some(ErrorCode::QueryOutsideImage)),
+        ([below_w, 9.5], None),
+        ([20.0, 10.0], None),
+        ([above_w, 0.0], Some(ErrorCode::QueryOutsideImage)),
+        ([0.0, above_h], Some(ErrorCode::QueryOutsideImage)),
         ([-1e-30, 0.0], Some(ErrorCode::QueryOutsideImage)),
         ([f32::NAN, 0.0], Some(ErrorCode::NonFiniteQuery)),
+        ([0.0, f32::INFINITY], Some(ErrorCode::NonFiniteQuery)),
     ];
     for (xy, expected) in cases {
         payload.floats_mut(h.queries).copy_from_slice(&xy);

@@ -152,7 +152,7 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
     type Edit = fn(&mut RequestHeader, &mut Vec<u8>);
     // Structural rules come from validation, value rules (the last three kinds) from the echo
     // handler's pass over the data: the codes are the same either way.
-    let cases: [(&str, Edit, ErrorCode, Field); 12] = [
+    let cases: [(&str, Edit, ErrorCode, Field); 23] = [
         (
             "points past the payload",
             |h, _| {
@@ -240,6 +240,81 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
             ErrorCode::SectionsOverlap,
             Field::Queries,
         ),
+        (
+            "a query just past x = W (the image's right edge)",
+            |h, p| {
+                let at = h.queries.offset as usize + 2 * 4;
+                let past = f32::from_bits(16f32.to_bits() + 1);
+                p[at..at + 4].copy_from_slice(&past.to_ne_bytes());
+            },
+            ErrorCode::QueryOutsideImage,
+            Field::Queries,
+        ),
+        (
+            "a truncated payload",
+            |_, p| {
+                p.pop();
+            },
+            ErrorCode::SectionOutOfBounds,
+            Field::Queries,
+        ),
+        (
+            "an unknown direction",
+            |h, _| h.direction = 9,
+            ErrorCode::UnknownDirection,
+            Field::Header,
+        ),
+        (
+            "an unknown query mode",
+            |h, _| h.query_mode = 7,
+            ErrorCode::UnknownQueryMode,
+            Field::Header,
+        ),
+        (
+            "a reserved flag",
+            |h, _| h.flags = 1 << 31,
+            ErrorCode::ReservedFlags,
+            Field::Header,
+        ),
+        (
+            "a NaN cycle radius",
+            |h, _| {
+                h.flags = unicorrn_serve::protocol::FLAG_CYCLE;
+                h.cycle_radius = f32::NAN
+            },
+            ErrorCode::BadOption,
+            Field::Header,
+        ),
+        (
+            "a huge declared point count",
+            |h, _| h.target_point_count = u32::MAX,
+            ErrorCode::TooManyPoints,
+            Field::TargetPoints,
+        ),
+        (
+            "a misaligned float section",
+            |h, _| h.target_points.offset += 1,
+            ErrorCode::SectionMisaligned,
+            Field::TargetPoints,
+        ),
+        (
+            "a point section of the wrong length",
+            |h, _| h.target_points.len -= 12,
+            ErrorCode::SectionLengthMismatch,
+            Field::TargetPoints,
+        ),
+        (
+            "an image section of the wrong length",
+            |h, _| h.source_image.len -= 3,
+            ErrorCode::SectionLengthMismatch,
+            Field::SourceImage,
+        ),
+        (
+            "a grid step with explicit queries",
+            |h, _| h.grid_step = 4,
+            ErrorCode::BadGridStep,
+            Field::Queries,
+        ),
     ];
     for (what, edit, code, field) in cases {
         let (mut header, mut payload) = pair.raw();
@@ -251,6 +326,23 @@ fn hostile_headers_get_error_responses_and_the_server_keeps_serving() {
             "{what}"
         );
         assert!(server.is_running(), "the server died on {what}");
+        // After each hostile request, a good one is still answered, on the same client.
+        let (header, payload) = pair.raw();
+        let reply = client.request_raw(&header, &payload, LONG);
+        assert_echo(
+            &pair,
+            &reply.unwrap_or_else(|e| panic!("a valid request after {what}: {e}")),
+        );
+    }
+    // The same rule's other side: x = W itself, the largest f32 below it, and -0.0, are on
+    // the image.
+    for x in [16.0, f32::from_bits(16f32.to_bits() - 1), -0.0] {
+        let (header, mut payload) = pair.raw();
+        let at = header.queries.offset as usize + 2 * 4;
+        payload[at..at + 4].copy_from_slice(&x.to_ne_bytes());
+        let reply = client.request_raw(&header, &payload, LONG);
+        let reply = reply.unwrap_or_else(|e| panic!("a query at x = {x}: {e}"));
+        assert_eq!(reply.row(1).expect("3 rows").0, &[x, 7.5]);
     }
     // The value rules name the offending float (points, queries) or query, as before.
     let (h, _) = pair.raw();

@@ -283,7 +283,31 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let got =
         refused(client.match_images(image_a, image_b, QuerySpec::Explicit(&outside), timeout));
     assert_eq!(got, want, "img2img query outside the image");
+    // Just past x = W: refused by the protocol's check, the same rule as the model's.
+    let past_width = [3.0, 4.0, f32::from_bits((w as f32).to_bits() + 1), 60.0];
+    let got = refused(client.locate(image_a, &cloud_b, QuerySpec::Explicit(&past_width), timeout));
+    assert_eq!(got, want, "img2pcd query just past x = W");
+    // A finite cloud too far out to normalise: the model is not run, the answer names it.
+    let far: Vec<[f32; 3]> = cloud_b.iter().map(|p| p.map(|v| v * 1e20 + 1e20)).collect();
+    let got = refused(client.locate(image_a, &far, QuerySpec::Explicit(&pixel_q), timeout));
+    assert_eq!(
+        (got.0, got.1),
+        (Status::Failed, Some(ErrorCode::ModelFailed)),
+        "img2pcd cloud at 1e20"
+    );
     assert!(matches!(child.try_wait(), Ok(None)), "the server died");
+    // x = W, y = H exactly (whole numbers, so integer queries): on the image by the one
+    // rule. It used to pass the protocol's check and fail in the model as `model_failed`.
+    let corner = [w as f32, h as f32, 0.0, 0.0];
+    let corner_local = Queries2d::Integer(vec![[w as i32, h as i32], [0, 0]]);
+    let reply = client
+        .locate(image_a, &cloud_b, QuerySpec::Explicit(&corner), timeout)
+        .expect("img2pcd at the corner (W, H)");
+    assert_same(
+        &reply,
+        &locate(model, &pa, &cb, &corner_local, &o).expect("local"),
+        "img2pcd at the corner (W, H)",
+    );
     // And a good request still gets the local answer.
     let reply = client
         .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)

@@ -14,7 +14,9 @@ fn scale(image: usize, network: usize) -> f32 {
     (image as f64 / network as f64) as f32
 }
 
-/// Checks every `(x, y)` query lies in `0 ≤ x < width`, `0 ≤ y < height`.
+/// Checks every `(x, y)` query lies on the image, edges included: `0 ≤ x ≤ width`,
+/// `0 ≤ y ≤ height`, the one rule for pixel queries ([`unicorrn_protocol::pixel_query_inside`],
+/// shared with the wire format and the pipelines).
 ///
 /// # Errors
 /// [`PreprocessError::QueryOutsideImage`] for the first that does not (NaN included);
@@ -28,8 +30,7 @@ pub fn check_queries(
         return Err(PreprocessError::EmptyImage);
     }
     for (index, &[x, y]) in queries.iter().enumerate() {
-        let inside = (0.0..width as f64).contains(&x) && (0.0..height as f64).contains(&y);
-        if !inside {
+        if !unicorrn_protocol::pixel_query_inside(x, y, width, height) {
             return Err(PreprocessError::QueryOutsideImage {
                 index,
                 x,
@@ -133,7 +134,9 @@ mod tests {
 
     #[test]
     fn queries_outside_the_image_are_named() {
-        for bad in [[-1, 0], [0, -1], [640, 0], [0, 480]] {
+        // The right and bottom edges (x = W, y = H) are on the image; one past is not.
+        assert!(downscale_int_queries(&[[640, 480]], (640, 480), (512, 384)).is_ok());
+        for bad in [[-1, 0], [0, -1], [641, 0], [0, 481]] {
             assert!(matches!(
                 downscale_int_queries(&[[1, 1], bad], (640, 480), (512, 384)),
                 Err(PreprocessError::QueryOutsideImage { index: 1, .. })
