@@ -4,6 +4,7 @@
 //! non-finite weights. Every case checks that the error names the file or field and the
 //! value, and that nothing panics. The small inputs are `tests/hostile/read-*`; large ones
 //! are made here.
+#![allow(clippy::unwrap_used, reason = "test helpers: a panic is a failed test")]
 
 use std::path::{Path, PathBuf};
 
