@@ -6,12 +6,80 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::model::ModelArgs;
 
+// Option values are checked here, at parse time, so that a bad one is a usage error
+// (exit 2) naming the flag and the value before any file is read. clap prints
+// "invalid value '<value>' for '<flag>': <reason>" around the reasons below. The numeric
+// flags take hyphen values, so that `--cycle-radius -1` reaches the check (and its
+// message) instead of reading as an unknown flag `-1`.
+
+/// A float that must be finite and greater than zero (radii, thresholds, voxel sizes).
+///
+/// # Errors
+/// The reason, for clap to print with the flag and the value.
+pub fn positive_f64(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| "expected a number".to_owned())?;
+    if !v.is_finite() {
+        return Err("must be a finite number".into());
+    }
+    if v <= 0.0 {
+        return Err("must be greater than 0".into());
+    }
+    Ok(v)
+}
+
+/// A float that must be finite (a confidence bound: any sign).
+///
+/// # Errors
+/// The reason, for clap to print with the flag and the value.
+pub fn finite_f32(text: &str) -> Result<f32, String> {
+    let v: f32 = text
+        .trim()
+        .parse()
+        .map_err(|_| "expected a number".to_owned())?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err("must be a finite number (within ±3.4e38)".into())
+    }
+}
+
+/// Seconds to wait: finite, greater than zero and at most a year (a `Duration` holds it).
+///
+/// # Errors
+/// The reason, for clap to print with the flag and the value.
+pub fn timeout_seconds(text: &str) -> Result<f64, String> {
+    const YEAR: f64 = 365.0 * 24.0 * 3600.0;
+    let v = positive_f64(text)?;
+    if v > YEAR {
+        return Err(format!("must be at most {YEAR} seconds (a year)"));
+    }
+    Ok(v)
+}
+
+/// A count that must be at least 1 (threads, grid steps, chunk sizes, limits).
+///
+/// # Errors
+/// The reason, for clap to print with the flag and the value.
+pub fn at_least_one(text: &str) -> Result<usize, String> {
+    let v: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("expected a whole number from 1 to {}", usize::MAX))?;
+    if v == 0 {
+        return Err("must be at least 1".into());
+    }
+    Ok(v)
+}
+
 /// Correspondences between images and point clouds with UniCorrn (CVPR 2026), on the CPU.
 #[derive(Parser, Debug)]
 #[command(name = "unicorrn", version, about, long_about = None, propagate_version = true)]
 pub struct Cli {
     /// Worker threads (default: every core).
-    #[arg(long, global = true, value_name = "N")]
+    #[arg(long, global = true, value_name = "N", value_parser = at_least_one, allow_hyphen_values = true)]
     pub threads: Option<usize>,
     /// Print nothing but the result and errors.
     #[arg(long, short, global = true)]
@@ -64,7 +132,7 @@ pub struct OutputArgs {
     pub viz: Option<PathBuf>,
     /// Keep only matches whose raw confidence is at least C (the official examples keep
     /// ≥ 3.8).
-    #[arg(long, value_name = "C")]
+    #[arg(long, value_name = "C", value_parser = finite_f32, allow_hyphen_values = true)]
     pub min_confidence: Option<f32>,
 }
 
@@ -86,7 +154,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Queries decoded at a time (bounds memory).
-    #[arg(long, value_name = "N", default_value_t = 1024)]
+    #[arg(long, value_name = "N", default_value_t = 1024, value_parser = at_least_one, allow_hyphen_values = true)]
     pub query_chunk: usize,
 }
 
@@ -114,20 +182,20 @@ pub struct MatchArgs {
     pub queries: Option<PathBuf>,
     /// Grid step in pixels: of image A for `coarse` / `coarse-to-fine` (default 32), of the
     /// network image for `cycle` (default 8).
-    #[arg(long, value_name = "PX")]
+    #[arg(long, value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
     pub grid: Option<usize>,
     /// Matching mode.
     #[arg(long, value_enum, default_value_t = MatchMode::Coarse)]
     pub mode: MatchMode,
     /// Cycle mode: keep a query when it comes back within this many network pixels
     /// (strict; the official example uses 1).
-    #[arg(long, value_name = "PX", default_value_t = 1.0)]
+    #[arg(long, value_name = "PX", default_value_t = 1.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub cycle_radius: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of both images: estimate the relative pose.
     #[arg(long, value_name = "FX,FY,CX,CY")]
     pub intrinsics: Option<String>,
     /// RANSAC inlier threshold in pixels for the relative pose.
-    #[arg(long, value_name = "PX", default_value_t = 1.0)]
+    #[arg(long, value_name = "PX", default_value_t = 1.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
     /// Model options.
     #[command(flatten)]
@@ -155,20 +223,26 @@ pub struct LocateArgs {
     #[arg(long, value_name = "FILE", conflicts_with = "grid")]
     pub queries: Option<PathBuf>,
     /// Pixel grid step of the image (default 32).
-    #[arg(long, value_name = "PX")]
+    #[arg(long, value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
     pub grid: Option<usize>,
     /// With `--reverse` and no `--queries`: use at most this many cloud points (evenly
     /// spaced in file order).
-    #[arg(long, value_name = "N", default_value_t = 2000)]
+    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = at_least_one, allow_hyphen_values = true)]
     pub max_queries: usize,
     /// Voxel size of the point grid, in the cloud's units (the official 0.02 = 2 cm).
-    #[arg(long, value_name = "M", default_value_t = unicorrn_pipeline::GRID_SIZE)]
+    #[arg(
+        long,
+        value_name = "M",
+        default_value_t = unicorrn_pipeline::GRID_SIZE,
+        value_parser = positive_f64,
+        allow_hyphen_values = true
+    )]
     pub grid_size: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of the image: estimate the camera pose in the cloud.
     #[arg(long, value_name = "FX,FY,CX,CY")]
     pub intrinsics: Option<String>,
     /// RANSAC inlier threshold in pixels for the camera pose.
-    #[arg(long, value_name = "PX", default_value_t = 8.0)]
+    #[arg(long, value_name = "PX", default_value_t = 8.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
     /// Model options.
     #[command(flatten)]
@@ -193,20 +267,26 @@ pub struct RegisterArgs {
     pub queries: Option<PathBuf>,
     /// Without `--queries`: use at most this many source points (evenly spaced in file
     /// order).
-    #[arg(long, value_name = "N", default_value_t = 2000)]
+    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = at_least_one, allow_hyphen_values = true)]
     pub max_queries: usize,
     /// Skip the cycle filter (§8.5), keeping every match.
     #[arg(long)]
     pub no_cycle: bool,
     /// Cycle filter: keep a query when it comes back within this distance (source units;
     /// the official 0.02).
-    #[arg(long, value_name = "D", default_value_t = 0.02)]
+    #[arg(long, value_name = "D", default_value_t = 0.02, value_parser = positive_f64, allow_hyphen_values = true)]
     pub cycle_radius: f64,
     /// Voxel size of the grid of the normalised clouds (the official 0.02).
-    #[arg(long, value_name = "S", default_value_t = unicorrn_pipeline::GRID_SIZE)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = unicorrn_pipeline::GRID_SIZE,
+        value_parser = positive_f64,
+        allow_hyphen_values = true
+    )]
     pub grid_size: f64,
     /// RANSAC inlier threshold for the transform, in the clouds' units.
-    #[arg(long, value_name = "D", default_value_t = 0.05)]
+    #[arg(long, value_name = "D", default_value_t = 0.05, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
     /// Model options.
     #[command(flatten)]
@@ -243,7 +323,7 @@ pub struct SolveArgs {
     pub intrinsics: Option<String>,
     /// RANSAC inlier threshold: the CSV's units for rigid, pixels otherwise. Default: 0.05
     /// (rigid), 8 (pnp), 1 (essential).
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: Option<f64>,
     /// RANSAC seed.
     #[arg(long, default_value_t = 0)]

@@ -7,8 +7,9 @@
 //!   images, clouds and query files; [`progress`]: spinners on stderr.
 //! * Results: [`report`] (the JSON document, poses), [`output`] (JSON / CSV / NPY match
 //!   tables), [`viz`] (PNG pictures and coloured PLY).
-//! * [`download`] (the released checkpoint, resumable), [`parity`] (fixture directories),
-//!   [`solve`] (poses from correspondence files), [`yaml`] (the official config format),
+//! * [`convert`](mod@convert) (the official checkpoint to safetensors, OUT replaced only
+//!   when it is a regular file), [`download`] (the released checkpoint, resumable),
+//!   [`parity`] (fixture directories), [`solve`] (poses from correspondence files), [`yaml`] (the official config format),
 //!   [`serve`](mod@serve) (the shared-memory server and its command-line client),
 //!   [`bench`](mod@bench) (the LARGE model's timing on this machine).
 //! * [`CliError`]: the message and the exit code (1 failure, 2 usage).
@@ -21,6 +22,7 @@
 
 pub mod args;
 pub mod bench;
+pub mod convert;
 pub mod download;
 mod error;
 pub mod inputs;

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use unicorrn_geometry::{Intrinsics, RansacOptions};
-use unicorrn_model::{ForwardOptions, RgbImage, convert_pth_to_safetensors};
+use unicorrn_model::{ForwardOptions, RgbImage};
 use unicorrn_pipeline::{
     CloudRole, Coords, MatchSet, PreparedCloud, PreparedImage, Queries2d, camera_pose,
     grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine, match_cycle,
@@ -14,8 +14,7 @@ use unicorrn_ptv3::OrderSchedule;
 use unicorrn_tensor::Par;
 
 use crate::args::{
-    Cli, Command, ConvertArgs, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode,
-    RegisterArgs, RunArgs,
+    Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, RegisterArgs, RunArgs,
 };
 use crate::inputs::{QueryFile, read_cloud, read_image, read_queries};
 use crate::model::{LoadedModel, load};
@@ -44,7 +43,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Locate(a) => run_locate(&ctx, &a),
         Command::Register(a) => run_register(&ctx, &a),
         Command::Solve(a) => solve::run(&a),
-        Command::Convert(a) => run_convert(&ctx, &a),
+        Command::Convert(a) => crate::convert::run(&ctx, &a),
         Command::Download(a) => run_download(&ctx, &a),
         Command::Info(a) => run_info(&ctx, &a),
         Command::Parity(a) => parity::run(&a.dir, verbosity),
@@ -365,27 +364,6 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
     )
 }
 
-fn run_convert(ctx: &Context, a: &ConvertArgs) -> Result<(), CliError> {
-    let (report, _) = step(
-        format!("converting {}", a.input.display()),
-        ctx.verbosity,
-        || convert_pth_to_safetensors(&a.input, &a.output),
-    );
-    let report = report.map_err(|e| CliError::new(format!("{}: {e}", a.input.display())))?;
-    ctx.say(format!(
-        "wrote {} tensors ({} parameters) to {}{}",
-        report.tensors,
-        report.parameters,
-        a.output.display(),
-        if report.stripped_module_prefix {
-            "; stripped the `module.` prefix"
-        } else {
-            ""
-        }
-    ));
-    Ok(())
-}
-
 fn run_download(ctx: &Context, a: &DownloadArgs) -> Result<(), CliError> {
     let cache_dir = match &a.cache_dir {
         Some(d) => d.clone(),
@@ -435,6 +413,37 @@ pub fn pixels(set: &MatchSet) -> Option<&[[f64; 2]]> {
 /// Where a result came from: `("model", …)` for a local run, `("served", …)` for a served one.
 pub(crate) type Origin = (&'static str, Value);
 
+/// The last check before anything is written: no NaN or infinity in the matches (the
+/// pipelines refuse them by stage; a served result is checked here too), so a result file
+/// never holds `null` where a number belongs.
+fn check_finite(set: &MatchSet, origin: &str) -> Result<(), CliError> {
+    match set.first_non_finite() {
+        None => Ok(()),
+        Some((what, row)) => Err(CliError::new(format!(
+            "the {origin} result: {what} of query {} is NaN or infinite; nothing was written",
+            set.index.get(row).copied().unwrap_or(row)
+        ))),
+    }
+}
+
+/// A pose estimate as JSON, or `{"error": …}` when it failed or is not finite.
+fn pose_or_error<T>(
+    estimate: Result<T, unicorrn_pipeline::PipelineError>,
+    finite: impl Fn(&T) -> bool,
+    json_of: impl Fn(&T) -> Value,
+) -> Value {
+    match estimate {
+        Ok(e) if finite(&e) => json_of(&e),
+        Ok(_) => json!({ "error": "the estimated pose is NaN or infinite" }),
+        Err(e) => json!({ "error": e.to_string() }),
+    }
+}
+
+/// Every entry of a rigid transform is finite.
+pub(crate) fn finite_transform(t: &unicorrn_geometry::RigidTransform) -> bool {
+    t.rotation.is_finite() && t.translation.is_finite()
+}
+
 /// The end of `match`, local or served: pose, document, picture, output.
 pub(crate) fn finish_match(
     ctx: &Context,
@@ -444,6 +453,7 @@ pub(crate) fn finish_match(
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
 ) -> Result<(), CliError> {
+    check_finite(set, origin.0)?;
     let mut header = json!({
         "command": "match",
         "direction": "img2img",
@@ -456,10 +466,11 @@ pub(crate) fn finish_match(
     if let Some(text) = &a.intrinsics {
         let k = parse_intrinsics(text)?;
         let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match relative_pose(set, &k, &ransac) {
-            Ok(e) => relative_pose_json(&e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
+        header["pose"] = pose_or_error(
+            relative_pose(set, &k, &ransac),
+            |e| finite_transform(&e.model.pose) && e.model.essential.is_finite(),
+            relative_pose_json,
+        );
     }
     let doc = result_json(header, set)?;
     if let Some(path) = &a.out.viz {
@@ -477,6 +488,7 @@ pub(crate) fn finish_locate(
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
 ) -> Result<(), CliError> {
+    check_finite(set, origin.0)?;
     let (image_side, cloud_side) = (image_json(&a.image, image), cloud_json(&a.cloud, cloud));
     let (direction, source, target) = if a.reverse {
         ("pcd2img", cloud_side, image_side)
@@ -494,10 +506,11 @@ pub(crate) fn finish_locate(
     if let Some(text) = &a.intrinsics {
         let k = parse_intrinsics(text)?;
         let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = match camera_pose(set, &k, &ransac) {
-            Ok(e) => pose_json("camera from cloud: x_cam = R X + t", &e),
-            Err(e) => json!({ "error": e.to_string() }),
-        };
+        header["pose"] = pose_or_error(
+            camera_pose(set, &k, &ransac),
+            |e| finite_transform(&e.model),
+            |e| pose_json("camera from cloud: x_cam = R X + t", e),
+        );
     }
     let doc = result_json(header, set)?;
     if let Some(path) = &a.out.viz {
@@ -517,10 +530,12 @@ pub(crate) fn finish_register(
     set: &MatchSet,
 ) -> Result<(), CliError> {
     let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-    let pose = match rigid_pose(set, &ransac) {
-        Ok(e) => pose_json("target from source: x_tgt = R x_src + t", &e),
-        Err(e) => json!({ "error": e.to_string() }),
-    };
+    check_finite(set, origin.0)?;
+    let pose = pose_or_error(
+        rigid_pose(set, &ransac),
+        |e| finite_transform(&e.model),
+        |e| pose_json("target from source: x_tgt = R x_src + t", e),
+    );
     if let Some(n) = pose.get("num_inliers") {
         ctx.say(format!(
             "transform with {n} inliers of {} matches",

@@ -14,7 +14,7 @@ use unicorrn_serve::{
 };
 
 use crate::CliError;
-use crate::args::{LocateArgs, MatchArgs, MatchMode, RegisterArgs};
+use crate::args::{LocateArgs, MatchArgs, MatchMode, RegisterArgs, at_least_one, timeout_seconds};
 use crate::inputs::{read_cloud, read_image};
 use crate::model::{ModelArgs, load};
 use crate::progress::Verbosity;
@@ -30,22 +30,34 @@ pub struct ServeArgs {
     #[arg(long, value_name = "NAME", default_value = DEFAULT_SERVICE)]
     pub service: String,
     /// Clients connected at once (fixes the shared memory; printed at start).
-    #[arg(long, value_name = "N", default_value_t = 16)]
+    #[arg(long, value_name = "N", default_value_t = 16, value_parser = at_least_one, allow_hyphen_values = true)]
     pub max_clients: usize,
     /// Requests accepted and not yet answered; more are answered `busy`.
-    #[arg(long, value_name = "N", default_value_t = 16)]
+    #[arg(long, value_name = "N", default_value_t = 16, value_parser = at_least_one, allow_hyphen_values = true)]
     pub queue: usize,
     /// How long a request may wait in the queue when it names no deadline, in milliseconds.
     #[arg(long, value_name = "MS", default_value_t = 10_000)]
     pub deadline_ms: u64,
     /// Largest request payload in MiB.
-    #[arg(long, value_name = "MIB", default_value_t = 64)]
+    #[arg(
+        long,
+        value_name = "MIB",
+        default_value_t = 64,
+        value_parser = clap::value_parser!(u64).range(1..=1 << 20),
+        allow_hyphen_values = true
+    )]
     pub max_request_mib: u64,
     /// Most queries per request.
-    #[arg(long, value_name = "N", default_value_t = 65_536)]
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = 65_536,
+        value_parser = clap::value_parser!(u32).range(1..),
+        allow_hyphen_values = true
+    )]
     pub max_queries: u32,
     /// Queries decoded at a time (bounds memory).
-    #[arg(long, value_name = "N", default_value_t = 1024)]
+    #[arg(long, value_name = "N", default_value_t = 1024, value_parser = at_least_one, allow_hyphen_values = true)]
     pub query_chunk: usize,
     /// Model options.
     #[command(flatten)]
@@ -59,7 +71,14 @@ pub struct RequestArgs {
     #[arg(long, value_name = "NAME", default_value = DEFAULT_SERVICE, global = true)]
     pub service: String,
     /// Seconds to wait for the answer (also the request's deadline in the server's queue).
-    #[arg(long, value_name = "S", default_value_t = 60.0, global = true)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 60.0,
+        global = true,
+        value_parser = timeout_seconds,
+        allow_hyphen_values = true
+    )]
     pub timeout: f64,
     /// The command to run on the server.
     #[command(subcommand)]
@@ -141,7 +160,13 @@ pub fn run_request(ctx: &Context, args: &RequestArgs) -> Result<(), CliError> {
             "--timeout must be a positive number of seconds",
         ));
     }
-    let timeout = Duration::from_secs_f64(args.timeout);
+    // `timeout_seconds` bounded it at parse time; a struct built in code is checked here.
+    let timeout = Duration::try_from_secs_f64(args.timeout).map_err(|_| {
+        CliError::usage(format!(
+            "--timeout {}: not a number of seconds",
+            args.timeout
+        ))
+    })?;
     let mut client = Client::connect(&args.service).map_err(|e| CliError::new(e.to_string()))?;
     match &args.command {
         RequestCommand::Match(a) => request_match(ctx, &mut client, a, timeout),
