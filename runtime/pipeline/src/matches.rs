@@ -133,3 +133,34 @@ impl MatchSet {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set(matches: Vec<[f64; 3]>, confidence: Vec<f32>) -> MatchSet {
+        let n = confidence.len();
+        MatchSet {
+            queries: Coords::Pixels(vec![[1.0, 2.0]; n]),
+            matches: Coords::Points(matches),
+            confidence,
+            index: (10..10 + n).collect(),
+        }
+    }
+
+    #[test]
+    fn the_first_non_finite_value_is_named_by_column_and_query() {
+        let good = set(vec![[0.0; 3], [1.0; 3]], vec![3.8, -1.0]);
+        assert_eq!(good.first_non_finite(), None);
+        assert!(good.clone().checked("stage").is_ok());
+        let bad = set(vec![[0.0; 3], [1.0, f64::INFINITY, 0.0]], vec![3.8, -1.0]);
+        assert_eq!(bad.first_non_finite(), Some(("match", 1)));
+        // The error names the query by its position in the caller's list (index 11).
+        assert_eq!(
+            bad.checked("de-normalising").unwrap_err().to_string(),
+            "de-normalising: match 11 is NaN or infinite"
+        );
+        let bad = set(vec![[0.0; 3]], vec![f32::NAN]);
+        assert_eq!(bad.first_non_finite(), Some(("confidence", 0)));
+    }
+}
