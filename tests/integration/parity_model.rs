@@ -132,17 +132,47 @@ fn check(
     }
 
     // Two threads, small chunks and the position stream from pooled coordinates (the
-    // default): the same outputs up to rounding.
+    // default), with no probe (so the two sides of a pair run side by side, as in
+    // production): the same outputs up to rounding.
     let fast = ForwardOptions {
         par: Par::threads(2),
         query_chunk: 7,
         position_stream: PositionStream::FromCoordinates,
         ..reference_options(fx, stages)
     };
-    let (fast, _, _, _) = run(model, fx, &fast);
-    for key in ["out.corr_predictions", "out.info_predictions"] {
+    let (src, tgt) = (Side::of(fx, "src"), Side::of(fx, "tgt"));
+    let queries = mat(fx, "input.query_pos");
+    let plain = model
+        .forward(
+            src.input(),
+            tgt.input(),
+            queries.as_ref(),
+            &fast,
+            &mut NoProbe,
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    // One thread computes every number in the same order: the same bits.
+    let one = model
+        .forward(
+            src.input(),
+            tgt.input(),
+            queries.as_ref(),
+            &ForwardOptions {
+                par: Par::Seq,
+                ..fast.clone()
+            },
+            &mut NoProbe,
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert_eq!(one.corr.data(), plain.corr.data(), "{name}: 1 vs 2 threads");
+    assert_eq!(one.info, plain.info, "{name}: 1 vs 2 threads");
+    let outputs = [
+        ("out.corr_predictions", plain.corr.into_vec()),
+        ("out.info_predictions", plain.info),
+    ];
+    for (key, got) in outputs {
         let label = format!("{name}/{key} (2 threads, chunk 7, pooled positions)");
-        table.compare(label, &fast.0[key], &fx.f32(key));
+        table.compare(label, &got, &fx.f32(key));
     }
 
     let mut covered = BTreeSet::new();

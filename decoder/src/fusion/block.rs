@@ -10,7 +10,7 @@ use unicorrn_ptv3::{Serialized, SerializedAttention};
 use unicorrn_tensor::{Mat, MatMut, MatRef, Par, TensorError};
 
 use super::side::{LayerKind, LayerSide};
-use super::{FUSION_EPS, FusionConfig, FusionScratch};
+use super::{FUSION_EPS, FusionConfig, SideScratch};
 
 /// `dec_blocks.{i}.decoder_block`: `self_attn.{qkv, proj}` (image tokens: plain attention
 /// with continuous 2D RoPE; point tokens: serialized patch attention with the same
@@ -80,7 +80,7 @@ impl FusionBlock {
         m: MatRef<'_>,
         m_side: &LayerSide<'_>,
         pcd2pcd: bool,
-        scratch: &mut FusionScratch,
+        scratch: &mut SideScratch,
         par: Par,
         probe: &mut dyn Probe,
         name: &str,
@@ -210,7 +210,7 @@ impl FusionBlock {
         memory: &Mat,
         m_side: &LayerSide<'_>,
         branch: &mut Mat,
-        scratch: &mut FusionScratch,
+        scratch: &mut SideScratch,
         par: Par,
     ) -> Result<(), ForwardError> {
         let queries = self.norm2.apply(x.as_ref())?;

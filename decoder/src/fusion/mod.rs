@@ -14,7 +14,7 @@ mod side;
 use alloc::format;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, Probe, WeightPath};
+use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, NoProbe, Probe, WeightPath};
 use unicorrn_ptv3::EncodedCloud;
 use unicorrn_tensor::{Mat, MatRef, Par};
 
@@ -124,12 +124,33 @@ pub struct Fused {
     pub tgt: Mat,
 }
 
-/// Working memory of [`FusionEncoder::forward`] (grows, reused across calls).
+/// Working memory of [`FusionEncoder::forward`] (grows, reused across calls): one set per
+/// side, as the two sides of a block may be updated side by side.
 #[derive(Debug, Default)]
 pub struct FusionScratch {
+    src: SideScratch,
+    tgt: SideScratch,
+}
+
+/// The working memory of one side's update.
+#[derive(Debug, Default)]
+struct SideScratch {
     attention: AttentionBuffers,
     serialized: unicorrn_ptv3::AttentionBuffers,
     hidden: Vec<f32>,
+}
+
+/// `par` split in two for the two sides, or `None` where that cannot help: one thread, or
+/// a build without threads.
+fn split_threads(par: Par) -> Option<(Par, Par)> {
+    let n = par.degree();
+    (cfg!(feature = "std") && n >= 2).then(|| (Par::threads(n / 2), Par::threads(n - n / 2)))
+}
+
+/// Whether two sides of `a` and `b` tokens are close enough in size for one half of the
+/// threads each (the smaller at least 4/5 of the larger).
+fn about_equal(a: usize, b: usize) -> bool {
+    5 * a.min(b) >= 4 * a.max(b)
 }
 
 impl FusionScratch {
@@ -225,33 +246,80 @@ impl FusionEncoder {
         probe.record("fenc.embed.src", x_src.as_ref());
         probe.record("fenc.embed.tgt", x_tgt.as_ref());
         let both_points = src.is_points() && tgt.is_points();
+        // The two updates of a block read only the block's inputs (the target update reads
+        // the *input* source, not the new one, §4.3), so with several threads and sides of
+        // about one size they run side by side, each on half of the threads.
+        let side_by_side = split_threads(par)
+            .filter(|_| !probe.enabled() && about_equal(x_src.rows(), x_tgt.rows()));
         for (i, block) in self.blocks.iter().enumerate() {
             let ls = src.layer(block, both_points, par)?;
             let lt = tgt.layer(block, both_points, par)?;
             let name = |role: &str| format!("fenc.block{i}.{role}_update");
-            let new_src = block.update(
-                x_src.as_ref(),
-                &ls,
-                x_tgt.as_ref(),
-                &lt,
-                both_points,
-                scratch,
-                par,
-                probe,
-                &name("src"),
-            )?;
-            // The target update reads the layer's *input* source, not `new_src` (§4.3).
-            let new_tgt = block.update(
-                x_tgt.as_ref(),
-                &lt,
-                x_src.as_ref(),
-                &ls,
-                both_points,
-                scratch,
-                par,
-                probe,
-                &name("tgt"),
-            )?;
+            let FusionScratch {
+                src: src_scratch,
+                tgt: tgt_scratch,
+            } = scratch;
+            let (new_src, new_tgt) = match side_by_side {
+                #[cfg(feature = "std")]
+                Some((par_src, par_tgt)) => {
+                    let (new_src, new_tgt) = rayon::join(
+                        || {
+                            let (a, m) = (x_src.as_ref(), x_tgt.as_ref());
+                            block.update(
+                                a,
+                                &ls,
+                                m,
+                                &lt,
+                                both_points,
+                                src_scratch,
+                                par_src,
+                                &mut NoProbe,
+                                "",
+                            )
+                        },
+                        || {
+                            let (a, m) = (x_tgt.as_ref(), x_src.as_ref());
+                            block.update(
+                                a,
+                                &lt,
+                                m,
+                                &ls,
+                                both_points,
+                                tgt_scratch,
+                                par_tgt,
+                                &mut NoProbe,
+                                "",
+                            )
+                        },
+                    );
+                    (new_src?, new_tgt?)
+                }
+                _ => {
+                    let new_src = block.update(
+                        x_src.as_ref(),
+                        &ls,
+                        x_tgt.as_ref(),
+                        &lt,
+                        both_points,
+                        src_scratch,
+                        par,
+                        probe,
+                        &name("src"),
+                    )?;
+                    let new_tgt = block.update(
+                        x_tgt.as_ref(),
+                        &lt,
+                        x_src.as_ref(),
+                        &ls,
+                        both_points,
+                        tgt_scratch,
+                        par,
+                        probe,
+                        &name("tgt"),
+                    )?;
+                    (new_src, new_tgt)
+                }
+            };
             x_src = new_src;
             x_tgt = new_tgt;
             probe.record(&format!("fenc.block{i}.src"), x_src.as_ref());

@@ -5,7 +5,7 @@
 use alloc::vec::Vec;
 
 use unicorrn_abspe::BijectivePosEncoding;
-use unicorrn_attention::{AttentionScratch, GaussianParams, gaussian_attention};
+use unicorrn_attention::{AttentionScratch, GaussianMemory, GaussianParams};
 use unicorrn_nn::{LayerNorm, Linear, Mlp, WeightPath, scratch_mat};
 use unicorrn_rope::RopeTable;
 use unicorrn_tensor::{MatMut, MatRef, Par, TensorError, linear};
@@ -44,6 +44,32 @@ pub(crate) struct MemorySide {
 }
 
 impl MemorySide {
+    /// The layer's attention memory for every chunk of queries: keys, and the value streams
+    /// `positions` asks for (appearance, then the position codes, raw coordinates, or
+    /// per-head coordinates), validated and packed once into `scratch`.
+    pub(crate) fn prepare<'a>(
+        &'a self,
+        positions: &PositionValues<'a>,
+        gm_values: MatRef<'a>,
+        scratch: &mut AttentionScratch,
+        par: Par,
+    ) -> Result<GaussianMemory<'a>, MatchingError> {
+        let values = self.values()?;
+        let streams = match positions {
+            PositionValues::Codes(res) => alloc::vec![values, *res, gm_values],
+            PositionValues::Pooled(_) => alloc::vec![values, gm_values],
+            PositionValues::PooledPerHead { coords, .. } => alloc::vec![values, gm_values, *coords],
+        };
+        let params = GaussianParams::for_head_dim(self.heads, self.dim / self.heads);
+        Ok(GaussianMemory::prepare(
+            self.keys()?,
+            &streams,
+            params,
+            scratch,
+            par,
+        )?)
+    }
+
     fn keys(&self) -> Result<MatRef<'_>, MatchingError> {
         Ok(MatRef::new(
             &self.keys[..self.rows * self.dim],
@@ -153,9 +179,9 @@ impl DecoderBlock {
     pub(crate) fn forward_chunk(
         &self,
         state: ChunkState<'_>,
-        memory: &MemorySide,
+        memory: &GaussianMemory<'_>,
+        heads: usize,
         positions: &PositionValues<'_>,
-        gm_values: MatRef<'_>,
         s: &mut ChunkScratch,
         par: Par,
     ) -> Result<(), MatchingError> {
@@ -166,7 +192,6 @@ impl DecoderBlock {
             rope,
         } = state;
         let (c, d, r) = (q.rows(), q.cols(), h.cols());
-        let heads = memory.heads;
         let mut t = scratch_mat(&mut s.t, c, d)?;
         self.norm_tgt.forward(q.as_ref(), t.reborrow())?;
         let mut q_proj = scratch_mat(&mut s.q_proj, c, d)?;
@@ -175,30 +200,24 @@ impl DecoderBlock {
             rope.apply(q_proj.reborrow(), heads, par)?;
         }
 
-        // One softmax, three value streams. From pooled coordinates, the `R`-wide position
-        // stream becomes `c` columns per head, or none with one head (it reads `gm`).
-        let params = GaussianParams::for_head_dim(heads, d / heads);
+        // One softmax, three value streams (prepared with the memory, in this order). From
+        // pooled coordinates, the `R`-wide position stream becomes `c` columns per head, or
+        // none with one head (it reads `gm`).
         let mut x_acc = scratch_mat(&mut s.x_acc, c, d)?;
         let mut r_acc = scratch_mat(&mut s.r_acc, c, r)?;
-        let (keys, values) = (memory.keys()?, memory.values()?);
+        let attention = &mut s.attention;
         match positions {
-            PositionValues::Codes(res) => gaussian_attention(
+            PositionValues::Codes(_) => memory.attend(
                 q_proj.as_ref(),
-                keys,
-                &[values, *res, gm_values],
                 &mut [x_acc.reborrow(), r_acc.reborrow(), gm.reborrow()],
-                params,
-                &mut s.attention,
+                attention,
                 par,
             )?,
             PositionValues::Pooled(encoding) => {
-                gaussian_attention(
+                memory.attend(
                     q_proj.as_ref(),
-                    keys,
-                    &[values, gm_values],
                     &mut [x_acc.reborrow(), gm.reborrow()],
-                    params,
-                    &mut s.attention,
+                    attention,
                     par,
                 )?;
                 let pooled = gm.as_ref().columns(0, encoding.coord_dim())?;
@@ -206,13 +225,10 @@ impl DecoderBlock {
             }
             PositionValues::PooledPerHead { encoding, coords } => {
                 let mut pooled = scratch_mat(&mut s.coord_acc, c, coords.cols())?;
-                gaussian_attention(
+                memory.attend(
                     q_proj.as_ref(),
-                    keys,
-                    &[values, gm_values, *coords],
                     &mut [x_acc.reborrow(), gm.reborrow(), pooled.reborrow()],
-                    params,
-                    &mut s.attention,
+                    attention,
                     par,
                 )?;
                 encode_per_head(encoding, pooled.as_ref(), heads, r_acc.reborrow(), par)?;

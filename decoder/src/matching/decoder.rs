@@ -253,6 +253,9 @@ impl QueryDecoder {
             let appearance_only = l == 0;
             let rope = (!appearance_only).then_some(&key_rope);
             block.prepare_memory(mem.as_ref(), rope, cfg.heads, &mut side, par)?;
+            // Keys and values validated and packed once per layer, for every chunk.
+            let memory =
+                side.prepare(&positions, gm_values.as_ref(), &mut scratch.attention, par)?;
             if !appearance_only {
                 // The query position is decoded with the *source* modality's embedding,
                 // whatever space the hidden state lives in (spec §10.3).
@@ -272,14 +275,7 @@ impl QueryDecoder {
                     gm: gm_all.row_block_mut(start, c)?,
                     rope: table.as_ref(),
                 };
-                block.forward_chunk(
-                    state,
-                    &side,
-                    &positions,
-                    gm_values.as_ref(),
-                    &mut scratch,
-                    par,
-                )?;
+                block.forward_chunk(state, &memory, cfg.heads, &positions, &mut scratch, par)?;
             }
             if record {
                 probe.record(&format!("dec.layer{l}.q"), q.as_ref());

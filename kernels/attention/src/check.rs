@@ -31,15 +31,71 @@ pub(crate) fn check(
     outputs: &[MatMut<'_>],
     heads: usize,
 ) -> Result<Plan, AttentionError> {
-    let plan = check_shapes(q, k, values, outputs, heads)?;
-    check_rows(q, Operand::Query)?;
+    // All shapes first (as one call reports them), then the scans of each part.
+    check_shapes(q, k, values, outputs, heads)?;
+    let plan = check_memory(k, values, heads)?;
+    check_queries(q, outputs, values, plan)
+}
+
+/// The keys' and values' part of [`check`]: shapes, then one scan. The plan it returns has
+/// no queries yet.
+pub(crate) fn check_memory(
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    heads: usize,
+) -> Result<Plan, AttentionError> {
+    if heads == 0 {
+        return Err(AttentionError::NoHeads);
+    }
+    if k.cols() == 0 {
+        return Err(AttentionError::ZeroHeadDim);
+    }
+    divisible(Operand::Key, k.cols(), heads)?;
+    if k.rows() == 0 {
+        return Err(AttentionError::NoKeys);
+    }
+    for (s, v) in values.iter().enumerate() {
+        dim(Operand::Value(s), "rows", k.rows(), v.rows())?;
+        divisible(Operand::Value(s), v.cols(), heads)?;
+    }
     check_rows(k, Operand::Key)?;
     // Weighted sums of up to `keys` values, each weight ≤ 1, must not overflow.
-    let limit = f32::MAX / (2.0 * plan.keys as f32);
+    let limit = f32::MAX / (2.0 * k.rows() as f32);
     for (s, v) in values.iter().enumerate() {
         check_values(*v, Operand::Value(s), limit)?;
     }
-    Ok(plan)
+    Ok(Plan {
+        queries: 0,
+        keys: k.rows(),
+        heads,
+        head_dim: k.cols() / heads,
+    })
+}
+
+/// The queries' and outputs' part of [`check`], against a checked memory `plan` of
+/// `values`.
+pub(crate) fn check_queries(
+    q: MatRef<'_>,
+    outputs: &[MatMut<'_>],
+    values: &[MatRef<'_>],
+    plan: Plan,
+) -> Result<Plan, AttentionError> {
+    dim(Operand::Query, "cols", plan.heads * plan.head_dim, q.cols())?;
+    if values.len() != outputs.len() {
+        return Err(AttentionError::StreamCount {
+            values: values.len(),
+            outputs: outputs.len(),
+        });
+    }
+    for (s, (v, out)) in values.iter().zip(outputs).enumerate() {
+        dim(Operand::Output(s), "rows", q.rows(), out.rows())?;
+        dim(Operand::Output(s), "cols", v.cols(), out.cols())?;
+    }
+    check_rows(q, Operand::Query)?;
+    Ok(Plan {
+        queries: q.rows(),
+        ..plan
+    })
 }
 
 fn check_shapes(

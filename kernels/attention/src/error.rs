@@ -60,6 +60,9 @@ pub enum AttentionError {
     },
     /// There are no keys: a softmax over nothing has no value.
     NoKeys,
+    /// A prepared memory met a scratch that has since been prepared for other keys and
+    /// values (or never was): prepare it again with that scratch.
+    StaleMemory,
     /// `values` and `outputs` hold different numbers of streams.
     StreamCount {
         /// Number of value streams.
@@ -133,6 +136,10 @@ impl fmt::Display for AttentionError {
                 actual,
             } => write!(f, "{operand}: {dim} is {actual}, expected {expected}"),
             Self::NoKeys => f.write_str("key: no keys, so the softmax is over nothing"),
+            Self::StaleMemory => f.write_str(
+                "prepared memory: the scratch now holds other keys and values; prepare the \
+                 memory again with this scratch",
+            ),
             Self::StreamCount { values, outputs } => {
                 write!(f, "{values} value streams but {outputs} output streams")
             }

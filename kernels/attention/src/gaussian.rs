@@ -1,6 +1,8 @@
 //! Gaussian-kernel attention of the query decoder: logits `−‖q − k‖² / D`, one softmax per
 //! (query, head) shared by several value streams.
 
+use alloc::vec::Vec;
+
 use unicorrn_tensor::{MatMut, MatRef, Par};
 
 use crate::logits::Logits;
@@ -79,6 +81,105 @@ pub fn gaussian_attention(
 ) -> Result<(), AttentionError> {
     let problem = problem(q, k, values, outputs, params)?;
     stream::attend(&problem, outputs, scratch, par)
+}
+
+/// The keys and value streams of many [`gaussian_attention`] calls, validated and prepared
+/// once — `‖k‖²`, the keys and values packed for the GEMM kernel, narrow streams
+/// transposed — into an [`AttentionScratch`]: one decoder layer's memory, met by every chunk
+/// of its queries. [`attend`](Self::attend) then does only the work that depends on the
+/// queries, with the same results as [`gaussian_attention`] on the same inputs, bit for bit.
+///
+/// The preparation lives in the scratch it was made with: pass that scratch to every
+/// `attend`. Preparing other keys in it (or calling [`gaussian_attention`] with it) makes
+/// this memory stale, and `attend` refuses it ([`AttentionError::StaleMemory`]).
+///
+/// ```
+/// use unicorrn_attention::{AttentionScratch, GaussianMemory, GaussianParams};
+/// use unicorrn_tensor::{Mat, Par};
+///
+/// let (k, v) = (Mat::zeros(6, 8), Mat::zeros(6, 8));
+/// let mut scratch = AttentionScratch::new();
+/// let params = GaussianParams::for_head_dim(1, 8);
+/// let memory = GaussianMemory::prepare(k.as_ref(), &[v.as_ref()], params, &mut scratch, Par::Seq)?;
+/// for chunk in 0..3 {
+///     let q = Mat::zeros(4, 8);
+///     let mut out = Mat::zeros(4, 8);
+///     memory.attend(q.as_ref(), &mut [out.as_mut()], &mut scratch, Par::Seq)?;
+/// }
+/// # Ok::<(), unicorrn_attention::AttentionError>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct GaussianMemory<'a> {
+    k: MatRef<'a>,
+    values: Vec<MatRef<'a>>,
+    logits: Logits,
+    plan: check::Plan,
+    id: stream::MemoryId,
+}
+
+impl<'a> GaussianMemory<'a> {
+    /// Validates `k (Nk × H·dh)` and `values[s] (Nk × W_s)` as [`gaussian_attention`]
+    /// does and prepares them in `scratch`, on up to `par` threads.
+    ///
+    /// # Errors
+    /// As [`gaussian_attention`], for the keys, the values and the parameters.
+    pub fn prepare(
+        k: MatRef<'a>,
+        values: &[MatRef<'a>],
+        params: GaussianParams,
+        scratch: &mut AttentionScratch,
+        par: Par,
+    ) -> Result<Self, AttentionError> {
+        let logits = Logits::gaussian(params.divisor)?;
+        let plan = check::check_memory(k, values, params.heads)?;
+        let values = values.to_vec();
+        let problem = Problem {
+            q: k,
+            k,
+            values: &values,
+            plan,
+            logits,
+        };
+        let id = stream::prepare_memory(&problem, scratch, par)?;
+        Ok(Self {
+            k,
+            values,
+            logits,
+            plan,
+            id,
+        })
+    }
+
+    /// Number of keys.
+    pub fn keys(&self) -> usize {
+        self.plan.keys
+    }
+
+    /// For every query `i` of `q (Nq × H·dh)` and head `h`, the softmax over this memory's
+    /// keys and, per value stream `s`, `outputs[s] (Nq × W_s)` = the weighted sum of its
+    /// values, as [`gaussian_attention`].
+    ///
+    /// # Errors
+    /// [`AttentionError::StaleMemory`] if `scratch` is not the one this memory was prepared
+    /// in, or was prepared again since; otherwise as [`gaussian_attention`], for the queries
+    /// and the outputs. On error the outputs are untouched.
+    pub fn attend(
+        &self,
+        q: MatRef<'_>,
+        outputs: &mut [MatMut<'_>],
+        scratch: &mut AttentionScratch,
+        par: Par,
+    ) -> Result<(), AttentionError> {
+        let plan = check::check_queries(q, outputs, &self.values, self.plan)?;
+        let problem = Problem {
+            q,
+            k: self.k,
+            values: &self.values,
+            plan,
+            logits: self.logits,
+        };
+        stream::attend_prepared(&problem, outputs, scratch, self.id, par)
+    }
 }
 
 /// The reference twin of [`gaussian_attention`]: every logit `−‖q − k‖² / D` from the
@@ -391,5 +492,138 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(err, AttentionError::ZeroHeadDim);
+    }
+
+    fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
+        let mut state = seed;
+        let data: Vec<f32> = (0..rows * cols)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect();
+        mat(rows, cols, &data)
+    }
+
+    /// A prepared memory met by query chunks gives, chunk by chunk, exactly what one call
+    /// over all the queries gives: wide and narrow streams, one and two threads, one key
+    /// block and several.
+    #[test]
+    fn prepared_memory_matches_one_call_bit_for_bit() {
+        let (nq, nk, heads) = (37, 50, 2);
+        let q = filled(nq, 8, 1);
+        let k = filled(nk, 8, 2);
+        let (wide, narrow) = (filled(nk, 64, 3), filled(nk, 6, 4));
+        let values = [wide.as_ref(), narrow.as_ref()];
+        let params = GaussianParams::for_head_dim(heads, 4);
+        for (blocks, par) in [
+            ((8, 16), Par::Seq),
+            ((8, 16), Par::threads(2)),
+            ((64, 2048), Par::Seq),
+        ] {
+            let mut scratch = AttentionScratch::with_block_sizes(blocks.0, blocks.1).unwrap();
+            let (mut wide_one, mut narrow_one) = (Mat::zeros(nq, 64), Mat::zeros(nq, 6));
+            gaussian_attention(
+                q.as_ref(),
+                k.as_ref(),
+                &values,
+                &mut [wide_one.as_mut(), narrow_one.as_mut()],
+                params,
+                &mut scratch,
+                par,
+            )
+            .unwrap();
+            let memory =
+                GaussianMemory::prepare(k.as_ref(), &values, params, &mut scratch, par).unwrap();
+            assert_eq!(memory.keys(), nk);
+            let (mut wide_chunks, mut narrow_chunks) = (Mat::zeros(nq, 64), Mat::zeros(nq, 6));
+            for start in (0..nq).step_by(10) {
+                let c = 10.min(nq - start);
+                let (mut wide_all, mut narrow_all) = (wide_chunks.as_mut(), narrow_chunks.as_mut());
+                let mut outs = [
+                    wide_all.row_block_mut(start, c).unwrap(),
+                    narrow_all.row_block_mut(start, c).unwrap(),
+                ];
+                let chunk = q.as_ref().row_block(start, c).unwrap();
+                memory.attend(chunk, &mut outs, &mut scratch, par).unwrap();
+            }
+            assert_eq!(wide_chunks.data(), wide_one.data(), "{blocks:?} {par:?}");
+            assert_eq!(
+                narrow_chunks.data(),
+                narrow_one.data(),
+                "{blocks:?} {par:?}"
+            );
+        }
+    }
+
+    /// A memory is refused by a scratch that holds another one, and bad queries are refused
+    /// by name with the outputs untouched.
+    #[test]
+    fn stale_memories_and_bad_queries_are_refused() {
+        let (q, k, v) = (filled(3, 4, 1), filled(5, 4, 2), filled(5, 2, 3));
+        let params = GaussianParams::for_head_dim(1, 4);
+        let mut scratch = AttentionScratch::new();
+        let mut other = AttentionScratch::new();
+        let memory =
+            GaussianMemory::prepare(k.as_ref(), &[v.as_ref()], params, &mut scratch, Par::Seq)
+                .unwrap();
+        let mut out = Mat::zeros(3, 2);
+        let mut attend = |scratch: &mut AttentionScratch, q: &Mat| {
+            memory.attend(q.as_ref(), &mut [out.as_mut()], scratch, Par::Seq)
+        };
+        assert_eq!(attend(&mut other, &q), Err(AttentionError::StaleMemory));
+        assert!(attend(&mut scratch, &q).is_ok());
+        let mut bad = q.clone();
+        bad.as_mut().row_mut(1)[2] = f32::NAN;
+        assert!(matches!(
+            attend(&mut scratch, &bad),
+            Err(AttentionError::NonFinite {
+                operand: Operand::Query,
+                row: 1,
+                col: 2
+            })
+        ));
+        let wide = filled(3, 6, 4);
+        assert!(matches!(
+            attend(&mut scratch, &wide),
+            Err(AttentionError::Dim {
+                operand: Operand::Query,
+                ..
+            })
+        ));
+        // Another call on the same scratch replaces its preparation.
+        gaussian_attention(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [Mat::zeros(3, 2).as_mut()],
+            params,
+            &mut scratch,
+            Par::Seq,
+        )
+        .unwrap();
+        let before = out.clone();
+        let stale = memory.attend(q.as_ref(), &mut [out.as_mut()], &mut scratch, Par::Seq);
+        assert_eq!(stale, Err(AttentionError::StaleMemory));
+        assert_eq!(out.data(), before.data());
+        // Bad keys are refused at preparation.
+        let mut bad_k = k.clone();
+        bad_k.as_mut().row_mut(4)[0] = f32::INFINITY;
+        let err = GaussianMemory::prepare(
+            bad_k.as_ref(),
+            &[v.as_ref()],
+            params,
+            &mut scratch,
+            Par::Seq,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            AttentionError::NonFinite {
+                operand: Operand::Key,
+                row: 4,
+                col: 0
+            }
+        ));
     }
 }

@@ -8,7 +8,8 @@
 //!
 //! * [`gaussian_attention`] / [`gaussian_attention_reference`] with [`GaussianParams`]:
 //!   `softmax(−‖q − k‖² / D)` (`D` = head dim, not its square root), one softmax shared by
-//!   several value streams of different widths.
+//!   several value streams of different widths. [`GaussianMemory`] prepares the keys and
+//!   values once for many sets of queries (a decoder layer's memory and its query chunks).
 //! * [`sdpa`] / [`sdpa_reference`] with [`SdpaParams`]: `softmax(q kᵀ · scale) v`.
 //! * [`AttentionScratch`]: the streaming kernels' working memory, and their block sizes.
 //! * [`AttentionError`] and [`Operand`]: named refusals.
@@ -89,7 +90,9 @@ mod stream;
 
 pub use check::MAX_ROW_SQUARED_NORM;
 pub use error::{AttentionError, Operand};
-pub use gaussian::{GaussianParams, gaussian_attention, gaussian_attention_reference};
+pub use gaussian::{
+    GaussianMemory, GaussianParams, gaussian_attention, gaussian_attention_reference,
+};
 pub use scratch::AttentionScratch;
 pub use sdpa::{SdpaParams, sdpa, sdpa_reference};
 

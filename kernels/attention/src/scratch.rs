@@ -38,6 +38,8 @@ pub struct AttentionScratch {
     /// Narrow value streams (a few columns per head, as the decoder's coordinates),
     /// transposed once per call: per stream, head and column, that column for every key.
     pub(crate) narrow: Vec<f32>,
+    /// The keys and values the buffers above were prepared from, if any.
+    pub(crate) memory: Option<crate::stream::MemoryId>,
 }
 
 /// Refills `packed[i]` from `sources[i]` (`true`: packed transposed), on up to `threads`
@@ -135,6 +137,7 @@ impl AttentionScratch {
             workers: Vec::new(),
             packed: Vec::new(),
             narrow: Vec::new(),
+            memory: None,
         }
     }
 
@@ -193,20 +196,13 @@ impl AttentionScratch {
         floats * core::mem::size_of::<f32>()
     }
 
-    /// Grows the buffers to `threads` workers with `tiles`, and `key_norms` floats, and
-    /// hands them out.
-    pub(crate) fn prepare(
-        &mut self,
-        threads: usize,
-        tiles: Tiles,
-        key_norms: usize,
-    ) -> Result<(&mut [f32], &mut [Worker]), AttentionError> {
+    /// Grows the buffers to `threads` workers with `tiles`.
+    pub(crate) fn prepare(&mut self, threads: usize, tiles: Tiles) -> Result<(), AttentionError> {
         let overflow = TensorError::Overflow {
             tensor: "attention scratch",
         };
         let logits = tiles.rows.checked_mul(tiles.keys).ok_or(overflow.clone())?;
         let acc = tiles.rows.checked_mul(tiles.acc_width).ok_or(overflow)?;
-        grow(&mut self.key_norms, key_norms);
         if self.workers.len() < threads {
             self.workers.resize_with(threads, Worker::default);
         }
@@ -216,10 +212,7 @@ impl AttentionScratch {
             grow(&mut w.max, tiles.rows);
             grow(&mut w.sum, tiles.rows);
         }
-        Ok((
-            &mut self.key_norms[..key_norms],
-            &mut self.workers[..threads],
-        ))
+        Ok(())
     }
 
     /// Packs `Kₕᵀ` for every head and `Vₕ` for every stream and head, reusing the memory of

@@ -11,6 +11,8 @@
 #[cfg(feature = "std")]
 use alloc::vec::Vec;
 
+use core::sync::atomic::{AtomicUsize, Ordering};
+
 use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add, matmul_packed};
 
 use crate::check::Plan;
@@ -28,19 +30,89 @@ pub(crate) struct Problem<'a> {
     pub(crate) logits: Logits,
 }
 
-/// Runs `problem` into `outputs` (one per value stream, shapes validated).
+/// Runs `problem` into `outputs` (one per value stream, shapes validated): prepares its
+/// keys and values in `scratch`, then attends.
 pub(crate) fn attend(
     problem: &Problem<'_>,
     outputs: &mut [MatMut<'_>],
     scratch: &mut AttentionScratch,
     par: Par,
 ) -> Result<(), AttentionError> {
+    if problem.plan.queries == 0 || outputs.is_empty() {
+        return Ok(());
+    }
+    let memory = prepare_memory(problem, scratch, par)?;
+    attend_prepared(problem, outputs, scratch, memory, par)
+}
+
+/// Which preparation of the keys and values a scratch holds: every [`prepare_memory`]
+/// takes a new number, so a prepared memory can tell whether the scratch still holds its
+/// packing.
+static NEXT_MEMORY: AtomicUsize = AtomicUsize::new(1);
+
+/// What [`prepare_memory`] left in a scratch for one set of keys and values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct MemoryId {
+    id: usize,
+    /// Whether the keys and values were packed for the GEMM kernel.
+    packable: bool,
+}
+
+/// The work of a call that depends only on the keys and values — `‖k‖²`, the packed
+/// `Kₕᵀ` and `Vₕ`, the narrow streams transposed — done once into `scratch`, for any
+/// number of query sets. Only `problem`'s keys, values and logits are read.
+pub(crate) fn prepare_memory(
+    problem: &Problem<'_>,
+    scratch: &mut AttentionScratch,
+    par: Par,
+) -> Result<MemoryId, AttentionError> {
     let Plan {
-        queries,
         keys,
         heads,
+        head_dim,
         ..
     } = problem.plan;
+    scratch.memory = None;
+    let key_block = scratch.key_block_for(keys);
+    // Every query block multiplies the same keys and values: packed once here for the GEMM
+    // kernel (key blocks of 256 fall on its slice boundaries), not once per block.
+    let packable = key_block == keys || key_block.is_multiple_of(PACK_SLICE);
+    if packable {
+        scratch.pack(
+            problem.k,
+            problem.values,
+            heads,
+            head_dim,
+            thread_budget(par),
+        )?;
+    }
+    transpose_narrow(problem, &mut scratch.narrow);
+    scratch.key_norms.clear();
+    if problem.logits.uses_key_norms() {
+        scratch.key_norms.resize(keys * heads, 0.0);
+        fill_key_norms(problem, &mut scratch.key_norms);
+    }
+    let memory = MemoryId {
+        id: NEXT_MEMORY.fetch_add(1, Ordering::Relaxed),
+        packable,
+    };
+    scratch.memory = Some(memory);
+    Ok(memory)
+}
+
+/// Attention of `problem`'s queries over keys and values that [`prepare_memory`] put in
+/// `scratch` as `memory`.
+pub(crate) fn attend_prepared(
+    problem: &Problem<'_>,
+    outputs: &mut [MatMut<'_>],
+    scratch: &mut AttentionScratch,
+    memory: MemoryId,
+    par: Par,
+) -> Result<(), AttentionError> {
+    if scratch.memory != Some(memory) {
+        return Err(AttentionError::StaleMemory);
+    }
+    let Plan { queries, heads, .. } = problem.plan;
     if queries == 0 || outputs.is_empty() {
         return Ok(());
     }
@@ -48,28 +120,10 @@ pub(crate) fn attend(
     let threads = queries.div_ceil(rows_per_thread);
     let tiles = Tiles {
         rows,
-        keys: scratch.key_block_for(keys),
+        keys: scratch.key_block_for(problem.plan.keys),
         acc_width: problem.values.iter().map(|v| v.cols() / heads).sum(),
     };
-    let norms_len = if problem.logits.uses_key_norms() {
-        keys * heads
-    } else {
-        0
-    };
-    scratch.prepare(threads, tiles, norms_len)?;
-    // Every query block multiplies the same keys and values: packed once for the GEMM
-    // kernel here (key blocks of 256 fall on its slice boundaries), not once per block.
-    let packable = tiles.keys == keys || tiles.keys.is_multiple_of(PACK_SLICE);
-    if packable {
-        scratch.pack(
-            problem.k,
-            problem.values,
-            heads,
-            problem.plan.head_dim,
-            thread_budget(par),
-        )?;
-    }
-    transpose_narrow(problem, &mut scratch.narrow);
+    scratch.prepare(threads, tiles)?;
     let AttentionScratch {
         key_norms,
         workers,
@@ -77,12 +131,7 @@ pub(crate) fn attend(
         narrow,
         ..
     } = scratch;
-    let key_norms = &mut key_norms[..norms_len];
-    if problem.logits.uses_key_norms() {
-        fill_key_norms(problem, key_norms);
-    }
-    let key_norms: &[f32] = key_norms;
-    let packs = packable.then_some(Packs { all: packed, heads });
+    let packs = memory.packable.then_some(Packs { all: packed, heads });
     let workers = &mut workers[..threads];
     let shared = Shared {
         key_norms,

@@ -310,16 +310,32 @@ impl UniCorrn {
         );
         let mut vit_scratch = VitScratch::new();
         let mut pt_scratch = PtScratch::new();
-        // Two images of one size share each GEMM of the ViT (1536 rows, not two of 768);
-        // the per-block probes are per image, so a recording run encodes them one by one.
+        // Two images of one size: on several threads each image goes through the ViT on its
+        // own half of them, so that no thread waits at the end of an op for the other
+        // (LayerNorm, GELU and the attention's row blocks split unevenly); on one thread
+        // they share each GEMM (1536 rows, not two of 768). The per-block probes are per
+        // image, so a recording run encodes them one by one.
         if let (Input::Image(a), Input::Image(b)) = (src, tgt)
             && !probe.enabled()
             && (a.height(), a.width()) == (b.height(), b.width())
         {
             let [enc_src, enc_tgt] = clock
-                .run(Stage::ImageEncoder, || {
-                    self.image_encoder
-                        .forward_pair([a, b], &mut vit_scratch, par)
+                .run(Stage::ImageEncoder, || match halves(par) {
+                    Some((pa, pb)) => {
+                        let encode = |image, par| {
+                            self.image_encoder.forward(
+                                image,
+                                &mut VitScratch::new(),
+                                par,
+                                &mut NoProbe,
+                            )
+                        };
+                        let (ea, eb) = rayon::join(|| encode(a, pa), || encode(b, pb));
+                        Ok([ea?, eb?])
+                    }
+                    None => self
+                        .image_encoder
+                        .forward_pair([a, b], &mut vit_scratch, par),
                 })
                 .map_err(|e| ModelError::forward("img_encoder", &e))?;
             return self.fuse_upsample(
@@ -394,6 +410,36 @@ impl UniCorrn {
             })
             .map_err(|e| ModelError::forward("feat_encoder", &e))?;
 
+        // Two images: one upsampler each on half the threads, as in the ViT.
+        if let (Encoded::Image(_), Encoded::Image(_), Some((pa, pb)), false) =
+            (&enc_src, &enc_tgt, halves(par), probe.enabled())
+        {
+            let (up_src, up_tgt) = clock.run(Stage::ImageUpsampler, || {
+                rayon::join(
+                    || {
+                        self.upsample(
+                            &mut enc_src,
+                            &fused.src,
+                            "src",
+                            src_prefix,
+                            pa,
+                            &mut NoProbe,
+                        )
+                    },
+                    || {
+                        self.upsample(
+                            &mut enc_tgt,
+                            &fused.tgt,
+                            "tgt",
+                            tgt_prefix,
+                            pb,
+                            &mut NoProbe,
+                        )
+                    },
+                )
+            });
+            return Ok((enc_src, enc_tgt, up_src?, up_tgt?));
+        }
         let up_src = clock.run(upsampler_stage(src), || {
             self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)
         })?;
@@ -561,6 +607,13 @@ impl UniCorrn {
 }
 
 /// The stage a side's backbone belongs to.
+/// `par` split in two for two equal pieces of work run side by side, or `None` for one
+/// thread (nothing to split).
+fn halves(par: Par) -> Option<(Par, Par)> {
+    let n = par.degree();
+    (n >= 2).then(|| (Par::threads(n / 2), Par::threads(n - n / 2)))
+}
+
 fn backbone_stage(input: Input<'_>) -> Stage {
     match input {
         Input::Image(_) => Stage::ImageEncoder,
