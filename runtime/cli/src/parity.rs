@@ -280,8 +280,12 @@ pub fn check_dir(dir: &Path, verbosity: Verbosity) -> Result<Vec<Row>, CliError>
             .unwrap_or_else(|| "config.json".into());
         if !models.contains_key(&config_name) {
             let cpath = dir.join(&config_name);
-            let text = std::fs::read_to_string(&cpath)
-                .map_err(|e| CliError::new(format!("cannot read {}: {e}", cpath.display())))?;
+            let text = unicorrn_model::read_text_bounded(
+                &cpath,
+                "config",
+                unicorrn_model::MAX_CONFIG_FILE_BYTES,
+            )
+            .map_err(|e| CliError::new(e.to_string()))?;
             let config = ModelConfig::from_json(&text)
                 .map_err(|e| CliError::new(format!("{}: {e}", cpath.display())))?;
             let stages = config

@@ -94,8 +94,12 @@ pub fn run(a: &SolveArgs) -> Result<(), CliError> {
             )));
         }
     };
-    let text = std::fs::read_to_string(&a.file)
-        .map_err(|e| CliError::new(format!("cannot read {}: {e}", a.file.display())))?;
+    let text = unicorrn_model::read_text_bounded(
+        &a.file,
+        "correspondence table",
+        unicorrn_model::MAX_TABLE_FILE_BYTES,
+    )
+    .map_err(|e| CliError::new(e.to_string()))?;
     let rows = read_rows(&text, columns(a.kind))
         .map_err(|e| CliError::new(format!("{}: {e}", a.file.display())))?;
     let threshold = a.threshold.unwrap_or(match a.kind {

@@ -395,6 +395,29 @@ fn solve_essential_on_exact_data_of_several_motions() {
     }
 }
 
+/// The correspondence table is read with a byte limit, like every other input file: a
+/// directory or an endless device is refused by name.
+#[test]
+fn solve_refuses_a_directory_and_an_endless_device_by_name() {
+    let dir = std::env::temp_dir();
+    fails(
+        &[
+            "solve",
+            "essential",
+            s(&dir),
+            "--intrinsics",
+            "500,500,320,240",
+        ],
+        1,
+        &["correspondence table", "is a directory"],
+    );
+    fails(
+        &["solve", "rigid", "/dev/zero"],
+        1,
+        &["correspondence table /dev/zero", "limit"],
+    );
+}
+
 // ---------------------------------------------------------------------------------------
 // Class 7: `convert IN OUT` replaces OUT only when it is a regular file.
 

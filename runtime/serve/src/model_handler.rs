@@ -86,8 +86,12 @@ impl ModelHandler {
         query_chunk: usize,
         options: &LoadOptions,
     ) -> Result<Self, String> {
-        let text = std::fs::read_to_string(config)
-            .map_err(|e| format!("cannot read {}: {e}", config.display()))?;
+        let text = unicorrn_model::read_text_bounded(
+            config,
+            "config",
+            unicorrn_model::MAX_CONFIG_FILE_BYTES,
+        )
+        .map_err(|e| e.to_string())?;
         let config_value = unicorrn_model::ModelConfig::from_json(&text)
             .map_err(|e| format!("{}: {e}", config.display()))?;
         let file = unicorrn_model::SafetensorsFile::open(weights)
