@@ -11,7 +11,10 @@ fuzz_target!(|data: &[u8]| {
     for cols in [4, 5, 6] {
         if let Ok(rows) = read_rows(&text, cols) {
             assert!(!rows.is_empty());
-            assert!(rows.iter().all(|r| r.len() == cols && r.iter().all(|v| v.is_finite())));
+            assert!(
+                rows.iter()
+                    .all(|r| r.len() == cols && r.iter().all(|v| v.is_finite()))
+            );
         }
     }
 });

@@ -16,7 +16,11 @@ fn exercise(valid: &ValidRequest<'_>, limits: &Limits) {
     let last = valid.row_count.saturating_sub(1);
     for i in [0, 1, valid.row_count / 2, last] {
         if i < valid.row_count {
-            assert!(valid.query(i, &mut q).is_some(), "query {i} of {}", valid.row_count);
+            assert!(
+                valid.query(i, &mut q).is_some(),
+                "query {i} of {}",
+                valid.row_count
+            );
         }
     }
     assert!(valid.query(valid.row_count, &mut q).is_none());

@@ -14,7 +14,11 @@ fn scratch() -> &'static PathBuf {
     PATH.get_or_init(|| {
         // /dev/shm where there is one: no disk traffic per execution.
         let shm = PathBuf::from("/dev/shm");
-        let dir = if shm.is_dir() { shm } else { std::env::temp_dir() };
+        let dir = if shm.is_dir() {
+            shm
+        } else {
+            std::env::temp_dir()
+        };
         dir.join(format!("unicorrn-fuzz-queries-{}", std::process::id()))
     })
 }
