@@ -352,6 +352,39 @@ impl UniCorrn {
                 clock,
             );
         }
+        // Two clouds of about one size: each through the point encoder on half the threads.
+        if let (Input::Cloud(a), Input::Cloud(b), Some((pa, pb)), false) =
+            (src, tgt, halves(par), probe.enabled())
+            && about_equal(a.len(), b.len())
+        {
+            let (enc_src, enc_tgt) = clock.run(Stage::PointEncoder, || {
+                let encode = |input, side, schedule, prefix, par| {
+                    let (mut vit, mut pt) = (VitScratch::new(), PtScratch::new());
+                    self.encode(
+                        input,
+                        side,
+                        schedule,
+                        prefix,
+                        &mut (&mut vit, &mut pt),
+                        par,
+                        &mut NoProbe,
+                    )
+                };
+                rayon::join(
+                    || encode(src, "src", &options.src_schedule, src_prefix, pa),
+                    || encode(tgt, "tgt", &options.tgt_schedule, tgt_prefix, pb),
+                )
+            });
+            return self.fuse_upsample(
+                enc_src?,
+                enc_tgt?,
+                (src, tgt),
+                (src_prefix, tgt_prefix),
+                par,
+                probe,
+                clock,
+            );
+        }
         let mut scratch = (&mut vit_scratch, &mut pt_scratch);
         let enc_src = clock.run(backbone_stage(src), || {
             self.encode(
@@ -414,11 +447,18 @@ impl UniCorrn {
             })
             .map_err(|e| ModelError::forward("feat_encoder", &e))?;
 
-        // Two images: one upsampler each on half the threads, as in the ViT.
-        if let (Encoded::Image(_), Encoded::Image(_), Some((pa, pb)), false) =
-            (&enc_src, &enc_tgt, halves(par), probe.enabled())
-        {
-            let (up_src, up_tgt) = clock.run(Stage::ImageUpsampler, || {
+        // Two images, or two clouds of about one size: one upsampler each on half the
+        // threads, as in the backbones.
+        let same_kind = match (&enc_src, &enc_tgt) {
+            (Encoded::Image(_), Encoded::Image(_)) => true,
+            (Encoded::Cloud(a), Encoded::Cloud(b)) => {
+                let points = |c: &EncodedCloud| c.levels.first().map_or(0, |l| l.coord.len());
+                about_equal(points(a), points(b))
+            }
+            _ => false,
+        };
+        if let (true, Some((pa, pb)), false) = (same_kind, halves(par), probe.enabled()) {
+            let (up_src, up_tgt) = clock.run(upsampler_stage(src), || {
                 rayon::join(
                     || {
                         self.upsample(
@@ -616,6 +656,12 @@ impl UniCorrn {
 fn halves(par: Par) -> Option<(Par, Par)> {
     let n = par.degree();
     (n >= 2).then(|| (Par::threads(n / 2), Par::threads(n - n / 2)))
+}
+
+/// Whether two sides of `a` and `b` points are close enough in size for half of the threads
+/// each (the smaller at least 4/5 of the larger).
+fn about_equal(a: usize, b: usize) -> bool {
+    5 * a.min(b) >= 4 * a.max(b)
 }
 
 fn backbone_stage(input: Input<'_>) -> Stage {
