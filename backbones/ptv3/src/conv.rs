@@ -245,7 +245,7 @@ impl SparseConv3d {
         &self,
         x: MatRef<'_>,
         map: &NeighbourMap,
-        mut out: MatMut<'_>,
+        out: MatMut<'_>,
         scratch: &mut ConvScratch,
         par: Par,
     ) -> Result<(), ForwardError> {
@@ -264,6 +264,24 @@ impl SparseConv3d {
         TensorError::check_dim("sparse conv input", "cols", self.in_channels, x.cols())?;
         TensorError::check_dim("sparse conv output", "rows", x.rows(), out.rows())?;
         TensorError::check_dim("sparse conv output", "cols", self.out_channels, out.cols())?;
+        let pairs = x.rows() + map.taps().iter().map(|t| t.input.len()).sum::<usize>();
+        let multiply_adds = pairs
+            .saturating_mul(self.in_channels)
+            .saturating_mul(self.out_channels);
+        unicorrn_tensor::counters::count_sparse_conv(multiply_adds, || {
+            self.gather_multiply_scatter(x, map, out, scratch, par)
+        })
+    }
+
+    /// The body of [`forward`](Self::forward), shapes checked.
+    fn gather_multiply_scatter(
+        &self,
+        x: MatRef<'_>,
+        map: &NeighbourMap,
+        mut out: MatMut<'_>,
+        scratch: &mut ConvScratch,
+        par: Par,
+    ) -> Result<(), ForwardError> {
         // Centre tap: every point reads itself; this also initialises `out` with the bias.
         let bias = self.bias.as_ref().map(Param::data);
         self.tap_product(map.centre(), x, bias, out.reborrow(), par)?;

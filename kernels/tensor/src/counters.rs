@@ -1,6 +1,7 @@
 //! GEMM throughput counters for benchmarks: how many multiply-adds [`linear`](crate::linear)
 //! and [`matmul`](crate::matmul) did and how long they took, and the same for the bf16
-//! products other crates report through [`count_bf16`].
+//! products other crates report through [`count_bf16`] and the sparse convolutions they
+//! report through [`count_sparse_conv`].
 //!
 //! Off by default (one relaxed atomic load per call); `start` turns them on and clears them,
 //! `take` reads them and turns them off. Calls given several threads are timed on the wall
@@ -27,6 +28,11 @@ pub struct GemmCounters {
     pub bf16_flops: f64,
     /// Wall seconds of those products, summed over calls.
     pub bf16_seconds: f64,
+    /// Floating-point operations of the sparse convolutions other crates report through
+    /// [`count_sparse_conv`] (every tap's products; their GEMMs are also counted above).
+    pub sparse_conv_flops: f64,
+    /// Wall seconds of those convolutions (gathers and scatters included), summed over calls.
+    pub sparse_conv_seconds: f64,
 }
 
 impl GemmCounters {
@@ -44,12 +50,18 @@ impl GemmCounters {
     pub fn bf16_gflops(&self) -> f64 {
         self.bf16_flops / self.bf16_seconds / 1e9
     }
+
+    /// GFLOP/s of the sparse convolutions, gathers and scatters included (NaN when there
+    /// were none).
+    pub fn sparse_conv_gflops(&self) -> f64 {
+        self.sparse_conv_flops / self.sparse_conv_seconds / 1e9
+    }
 }
 
 #[cfg(feature = "std")]
 static ON: AtomicBool = AtomicBool::new(false);
 #[cfg(feature = "std")]
-static COUNTS: [AtomicU64; 6] = [const { AtomicU64::new(0) }; 6];
+static COUNTS: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
 
 /// Clears the counters and starts counting.
 pub fn start() {
@@ -75,6 +87,8 @@ pub fn take() -> GemmCounters {
             single_seconds: get(3) * 1e-9,
             bf16_flops: get(4),
             bf16_seconds: get(5) * 1e-9,
+            sparse_conv_flops: get(6),
+            sparse_conv_seconds: get(7) * 1e-9,
         }
     }
     #[cfg(not(feature = "std"))]
@@ -97,6 +111,12 @@ pub(crate) fn timed<R>(multiply_adds: usize, threads: usize, f: impl FnOnce() ->
 /// Linear layers), and counts it under [`GemmCounters::bf16_flops`] when on.
 pub fn count_bf16<R>(multiply_adds: usize, f: impl FnOnce() -> R) -> R {
     counted(4, multiply_adds, f)
+}
+
+/// Runs `f`, a whole sparse convolution of `multiply_adds` made by another crate
+/// (`unicorrn-ptv3`), and counts it under [`GemmCounters::sparse_conv_flops`] when on.
+pub fn count_sparse_conv<R>(multiply_adds: usize, f: impl FnOnce() -> R) -> R {
+    counted(6, multiply_adds, f)
 }
 
 /// Adds the operations of `f` to counter `slot` and its wall time to `slot + 1`.

@@ -225,6 +225,11 @@ impl DirectionReport {
                 "seconds": self.gemm.bf16_seconds,
                 "gflop": self.gemm.bf16_flops / 1e9,
             },
+            "sparse_conv": {
+                "gflops": finite(self.gemm.sparse_conv_gflops()),
+                "seconds": self.gemm.sparse_conv_seconds,
+                "gflop": self.gemm.sparse_conv_flops / 1e9,
+            },
             "peak_rss_mib": self.peak_rss_mib,
             "vs_f32": self.vs_f32.map(|d| d.json()),
         })
@@ -466,7 +471,7 @@ fn print_table(reports: &[DirectionReport], threads: usize, arithmetic: &str) {
     println!("LARGE stage-2, {arithmetic}, {threads} thread(s); seconds (median forward)");
     let header: Vec<String> = STAGE_NAMES.iter().map(|n| format!("{n:>16}")).collect();
     println!(
-        "{:>9} {:>8} {:>8} {} {:>10} {:>12} {:>10} {:>9}",
+        "{:>9} {:>8} {:>8} {} {:>10} {:>12} {:>10} {:>12} {:>9}",
         "direction",
         "total",
         "CPU s",
@@ -474,6 +479,7 @@ fn print_table(reports: &[DirectionReport], threads: usize, arithmetic: &str) {
         "GEMM GF/s",
         "tile GF/s/t",
         "bf16 GF/s",
+        "spconv GF/s",
         "peak MiB"
     );
     for r in reports {
@@ -484,7 +490,7 @@ fn print_table(reports: &[DirectionReport], threads: usize, arithmetic: &str) {
             .map(|t| format!("{:>16.2}", t.as_secs_f64()))
             .collect();
         println!(
-            "{:>9} {:>8.2} {:>8.2} {} {:>10.0} {:>12.0} {:>10.0} {:>9}",
+            "{:>9} {:>8.2} {:>8.2} {} {:>10.0} {:>12.0} {:>10.0} {:>12.0} {:>9}",
             r.direction.name(),
             r.median(),
             median(&r.cpu_seconds),
@@ -492,6 +498,7 @@ fn print_table(reports: &[DirectionReport], threads: usize, arithmetic: &str) {
             r.gemm.parallel_gflops(),
             r.gemm.single_gflops(),
             r.gemm.bf16_gflops(),
+            r.gemm.sparse_conv_gflops(),
             r.peak_rss_mib.map_or("?".into(), |m| format!("{m:.0}")),
         );
     }
