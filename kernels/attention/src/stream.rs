@@ -8,7 +8,6 @@
 //! the accumulator tile. At the end each accumulator row is divided by its `l`. Nothing of
 //! size `queries × keys` is ever allocated.
 
-#[cfg(feature = "std")]
 use alloc::vec::Vec;
 
 use core::sync::atomic::{AtomicUsize, Ordering};
