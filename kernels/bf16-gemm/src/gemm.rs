@@ -1,16 +1,51 @@
 //! `out (+)= x Wᵀ + b`: argument checks, backend dispatch and the thread split.
 
-use crate::{Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, portable};
+use core::ops::Range;
 
-/// One product to compute, already checked: `out` has `x.rows()` rows and its columns are
-/// the output features `16·panel0 ..` of `w`; `bias`, when given, has `out.cols()` values.
+use crate::packed::{KBLOCK, Line};
+use crate::{Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, PackedRows, portable};
+
+/// The left operand of a product: f32 rows the kernel rounds and packs chunk by chunk, or
+/// rows packed beforehand.
+#[derive(Clone, Copy)]
+pub(crate) enum Lhs<'a> {
+    Rows(F32View<'a>),
+    Packed(&'a PackedRows),
+}
+
+impl Lhs<'_> {
+    pub(crate) fn rows(&self) -> usize {
+        match self {
+            Self::Rows(x) => x.rows(),
+            Self::Packed(a) => a.rows(),
+        }
+    }
+}
+
+/// One product to compute, already checked: `out (+)= x · W[cols, depth]ᵀ + bias`, where
+/// the output's column 0 is weight panel `panel0` and the product's first k is k-block
+/// `kb0` of the weight; `x` has `kb` k-blocks (its columns, padded to 32) and `out` has
+/// `x.rows()` rows; `bias`, when given, has `out.cols()` values.
 pub(crate) struct Job<'a> {
-    pub(crate) x: F32View<'a>,
+    pub(crate) x: Lhs<'a>,
     pub(crate) w: &'a PackedBf16,
     /// The first weight panel (even) the output's column 0 belongs to.
     pub(crate) panel0: usize,
+    /// The weight's first k-block of the product.
+    pub(crate) kb0: usize,
+    /// k-blocks of the product: `⌈x.cols() / 32⌉`.
+    pub(crate) kb: usize,
     pub(crate) bias: Option<&'a [f32]>,
     pub(crate) accumulate: bool,
+}
+
+impl Job<'_> {
+    /// The weight lines the product reads, from panel `panel0`'s k-block `kb0` on: panel
+    /// `p` of the product starts `p · w.lines_per_panel()` lines in.
+    pub(crate) fn weight_lines(&self) -> &[Line] {
+        let start = self.panel0 * self.w.lines_per_panel() + self.kb0 * (KBLOCK / 2);
+        self.w.lines().get(start..).unwrap_or(&[])
+    }
 }
 
 /// A backend proven runnable here.
@@ -58,7 +93,7 @@ impl Kernel {
         }
         match self {
             // No k: the product is the bias alone, nothing for the SIMD kernels to do.
-            _ if job.w.k_blocks() == 0 => portable::gemm(job, out),
+            _ if job.kb == 0 => portable::gemm(job, out),
             Self::Portable => portable::gemm(job, out),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
             Self::Avx512(token) => crate::x86::avx512::gemm(token, job, out),
@@ -109,9 +144,83 @@ pub fn linear_bf16(
     check(&x, w, bias, &out)?;
     let kernel = Kernel::new(backend)?;
     let job = Job {
-        x,
+        x: Lhs::Rows(x),
         w,
         panel0: 0,
+        kb0: 0,
+        kb: w.k_blocks(),
+        bias,
+        accumulate,
+    };
+    kernel.run(&job, out);
+    Ok(())
+}
+
+/// `out (+)= a · W[cols, depth]ᵀ + b` on the calling thread, for packed rows `a`: a block
+/// of the product [`linear_bf16`] computes, without packing `a` again. Attention uses it
+/// twice per tile: query rows by a block of keys (`cols`), and softmax weights by a block
+/// of values (`depth`, with `W = Vᵀ` from [`PackedBf16::from_columns`]).
+///
+/// * `a (rows, depth.len())`, packed by [`PackedRows::pack`];
+/// * `cols`: output features of `w`, starting on a multiple of 32; `out (rows,
+///   cols.len())`, `bias` (`cols.len()` values);
+/// * `depth`: input features of `w`, starting on a multiple of 32 and ending on one (or at
+///   the last input feature).
+///
+/// Each output equals what [`linear_bf16`] gives for that entry of the full product over
+/// the same `k`, up to the order of the f32 additions (bit for bit on one backend).
+///
+/// # Errors
+/// [`Bf16Error::Invalid`] when `cols` or `depth` is reversed, out of the weight's shape or
+/// does not start on a multiple of 32; [`Bf16Error::Dim`] naming `x`, `output` or `bias`;
+/// [`Bf16Error::Unsupported`] when `backend` cannot run here.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the product's operands, its block and its options"
+)]
+pub fn product_bf16(
+    a: &PackedRows,
+    w: &PackedBf16,
+    cols: Range<usize>,
+    depth: Range<usize>,
+    bias: Option<&[f32]>,
+    out: F32ViewMut<'_>,
+    accumulate: bool,
+    backend: Backend,
+) -> Result<(), Bf16Error> {
+    let aligned = |r: &Range<usize>, end: usize| {
+        r.start <= r.end && r.end <= end && r.start.is_multiple_of(32)
+    };
+    if !aligned(&cols, w.out_features()) {
+        return Err(Bf16Error::Invalid {
+            param: "cols",
+            requirement: "a range of the weight's output features starting on a multiple of 32",
+        });
+    }
+    // A depth ending inside a k-block of the weight would meet the weight's next inputs
+    // with `a`'s zero padding: fine for finite weights, NaN for infinite ones.
+    if !aligned(&depth, w.in_features())
+        || !(depth.end == w.in_features() || depth.len().is_multiple_of(32))
+    {
+        return Err(Bf16Error::Invalid {
+            param: "depth",
+            requirement: "a range of the weight's input features starting on a multiple of 32 \
+                          and ending on one or at the last input feature",
+        });
+    }
+    Bf16Error::check_dim("x", "cols (depth)", depth.len(), a.cols())?;
+    Bf16Error::check_dim("output", "rows", a.rows(), out.rows())?;
+    Bf16Error::check_dim("output", "cols", cols.len(), out.cols())?;
+    if let Some(b) = bias {
+        Bf16Error::check_dim("bias", "len", cols.len(), b.len())?;
+    }
+    let kernel = Kernel::new(backend)?;
+    let job = Job {
+        x: Lhs::Packed(a),
+        w,
+        panel0: cols.start / crate::packed::PANEL,
+        kb0: depth.start / KBLOCK,
+        kb: a.k_blocks(),
         bias,
         accumulate,
     };
@@ -159,9 +268,11 @@ pub fn linear_bf16_par(
     check(&x, w, bias, &out)?;
     let kernel = Kernel::new(backend)?;
     let job = Job {
-        x,
+        x: Lhs::Rows(x),
         w,
         panel0: 0,
+        kb0: 0,
+        kb: w.k_blocks(),
         bias,
         accumulate,
     };
@@ -183,6 +294,11 @@ pub fn linear_bf16_par(
 /// `parts` row ranges of `out`, each a multiple of [`ROW_ALIGN`] but the last.
 #[cfg(feature = "std")]
 fn split_rows(kernel: Kernel, job: &Job<'_>, out: F32ViewMut<'_>, parts: usize) {
+    let Lhs::Rows(x) = job.x else {
+        // Packed rows are never split (only `linear_bf16_par` splits, and it packs itself).
+        kernel.run(job, out);
+        return;
+    };
     if parts <= 1 {
         kernel.run(job, out);
         return;
@@ -192,11 +308,11 @@ fn split_rows(kernel: Kernel, job: &Job<'_>, out: F32ViewMut<'_>, parts: usize) 
     let mid = (rows * first / parts).div_ceil(ROW_ALIGN) * ROW_ALIGN;
     let (top, bottom) = out.split_rows(mid);
     let top_job = Job {
-        x: job.x.sub_rows(0, mid),
+        x: Lhs::Rows(x.sub_rows(0, mid)),
         ..*job
     };
     let bottom_job = Job {
-        x: job.x.sub_rows(mid, rows - mid),
+        x: Lhs::Rows(x.sub_rows(mid, rows - mid)),
         ..*job
     };
     rayon::join(

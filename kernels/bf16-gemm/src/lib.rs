@@ -5,6 +5,10 @@
 //!   packed once (from f32, bf16 values or little-endian bf16 bytes).
 //! * [`linear_bf16`]: the product on the calling thread; [`linear_bf16_par`] (feature
 //!   `std`) splits it into independent row (or column) parts on rayon's pool.
+//! * [`PackedRows`] and [`product_bf16`]: `x` packed once, then blocks of the product (a
+//!   range of output features, a range of `k`) — the two products of an attention tile.
+//!   [`PackedBf16::from_rows`] and [`PackedBf16::from_columns`] pack keys and values
+//!   straight from strided f32 views.
 //! * [`Backend`]: which kernel runs. [`Backend::detect`] picks the fastest the CPU has:
 //!   **AMX** (`TDPBF16PS` tiles), then **AVX512-BF16** (`VDPBF16PS`), then the
 //!   **portable** f32 fallback. [`Backend::selected`] honours the override
@@ -66,6 +70,7 @@ mod error;
 mod gemm;
 mod packed;
 mod portable;
+mod rows;
 mod view;
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(
@@ -77,9 +82,10 @@ mod x86;
 pub use backend::{BACKEND_ENV, Backend};
 pub use convert::round_to_bf16;
 pub use error::Bf16Error;
-pub use gemm::linear_bf16;
 #[cfg(feature = "std")]
 pub use gemm::linear_bf16_par;
+pub use gemm::{linear_bf16, product_bf16};
 pub use half::bf16;
 pub use packed::PackedBf16;
+pub use rows::PackedRows;
 pub use view::{F32View, F32ViewMut};

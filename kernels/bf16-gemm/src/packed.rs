@@ -15,18 +15,14 @@ use alloc::vec::Vec;
 
 use half::bf16;
 
-use crate::Bf16Error;
 use crate::convert::{bf16_bits, bits_to_f32, flush_bits};
+use crate::{Bf16Error, F32View};
 
 /// Output features per weight panel (one AMX tile's columns, one AVX-512 vector).
 pub(crate) const PANEL: usize = 16;
 /// k per block: one AMX tile row of bf16 (64 bytes).
 pub(crate) const KBLOCK: usize = 32;
 /// Rows per group of packed `x` (one AMX tile's rows).
-#[cfg_attr(
-    not(all(feature = "std", target_arch = "x86_64")),
-    allow(dead_code, reason = "used by the x86-64 SIMD backends only")
-)]
 pub(crate) const GROUP: usize = 16;
 
 /// 32 bf16 (64 bytes, one cache line), aligned so that a tile is 16 whole lines.
@@ -112,16 +108,74 @@ impl PackedBf16 {
         })
     }
 
+    /// Packs the rows of a strided f32 view as the weight: `W = w`, `(out_features,
+    /// in_features) = (w.rows(), w.cols())`, rounding as [`from_f32`](Self::from_f32). For a
+    /// column block of a wider matrix (one head of the keys).
+    ///
+    /// # Errors
+    /// [`Bf16Error::Overflow`] when the packed size overflows.
+    pub fn from_rows(w: F32View<'_>) -> Result<Self, Bf16Error> {
+        let (out_features, in_features) = (w.rows(), w.cols());
+        let mut packed = Self::zeroed(out_features, in_features)?;
+        let per_panel = packed.lines_per_panel();
+        for o in 0..out_features {
+            let row = w.row(o).unwrap_or(&[]);
+            let base = (o / PANEL) * per_panel;
+            let n = o % PANEL;
+            for (k, &x) in row.iter().enumerate() {
+                packed.lines[base + k / 2].0[2 * n + k % 2] = bf16_bits(x);
+            }
+        }
+        Ok(packed)
+    }
+
+    /// Packs the transpose of a strided f32 view as the weight: `W = vᵀ`,
+    /// `(out_features, in_features) = (v.cols(), v.rows())`, rounding as
+    /// [`from_f32`](Self::from_f32). For `P · V` with `V (keys, width)`: the keys are the
+    /// product's `k`. Reads `v` row by row.
+    ///
+    /// # Errors
+    /// [`Bf16Error::Overflow`] when the packed size overflows.
+    pub fn from_columns(v: F32View<'_>) -> Result<Self, Bf16Error> {
+        let (out_features, in_features) = (v.cols(), v.rows());
+        let mut packed = Self::zeroed(out_features, in_features)?;
+        let per_panel = packed.lines_per_panel();
+        for k in 0..in_features {
+            let row = v.row(k).unwrap_or(&[]);
+            for (o, &x) in row.iter().enumerate() {
+                packed.lines[(o / PANEL) * per_panel + k / 2].0[2 * (o % PANEL) + k % 2] =
+                    bf16_bits(x);
+            }
+        }
+        Ok(packed)
+    }
+
+    /// An all-zero packed weight of this shape.
+    fn zeroed(out_features: usize, in_features: usize) -> Result<Self, Bf16Error> {
+        let overflow = Bf16Error::Overflow { tensor: "weight" };
+        let k_blocks = in_features.div_ceil(KBLOCK);
+        let panels = out_features.div_ceil(2 * PANEL) * 2;
+        let total = panels
+            .checked_mul(k_blocks * (KBLOCK / 2))
+            .filter(|n| n.checked_mul(64).is_some())
+            .ok_or(overflow)?;
+        Ok(Self {
+            lines: vec![Line::ZERO; total],
+            out_features,
+            in_features,
+            k_blocks,
+        })
+    }
+
     fn pack(
         len: usize,
         out_features: usize,
         in_features: usize,
         bits: impl Fn(usize) -> u16,
     ) -> Result<Self, Bf16Error> {
-        let overflow = Bf16Error::Overflow { tensor: "weight" };
         let elements = out_features
             .checked_mul(in_features)
-            .ok_or(overflow.clone())?;
+            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
         if len != elements {
             return Err(Bf16Error::Length {
                 tensor: "weight",
@@ -129,27 +183,16 @@ impl PackedBf16 {
                 actual: len,
             });
         }
-        let k_blocks = in_features.div_ceil(KBLOCK);
-        let panels = out_features.div_ceil(2 * PANEL) * 2;
-        let lines_per_panel = k_blocks * (KBLOCK / 2);
-        let total = panels
-            .checked_mul(lines_per_panel)
-            .filter(|n| n.checked_mul(64).is_some())
-            .ok_or(overflow)?;
-        let mut lines = vec![Line::ZERO; total];
+        let mut packed = Self::zeroed(out_features, in_features)?;
+        let per_panel = packed.lines_per_panel();
         for o in 0..out_features {
             let (panel, n) = (o / PANEL, o % PANEL);
-            let base = panel * lines_per_panel;
+            let base = panel * per_panel;
             for k in 0..in_features {
-                lines[base + k / 2].0[2 * n + k % 2] = bits(o * in_features + k);
+                packed.lines[base + k / 2].0[2 * n + k % 2] = bits(o * in_features + k);
             }
         }
-        Ok(Self {
-            lines,
-            out_features,
-            in_features,
-            k_blocks,
-        })
+        Ok(packed)
     }
 
     /// Output features (`W`'s rows).
@@ -212,10 +255,6 @@ impl PackedBf16 {
 }
 
 /// Lines the packed rows `rows` of `x` need: the rows padded to two groups (32).
-#[cfg_attr(
-    not(all(feature = "std", target_arch = "x86_64")),
-    allow(dead_code, reason = "used by the x86-64 SIMD backends only")
-)]
 pub(crate) fn packed_a_lines(rows: usize, k_blocks: usize) -> usize {
     rows.div_ceil(2 * GROUP) * 2 * k_blocks * GROUP
 }
@@ -223,8 +262,7 @@ pub(crate) fn packed_a_lines(rows: usize, k_blocks: usize) -> usize {
 /// Packs the rows of `x` into `a` (see the module docs), rounding each value with the
 /// crate's convention; k is zero-padded to `k_blocks * 32`. Rows past `x.rows()` in the
 /// last group pair are left as they are (their results are never stored). The reference
-/// the SIMD packer is tested against.
-#[cfg(all(test, feature = "std", target_arch = "x86_64"))]
+/// the SIMD packer is tested against, and the packer where there is no AVX-512.
 pub(crate) fn pack_a_portable(x: &crate::F32View<'_>, k_blocks: usize, a: &mut [Line]) {
     for r in 0..x.rows() {
         let row = x.row(r).unwrap_or(&[]);

@@ -5,8 +5,8 @@ use alloc::vec;
 
 use crate::F32ViewMut;
 use crate::convert::{bf16_bits, bits_to_f32};
-use crate::gemm::Job;
-use crate::packed::{KBLOCK, PANEL};
+use crate::gemm::{Job, Lhs};
+use crate::packed::{GROUP, KBLOCK, PANEL};
 
 /// `dst = acc + bias` or `dst += acc + bias`: the epilogue every backend's edge path uses.
 pub(crate) fn finish(dst: &mut [f32], acc: &[f32], bias: Option<&[f32]>, accumulate: bool) {
@@ -25,22 +25,36 @@ pub(crate) fn finish(dst: &mut [f32], acc: &[f32], bias: Option<&[f32]>, accumul
 }
 
 pub(crate) fn gemm(job: &Job<'_>, mut out: F32ViewMut<'_>) {
-    let w = job.w;
-    let lines = w.lines();
-    let per_panel = w.lines_per_panel();
-    let k_padded = w.k_blocks() * KBLOCK;
+    let lines = job.weight_lines();
+    let per_panel = job.w.lines_per_panel();
+    let k_padded = job.kb * KBLOCK;
     let cols = out.cols();
     let mut xr = vec![0.0f32; k_padded];
     for r in 0..job.x.rows() {
-        let row = job.x.row(r).unwrap_or(&[]);
-        for (dst, &src) in xr.iter_mut().zip(row) {
-            *dst = bits_to_f32(bf16_bits(src));
+        match job.x {
+            Lhs::Rows(x) => {
+                let row = x.row(r).unwrap_or(&[]);
+                xr.fill(0.0);
+                for (dst, &src) in xr.iter_mut().zip(row) {
+                    *dst = bits_to_f32(bf16_bits(src));
+                }
+            }
+            Lhs::Packed(a) => {
+                // Row `r`'s line of k-block `b`: see `packed.rs`.
+                let base = (r / GROUP) * job.kb * GROUP + r % GROUP;
+                for (b, chunk) in xr.chunks_exact_mut(KBLOCK).enumerate() {
+                    let line = &a.lines()[base + b * GROUP].0;
+                    for (dst, &bits) in chunk.iter_mut().zip(line) {
+                        *dst = bits_to_f32(bits);
+                    }
+                }
+            }
         }
         let Some(orow) = out.row_mut(r) else {
             return;
         };
         for (p, c0) in (0..cols).step_by(PANEL).enumerate() {
-            let panel = &lines[(job.panel0 + p) * per_panel..][..per_panel];
+            let panel = &lines[p * per_panel..][..job.kb * (KBLOCK / 2)];
             let mut acc = [0.0f32; PANEL];
             for (pair, line) in xr.chunks_exact(2).zip(panel) {
                 let (xa, xb) = (pair[0], pair[1]);

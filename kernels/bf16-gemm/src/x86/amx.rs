@@ -19,8 +19,8 @@ use core::arch::asm;
 
 use super::{Amx, avx512};
 use crate::F32ViewMut;
-use crate::gemm::Job;
-use crate::packed::{GROUP, Line, PANEL, packed_a_lines};
+use crate::gemm::{Job, Lhs};
+use crate::packed::{GROUP, KBLOCK, Line, PANEL, packed_a_lines};
 
 /// The 64-byte `LDTILECFG` operand (Intel SDM vol. 1, §18.2.2).
 #[repr(C, align(64))]
@@ -83,8 +83,9 @@ enum Init {
 ///
 /// # Safety
 /// The tiles are configured on this thread ([`Tiles`]). `a` points to two groups of packed
-/// `x` (`2·kb·16` lines, group 1 at `a + kb·16`), `b` to two panels of `per_panel ≥
-/// 16·kb` lines (panel 1 at `b + per_panel`), `kb ≥ 1`. `init`'s and `c`'s 32 × 32 blocks
+/// `x` (`2·kb·16` lines, group 1 at `a + kb·16`), `b` to the product's first k-block of a
+/// weight panel and `b + per_panel` to the same k-block of the next panel, each followed
+/// by `16·kb` readable lines; `kb ≥ 1`. `init`'s and `c`'s 32 × 32 blocks
 /// (32 rows of 128 bytes at their strides) are readable, respectively writable.
 unsafe fn block(
     a: *const Line,
@@ -168,99 +169,123 @@ unsafe fn block(
 #[repr(C, align(64))]
 struct Scratch([f32; 32 * 32]);
 
-pub(crate) fn gemm(token: Amx, job: &Job<'_>, mut out: F32ViewMut<'_>) {
-    let w = job.w;
-    let kb = w.k_blocks();
-    let per_panel = w.lines_per_panel();
-    let (rows, cols) = (job.x.rows(), out.cols());
-    let mc = avx512::chunk_rows(kb);
-    let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(rows), kb)];
+pub(crate) fn gemm(token: Amx, job: &Job<'_>, out: F32ViewMut<'_>) {
+    let kb = job.kb;
+    match job.x {
+        Lhs::Packed(a) => multiply(token, job, a.lines(), a.rows(), 0, out),
+        Lhs::Rows(x) => {
+            let mut out = out;
+            let mc = avx512::chunk_rows(kb);
+            let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(x.rows()), kb)];
+            for r0 in (0..x.rows()).step_by(mc) {
+                let xc = x.sub_rows(r0, mc);
+                avx512::pack_a(token.avx512(), &xc, kb, &mut a);
+                multiply(token, job, &a, xc.rows(), r0, out.reborrow());
+            }
+        }
+    }
+}
+
+/// Rows `r0 .. r0 + rows` of `out` from the packed rows `a` (their first `rows`).
+fn multiply(
+    token: Amx,
+    job: &Job<'_>,
+    a: &[Line],
+    rows: usize,
+    r0: usize,
+    mut out: F32ViewMut<'_>,
+) {
+    let kb = job.kb;
+    let per_panel = job.w.lines_per_panel();
+    let cols = out.cols();
     // Panels of the output, rounded up to pairs (the weight is padded to pairs).
     let pairs = cols.div_ceil(2 * PANEL);
-    if (job.panel0 + 2 * pairs) * per_panel > w.lines().len() || kb == 0 {
-        return; // unreachable: the checks in `gemm.rs` guarantee the panels exist
+    let b_all = job.weight_lines();
+    // Unreachable: the checks in `gemm.rs` guarantee the panels, k-blocks and rows exist.
+    if kb == 0
+        || (2 * pairs - 1) * per_panel + kb * (KBLOCK / 2) > b_all.len()
+        || packed_a_lines(rows, kb) > a.len()
+    {
+        return;
     }
     let (data, stride) = out.raw();
     let stride_bytes = stride * 4;
     let mut scratch = Scratch([0.0; 32 * 32]);
     let tiles = Tiles::configure(token);
-    for r0 in (0..rows).step_by(mc) {
-        let xc = job.x.sub_rows(r0, mc);
-        avx512::pack_a(token.avx512(), &xc, kb, &mut a);
-        for pair in 0..pairs {
-            let b = &w.lines()[(job.panel0 + 2 * pair) * per_panel..][..2 * per_panel];
-            let c0 = pair * 2 * PANEL;
-            let ccols = (2 * PANEL).min(cols - c0);
-            let bias = job.bias.map(|bias| &bias[c0..c0 + ccols]);
-            for rb in (0..xc.rows()).step_by(2 * GROUP) {
-                let a_blk = &a[(rb / GROUP) * kb * GROUP..][..2 * kb * GROUP];
-                let rrows = (2 * GROUP).min(xc.rows() - rb);
-                let row0 = r0 + rb;
-                let offset = row0 * stride + c0;
-                let full = rrows == 32 && ccols == 32 && offset + 31 * stride + 32 <= data.len();
-                if full {
-                    let dst = &mut data[offset..offset + 31 * stride + 32];
-                    // One pointer for reading and writing the block (derived once).
-                    let c = dst.as_mut_ptr();
-                    let init = match (job.accumulate, bias) {
-                        (false, None) => Init::Zero,
-                        (false, Some(bias)) => Init::Bias(bias.as_ptr()),
-                        (true, _) => Init::Load(c.cast_const(), stride_bytes),
-                    };
-                    // SAFETY: tiles configured (`tiles` is alive); `a_blk` holds the two
-                    // groups, `b` the two panels; `dst` holds 32 rows of 32 f32 at
-                    // `stride`; the bias holds 32 values.
-                    unsafe {
-                        block(
-                            a_blk.as_ptr(),
-                            b.as_ptr(),
-                            kb,
-                            per_panel,
-                            init,
-                            c,
-                            stride_bytes,
-                        );
-                    }
-                    if let (true, Some(bias)) = (job.accumulate, bias) {
-                        avx512::add_bias_32x32(token.avx512(), dst, stride, bias);
-                    }
-                } else {
-                    // Edge block, same arithmetic in the scratch block: C starts as `out`
-                    // (accumulating), else the bias, else zero; a bias is added after
-                    // when accumulating.
-                    let s = &mut scratch.0;
-                    s.fill(0.0);
-                    for i in 0..rrows {
-                        let srow = &mut s[i * 32..i * 32 + ccols];
-                        if job.accumulate {
-                            let o = (row0 + i) * stride + c0;
-                            srow.copy_from_slice(&data[o..o + ccols]);
-                        } else if let Some(bias) = bias {
-                            srow.copy_from_slice(bias);
-                        }
-                    }
-                    let c = s.as_mut_ptr();
-                    // SAFETY: as above, with the scratch block (32 rows of 128 bytes)
-                    // as both the initial C and the destination.
-                    unsafe {
-                        block(
-                            a_blk.as_ptr(),
-                            b.as_ptr(),
-                            kb,
-                            per_panel,
-                            Init::Load(c.cast_const(), 128),
-                            c,
-                            128,
-                        );
-                    }
-                    let bias = bias.filter(|_| job.accumulate);
-                    for i in 0..rrows {
+    for pair in 0..pairs {
+        let b = &b_all[2 * pair * per_panel..];
+        let c0 = pair * 2 * PANEL;
+        let ccols = (2 * PANEL).min(cols - c0);
+        let bias = job.bias.map(|bias| &bias[c0..c0 + ccols]);
+        for rb in (0..rows).step_by(2 * GROUP) {
+            let a_blk = &a[(rb / GROUP) * kb * GROUP..][..2 * kb * GROUP];
+            let rrows = (2 * GROUP).min(rows - rb);
+            let row0 = r0 + rb;
+            let offset = row0 * stride + c0;
+            let full = rrows == 32 && ccols == 32 && offset + 31 * stride + 32 <= data.len();
+            if full {
+                let dst = &mut data[offset..offset + 31 * stride + 32];
+                // One pointer for reading and writing the block (derived once).
+                let c = dst.as_mut_ptr();
+                let init = match (job.accumulate, bias) {
+                    (false, None) => Init::Zero,
+                    (false, Some(bias)) => Init::Bias(bias.as_ptr()),
+                    (true, _) => Init::Load(c.cast_const(), stride_bytes),
+                };
+                // SAFETY: tiles configured (`tiles` is alive); `a_blk` holds the two
+                // groups of `kb` k-blocks; `b` the two panels from the product's first
+                // k-block on, `kb` k-blocks each (checked above); `dst` holds 32 rows of
+                // 32 f32 at `stride`; the bias holds 32 values.
+                unsafe {
+                    block(
+                        a_blk.as_ptr(),
+                        b.as_ptr(),
+                        kb,
+                        per_panel,
+                        init,
+                        c,
+                        stride_bytes,
+                    );
+                }
+                if let (true, Some(bias)) = (job.accumulate, bias) {
+                    avx512::add_bias_32x32(token.avx512(), dst, stride, bias);
+                }
+            } else {
+                // Edge block, same arithmetic in the scratch block: C starts as `out`
+                // (accumulating), else the bias, else zero; a bias is added after
+                // when accumulating.
+                let s = &mut scratch.0;
+                s.fill(0.0);
+                for i in 0..rrows {
+                    let srow = &mut s[i * 32..i * 32 + ccols];
+                    if job.accumulate {
                         let o = (row0 + i) * stride + c0;
-                        let dst = &mut data[o..o + ccols];
-                        dst.copy_from_slice(&s[i * 32..i * 32 + ccols]);
-                        if let Some(bias) = bias {
-                            dst.iter_mut().zip(bias).for_each(|(d, b)| *d += b);
-                        }
+                        srow.copy_from_slice(&data[o..o + ccols]);
+                    } else if let Some(bias) = bias {
+                        srow.copy_from_slice(bias);
+                    }
+                }
+                let c = s.as_mut_ptr();
+                // SAFETY: as above, with the scratch block (32 rows of 128 bytes)
+                // as both the initial C and the destination.
+                unsafe {
+                    block(
+                        a_blk.as_ptr(),
+                        b.as_ptr(),
+                        kb,
+                        per_panel,
+                        Init::Load(c.cast_const(), 128),
+                        c,
+                        128,
+                    );
+                }
+                let bias = bias.filter(|_| job.accumulate);
+                for i in 0..rrows {
+                    let o = (row0 + i) * stride + c0;
+                    let dst = &mut data[o..o + ccols];
+                    dst.copy_from_slice(&s[i * 32..i * 32 + ccols]);
+                    if let Some(bias) = bias {
+                        dst.iter_mut().zip(bias).for_each(|(d, b)| *d += b);
                     }
                 }
             }

@@ -15,7 +15,7 @@ use core::arch::x86_64::{
 use super::Avx512;
 use crate::F32ViewMut;
 use crate::convert::bf16_bits;
-use crate::gemm::Job;
+use crate::gemm::{Job, Lhs};
 use crate::packed::{GROUP, KBLOCK, Line, PANEL, packed_a_lines};
 
 /// Rows per micro-kernel.
@@ -86,79 +86,103 @@ impl Tile<'_> {
     }
 }
 
-pub(crate) fn gemm(token: Avx512, job: &Job<'_>, mut out: F32ViewMut<'_>) {
-    let w = job.w;
-    let kb = w.k_blocks();
-    let per_panel = w.lines_per_panel();
-    let (rows, cols) = (job.x.rows(), out.cols());
-    let mc = chunk_rows(kb);
-    let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(rows), kb)];
+pub(crate) fn gemm(token: Avx512, job: &Job<'_>, out: F32ViewMut<'_>) {
+    let kb = job.kb;
+    match job.x {
+        Lhs::Packed(a) => multiply(token, job, a.lines(), a.rows(), 0, out),
+        Lhs::Rows(x) => {
+            let mut out = out;
+            let mc = chunk_rows(kb);
+            let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(x.rows()), kb)];
+            for r0 in (0..x.rows()).step_by(mc) {
+                let xc = x.sub_rows(r0, mc);
+                pack_a(token, &xc, kb, &mut a);
+                multiply(token, job, &a, xc.rows(), r0, out.reborrow());
+            }
+        }
+    }
+}
+
+/// Rows `r0 .. r0 + rows` of `out` from the packed rows `a` (their first `rows`).
+fn multiply(
+    token: Avx512,
+    job: &Job<'_>,
+    a: &[Line],
+    rows: usize,
+    r0: usize,
+    mut out: F32ViewMut<'_>,
+) {
+    let kb = job.kb;
+    let per_panel = job.w.lines_per_panel();
+    let cols = out.cols();
     let panels_used = cols.div_ceil(PANEL);
+    let b_all = job.weight_lines();
+    // Unreachable: the checks in `gemm.rs` guarantee the panels and k-blocks exist.
+    if panels_used == 0 || (panels_used - 1) * per_panel + kb * (KBLOCK / 2) > b_all.len() {
+        return;
+    }
     let (data, stride) = out.raw();
-    for r0 in (0..rows).step_by(mc) {
-        let xc = job.x.sub_rows(r0, mc);
-        pack_a(token, &xc, kb, &mut a);
-        for p0 in (0..panels_used).step_by(NP) {
-            let np = NP.min(panels_used - p0);
-            let b = &w.lines()[(job.panel0 + p0) * per_panel..][..np * per_panel];
-            let c0 = p0 * PANEL;
-            let ccols = (np * PANEL).min(cols - c0);
-            let bias = job.bias.map(|bias| &bias[c0..c0 + ccols]);
-            for rb in (0..xc.rows()).step_by(MR) {
-                let mut tile = Tile {
-                    data: &mut *data,
-                    stride,
-                    row0: r0 + rb,
-                    col0: c0,
-                    rows: MR.min(xc.rows() - rb),
-                    cols: ccols,
-                };
-                if !tile.in_bounds() {
-                    continue; // unreachable: the view's shape covers every output row
-                }
-                let rows_a: [usize; MR] = core::array::from_fn(|i| {
-                    let r = rb + if rb + i < xc.rows() { i } else { 0 };
-                    (r / GROUP) * kb * GROUP + r % GROUP
-                });
-                if rows_a.iter().any(|&l| l + (kb - 1) * GROUP >= a.len()) {
-                    continue; // unreachable: `a` holds every packed row of the chunk
-                }
-                // SAFETY: the token proves AVX512F and AVX512-BF16; `tile` is in bounds;
-                // every row's lines `rows_a[i] + 16·blk` (blk < kb) are in `a`; `b` holds
-                // `np` panels of `per_panel` lines each.
-                unsafe {
-                    match np {
-                        1 => micro::<1>(
-                            &a,
-                            &rows_a,
-                            b,
-                            per_panel,
-                            kb,
-                            &mut tile,
-                            bias,
-                            job.accumulate,
-                        ),
-                        2 => micro::<2>(
-                            &a,
-                            &rows_a,
-                            b,
-                            per_panel,
-                            kb,
-                            &mut tile,
-                            bias,
-                            job.accumulate,
-                        ),
-                        _ => micro::<NP>(
-                            &a,
-                            &rows_a,
-                            b,
-                            per_panel,
-                            kb,
-                            &mut tile,
-                            bias,
-                            job.accumulate,
-                        ),
-                    }
+    for p0 in (0..panels_used).step_by(NP) {
+        let np = NP.min(panels_used - p0);
+        let b = &b_all[p0 * per_panel..];
+        let c0 = p0 * PANEL;
+        let ccols = (np * PANEL).min(cols - c0);
+        let bias = job.bias.map(|bias| &bias[c0..c0 + ccols]);
+        for rb in (0..rows).step_by(MR) {
+            let mut tile = Tile {
+                data: &mut *data,
+                stride,
+                row0: r0 + rb,
+                col0: c0,
+                rows: MR.min(rows - rb),
+                cols: ccols,
+            };
+            if !tile.in_bounds() {
+                continue; // unreachable: the view's shape covers every output row
+            }
+            let rows_a: [usize; MR] = core::array::from_fn(|i| {
+                let r = rb + if rb + i < rows { i } else { 0 };
+                (r / GROUP) * kb * GROUP + r % GROUP
+            });
+            if rows_a.iter().any(|&l| l + (kb - 1) * GROUP >= a.len()) {
+                continue; // unreachable: `a` holds every packed row
+            }
+            // SAFETY: the token proves AVX512F and AVX512-BF16; `tile` is in bounds;
+            // every row's lines `rows_a[i] + 16·blk` (blk < kb) are in `a`; panel `j < np`
+            // of `b` starts at `j·per_panel` and holds `16·kb` lines from there (checked
+            // above).
+            unsafe {
+                match np {
+                    1 => micro::<1>(
+                        a,
+                        &rows_a,
+                        b,
+                        per_panel,
+                        kb,
+                        &mut tile,
+                        bias,
+                        job.accumulate,
+                    ),
+                    2 => micro::<2>(
+                        a,
+                        &rows_a,
+                        b,
+                        per_panel,
+                        kb,
+                        &mut tile,
+                        bias,
+                        job.accumulate,
+                    ),
+                    _ => micro::<NP>(
+                        a,
+                        &rows_a,
+                        b,
+                        per_panel,
+                        kb,
+                        &mut tile,
+                        bias,
+                        job.accumulate,
+                    ),
                 }
             }
         }
@@ -174,7 +198,8 @@ fn mask(n: usize) -> __mmask16 {
 /// # Safety
 /// AVX512F and AVX512-BF16 must be available; `tile` in bounds (see [`Tile::in_bounds`])
 /// with `tile.cols ≤ P·16`; `a[rows_a[i] + 16·blk]` in bounds for `blk < kb`; `b` holds
-/// `P` panels of `per_panel ≥ 16·kb` lines; `bias`, if any, holds `tile.cols` values.
+/// `P` panels `per_panel` lines apart, each with `16·kb` lines from its start; `bias`, if
+/// any, holds `tile.cols` values.
 #[target_feature(enable = "avx512f,avx512bf16")]
 #[allow(
     clippy::too_many_arguments,
