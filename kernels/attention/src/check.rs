@@ -23,6 +23,17 @@ pub(crate) struct Plan {
     pub(crate) head_dim: usize,
 }
 
+/// `backend`, if any, after checking that it runs here (for AMX: asking Linux for the tile
+/// permission on the first call).
+pub(crate) fn check_backend(
+    backend: Option<crate::Bf16Backend>,
+) -> Result<Option<crate::Bf16Backend>, AttentionError> {
+    if let Some(b) = backend {
+        b.check()?;
+    }
+    Ok(backend)
+}
+
 /// Checks every shape and scans every input; see the crate docs for the rules.
 pub(crate) fn check(
     q: MatRef<'_>,

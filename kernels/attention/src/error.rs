@@ -2,6 +2,7 @@
 
 use core::fmt;
 
+use unicorrn_bf16_gemm::Bf16Error;
 use unicorrn_tensor::TensorError;
 
 /// Which argument of an attention call an error is about.
@@ -108,6 +109,15 @@ pub enum AttentionError {
     /// A view could not be formed. Validation rules this out; the variant exists so the
     /// kernel can propagate instead of panicking.
     Tensor(TensorError),
+    /// The bf16 products refused: the backend asked for cannot run on this CPU (checked
+    /// before any work), or a block could not be formed (ruled out by validation).
+    Bf16(Bf16Error),
+}
+
+impl From<Bf16Error> for AttentionError {
+    fn from(e: Bf16Error) -> Self {
+        Self::Bf16(e)
+    }
 }
 
 impl From<TensorError> for AttentionError {
@@ -159,6 +169,7 @@ impl fmt::Display for AttentionError {
                 limit,
             } => write!(f, "{operand}: row {row} has a {what} above {limit:e}"),
             Self::Tensor(e) => write!(f, "attention: {e}"),
+            Self::Bf16(e) => write!(f, "attention in bf16: {e}"),
         }
     }
 }
@@ -167,6 +178,7 @@ impl core::error::Error for AttentionError {
     fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
         match self {
             Self::Tensor(e) => Some(e),
+            Self::Bf16(e) => Some(e),
             _ => None,
         }
     }

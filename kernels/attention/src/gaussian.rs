@@ -7,7 +7,7 @@ use unicorrn_tensor::{MatMut, MatRef, Par};
 
 use crate::logits::Logits;
 use crate::stream::{self, Problem};
-use crate::{AttentionError, AttentionScratch, check, reference};
+use crate::{AttentionError, AttentionScratch, Bf16Backend, check, reference};
 
 /// The parameters of Gaussian attention.
 ///
@@ -24,20 +24,33 @@ pub struct GaussianParams {
     /// The divisor `D` in `−‖q − k‖² / D`. The reference uses the head dim itself (not its
     /// square root): 256 in the decoder.
     pub divisor: f32,
+    /// Where set, the products `q·kᵀ` and `P·V` (wide value streams) run in bf16 on this
+    /// backend with f32 accumulation; `‖k‖²` (of the rounded keys), the softmax, the narrow
+    /// streams and the normalisation stay f32. `None` (the default): f32 throughout.
+    pub bf16: Option<Bf16Backend>,
 }
 
 impl GaussianParams {
     /// `heads` heads and the divisor `D` of `−‖q − k‖² / D`. Nothing is checked here; the
     /// attention calls refuse zero heads and a `D` that is not positive and finite.
     pub fn new(heads: usize, divisor: f32) -> Self {
-        Self { heads, divisor }
+        Self {
+            heads,
+            divisor,
+            bf16: None,
+        }
     }
 
     /// The model's choice: `D` = the head dim.
     pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
+        Self::new(heads, head_dim as f32)
+    }
+
+    /// These parameters with the products in bf16 on `backend` (`None`: f32).
+    pub fn with_bf16(self, backend: Option<Bf16Backend>) -> Self {
         Self {
-            heads,
-            divisor: head_dim as f32,
+            bf16: backend,
+            ..self
         }
     }
 }
@@ -114,6 +127,7 @@ pub struct GaussianMemory<'a> {
     values: Vec<MatRef<'a>>,
     logits: Logits,
     plan: check::Plan,
+    bf16: Option<Bf16Backend>,
     id: stream::MemoryId,
 }
 
@@ -131,21 +145,23 @@ impl<'a> GaussianMemory<'a> {
         par: Par,
     ) -> Result<Self, AttentionError> {
         let logits = Logits::gaussian(params.divisor)?;
+        let bf16 = check::check_backend(params.bf16)?;
         let plan = check::check_memory(k, values, params.heads)?;
         let values = values.to_vec();
-        let problem = Problem {
-            q: k,
+        let memory = stream::Memory {
             k,
             values: &values,
             plan,
             logits,
+            bf16,
         };
-        let id = stream::prepare_memory(&problem, scratch, par)?;
+        let id = stream::prepare_memory(&memory, scratch, par)?;
         Ok(Self {
             k,
             values,
             logits,
             plan,
+            bf16,
             id,
         })
     }
@@ -177,6 +193,7 @@ impl<'a> GaussianMemory<'a> {
             values: &self.values,
             plan,
             logits: self.logits,
+            bf16: self.bf16,
         };
         stream::attend_prepared(&problem, outputs, scratch, self.id, par)
     }
@@ -208,6 +225,7 @@ fn problem<'a>(
     params: GaussianParams,
 ) -> Result<Problem<'a>, AttentionError> {
     let logits = Logits::gaussian(params.divisor)?;
+    let bf16 = check::check_backend(params.bf16)?;
     let plan = check::check(q, k, values, outputs, params.heads)?;
     Ok(Problem {
         q,
@@ -215,6 +233,7 @@ fn problem<'a>(
         values,
         plan,
         logits,
+        bf16,
     })
 }
 
@@ -266,10 +285,7 @@ mod tests {
         let v = mat(2, 1, &[10.0, 20.0]);
         let w0 = 1.0 / (1.0 + math::exp(-1.5));
         let expected = 10.0 * w0 + 20.0 * (1.0 - w0);
-        let params = GaussianParams {
-            heads: 1,
-            divisor: 2.0,
-        };
+        let params = GaussianParams::new(1, 2.0);
         let (fast, slow) = both(&q, &k, &v, params);
         assert!((fast.data()[0] - expected).abs() < 1e-5, "{fast:?}");
         assert!((slow.data()[0] - expected).abs() < 1e-5, "{slow:?}");
@@ -282,10 +298,7 @@ mod tests {
         let k = mat(5, 1, &[0.0, 1.0, 2.0, 3.0, 4.0]);
         let q = mat(1, 1, &[3.0]);
         let v = mat(5, 2, &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
-        let params = GaussianParams {
-            heads: 1,
-            divisor: 1e-3,
-        };
+        let params = GaussianParams::new(1, 1e-3);
         let (fast, slow) = both(&q, &k, &v, params);
         assert_eq!(fast.data(), &[6.0, 7.0]);
         assert_eq!(slow.data(), &[6.0, 7.0]);
@@ -298,10 +311,7 @@ mod tests {
         let q = mat(1, 2, &[0.0, 5.0]);
         let k = mat(2, 2, &[0.0, 0.0, 9.0, 5.0]);
         let v = mat(2, 2, &[1.0, 2.0, 3.0, 4.0]);
-        let params = GaussianParams {
-            heads: 2,
-            divisor: 0.01,
-        };
+        let params = GaussianParams::new(2, 0.01);
         let (fast, slow) = both(&q, &k, &v, params);
         assert_eq!(fast.data(), &[1.0, 4.0]);
         assert_eq!(slow.data(), &[1.0, 4.0]);
@@ -349,14 +359,11 @@ mod tests {
         ));
         let err = run(&q, &k, &[v.as_ref()], &mut [], params).unwrap_err();
         assert!(matches!(err, AttentionError::StreamCount { .. }));
-        let no_heads = GaussianParams {
-            heads: 0,
-            divisor: 1.0,
-        };
+        let no_heads = GaussianParams::new(0, 1.0);
         let err = run(&q, &k, &[v.as_ref()], &mut [o.as_mut()], no_heads).unwrap_err();
         assert_eq!(err, AttentionError::NoHeads);
         for divisor in [0.0, -1.0, f32::NAN, f32::INFINITY, 1e-40] {
-            let bad = GaussianParams { heads: 2, divisor };
+            let bad = GaussianParams::new(2, divisor);
             let err = run(&q, &k, &[v.as_ref()], &mut [o.as_mut()], bad).unwrap_err();
             assert!(
                 matches!(

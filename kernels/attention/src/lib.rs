@@ -95,6 +95,8 @@ pub use gaussian::{
 };
 pub use scratch::AttentionScratch;
 pub use sdpa::{SdpaParams, sdpa, sdpa_reference};
+/// The bf16 kernels a call may ask for ([`GaussianParams::bf16`], [`SdpaParams::bf16`]).
+pub use unicorrn_bf16_gemm::Backend as Bf16Backend;
 
 /// The examples of `README.md`, compiled and run as doctests so that the README stays true.
 #[cfg(doctest)]

@@ -2,9 +2,10 @@
 
 use alloc::vec::Vec;
 
+use unicorrn_bf16_gemm::{PackedBf16, PackedRows};
 use unicorrn_tensor::{MatRef, PackedMat, TensorError};
 
-use crate::AttentionError;
+use crate::{AttentionError, Bf16Backend};
 
 /// Reusable working memory for [`gaussian_attention`](crate::gaussian_attention) and
 /// [`sdpa`](crate::sdpa).
@@ -35,6 +36,9 @@ pub struct AttentionScratch {
     /// Keys and values packed once per call for the GEMM kernel: per head `Kₕᵀ`, then per
     /// value stream and head `Vₕ` (see [`Packs`]).
     pub(crate) packed: Vec<PackedMat>,
+    /// The same for bf16 products, rounded: per head `Kₕ`, then per value stream and head
+    /// `Vₕᵀ` (see [`PacksBf16`]).
+    pub(crate) packed_bf16: Vec<PackedBf16>,
     /// Narrow value streams (a few columns per head, as the decoder's coordinates),
     /// transposed once per call: per stream, head and column, that column for every key.
     pub(crate) narrow: Vec<f32>,
@@ -42,12 +46,17 @@ pub struct AttentionScratch {
     pub(crate) memory: Option<crate::stream::MemoryId>,
 }
 
-/// Refills `packed[i]` from `sources[i]` (`true`: packed transposed), on up to `threads`
-/// threads.
-fn pack_all(packed: &mut [PackedMat], sources: &[(MatRef<'_>, bool)], threads: usize) {
+/// Runs `work(item, source)` for every pair of `items` and `sources`, on up to `threads`
+/// threads: halves of about equal work (by element count), recursively.
+fn pack_all<T: Send>(
+    items: &mut [T],
+    sources: &[(MatRef<'_>, bool)],
+    threads: usize,
+    work: &(impl Fn(&mut T, MatRef<'_>, bool) -> Result<(), AttentionError> + Sync),
+) -> Result<(), AttentionError> {
     #[cfg(feature = "std")]
-    if threads > 1 && packed.len() > 1 {
-        // Halves of about equal work: split where the running element count passes half.
+    if threads > 1 && items.len() > 1 {
+        // Split where the running element count passes half.
         let total: usize = sources.iter().map(|(m, _)| m.rows() * m.cols()).sum();
         let mut sum = 0;
         let mid = sources
@@ -56,23 +65,49 @@ fn pack_all(packed: &mut [PackedMat], sources: &[(MatRef<'_>, bool)], threads: u
                 sum += m.rows() * m.cols();
                 2 * sum >= total
             })
-            .map_or(1, |i| (i + 1).clamp(1, packed.len() - 1));
-        let (left, right) = packed.split_at_mut(mid);
+            .map_or(1, |i| (i + 1).clamp(1, items.len() - 1));
+        let (left, right) = items.split_at_mut(mid);
         let first = threads / 2;
-        rayon::join(
-            || pack_all(left, &sources[..mid], first),
-            || pack_all(right, &sources[mid..], threads - first),
+        let (a, b) = rayon::join(
+            || pack_all(left, &sources[..mid], first, work),
+            || pack_all(right, &sources[mid..], threads - first, work),
         );
-        return;
+        return a.and(b);
     }
     let _ = threads;
-    for (p, (m, transposed)) in packed.iter_mut().zip(sources) {
-        if *transposed {
-            p.refill_transposed(*m);
-        } else {
-            p.refill_plain(*m);
+    for (item, (m, transposed)) in items.iter_mut().zip(sources) {
+        work(item, *m, *transposed)?;
+    }
+    Ok(())
+}
+
+/// The sources of the packed keys and values: per head the keys' column block, then per
+/// value stream and head the stream's column block (an empty placeholder for streams that
+/// are not multiplied by a GEMM: zero-width, or narrow and summed in the softmax loop).
+/// `true` marks the keys.
+fn pack_sources<'a>(
+    k: MatRef<'a>,
+    values: &[MatRef<'a>],
+    heads: usize,
+    head_dim: usize,
+    empty: MatRef<'a>,
+) -> Result<Vec<(MatRef<'a>, bool)>, AttentionError> {
+    let mut sources = Vec::with_capacity(heads * (1 + values.len()));
+    for h in 0..heads {
+        sources.push((k.columns(h * head_dim, head_dim)?, true));
+    }
+    for v in values {
+        let width = v.cols() / heads;
+        for h in 0..heads {
+            let m = if width == 0 || crate::stream::is_narrow(width) {
+                empty
+            } else {
+                v.columns(h * width, width)?
+            };
+            sources.push((m, false));
         }
     }
+    Ok(sources)
 }
 
 /// The packed keys and values of one call, shared read-only by every worker.
@@ -94,6 +129,27 @@ impl<'a> Packs<'a> {
     }
 }
 
+/// The keys and values of one call rounded to bf16 and packed, shared read-only by every
+/// worker, with the backend that multiplies them.
+#[derive(Clone, Copy)]
+pub(crate) struct PacksBf16<'a> {
+    pub(crate) all: &'a [PackedBf16],
+    pub(crate) heads: usize,
+    pub(crate) backend: Bf16Backend,
+}
+
+impl<'a> PacksBf16<'a> {
+    /// `Kₕ` as a weight (`keys × head_dim`): `q · Kₕᵀ` gives the logits.
+    pub(crate) fn keys(&self, head: usize) -> &'a PackedBf16 {
+        &self.all[head]
+    }
+
+    /// `Vₕᵀ` of value stream `stream` as a weight (`width × keys`).
+    pub(crate) fn values(&self, stream: usize, head: usize) -> &'a PackedBf16 {
+        &self.all[self.heads * (1 + stream) + head]
+    }
+}
+
 /// One thread's tiles.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Worker {
@@ -105,6 +161,10 @@ pub(crate) struct Worker {
     pub(crate) max: Vec<f32>,
     /// Running `Σ_j exp(s_j − max)` per query.
     pub(crate) sum: Vec<f32>,
+    /// bf16 products only: one head of the query block, rounded and packed.
+    pub(crate) queries_bf16: PackedRows,
+    /// bf16 products only: the softmax weights of one tile, rounded and packed.
+    pub(crate) weights_bf16: PackedRows,
 }
 
 /// Tile sizes of one call: the scratch's blocks clipped to the problem.
@@ -136,6 +196,7 @@ impl AttentionScratch {
             key_norms: Vec::new(),
             workers: Vec::new(),
             packed: Vec::new(),
+            packed_bf16: Vec::new(),
             narrow: Vec::new(),
             memory: None,
         }
@@ -173,10 +234,13 @@ impl AttentionScratch {
         self.key_block
     }
 
-    /// Keys per block for a call over `keys` keys.
-    pub(crate) fn key_block_for(&self, keys: usize) -> usize {
+    /// Keys per block for a call over `keys` keys; with `bf16` products a multiple of 32
+    /// (their blocks of `k` start on one) unless all keys are one block.
+    pub(crate) fn key_block_for(&self, keys: usize, bf16: bool) -> usize {
         if keys <= self.one_block_up_to {
             keys.max(1)
+        } else if bf16 {
+            self.key_block.next_multiple_of(32).min(keys)
         } else {
             self.key_block.min(keys)
         }
@@ -224,33 +288,61 @@ impl AttentionScratch {
         heads: usize,
         head_dim: usize,
         threads: usize,
-    ) -> Result<Packs<'_>, AttentionError> {
+    ) -> Result<(), AttentionError> {
         let empty = unicorrn_tensor::Mat::zeros(0, 0);
-        let mut sources = Vec::with_capacity(heads * (1 + values.len()));
-        for h in 0..heads {
-            sources.push((k.columns(h * head_dim, head_dim)?, true));
-        }
-        for v in values {
-            let width = v.cols() / heads;
-            for h in 0..heads {
-                // A zero-width stream is never multiplied, and a narrow one is summed in the
-                // softmax loop: a placeholder keeps the indices.
-                let m = if width == 0 || crate::stream::is_narrow(width) {
-                    empty.as_ref()
-                } else {
-                    v.columns(h * width, width)?
-                };
-                sources.push((m, false));
-            }
-        }
+        let sources = pack_sources(k, values, heads, head_dim, empty.as_ref())?;
         while self.packed.len() < sources.len() {
             self.packed.push(PackedMat::plain(empty.as_ref()));
         }
-        pack_all(&mut self.packed[..sources.len()], &sources, threads);
-        Ok(Packs {
-            all: &self.packed,
-            heads,
-        })
+        pack_all(
+            &mut self.packed[..sources.len()],
+            &sources,
+            threads,
+            &|p: &mut PackedMat, m, keys| {
+                if keys {
+                    p.refill_transposed(m);
+                } else {
+                    p.refill_plain(m);
+                }
+                Ok(())
+            },
+        )
+    }
+
+    /// [`pack`](Self::pack) for the bf16 products: `Kₕ` and `Vₕᵀ`, rounded to bf16.
+    pub(crate) fn pack_bf16(
+        &mut self,
+        k: MatRef<'_>,
+        values: &[MatRef<'_>],
+        heads: usize,
+        head_dim: usize,
+        threads: usize,
+    ) -> Result<(), AttentionError> {
+        let empty = unicorrn_tensor::Mat::zeros(0, 0);
+        let sources = pack_sources(k, values, heads, head_dim, empty.as_ref())?;
+        while self.packed_bf16.len() < sources.len() {
+            self.packed_bf16.push(PackedBf16::from_f32(&[], 0, 0)?);
+        }
+        pack_all(
+            &mut self.packed_bf16[..sources.len()],
+            &sources,
+            threads,
+            &|p: &mut PackedBf16, m, keys| {
+                let (data, stride) = m.raw_parts();
+                let view = unicorrn_bf16_gemm::F32View::with_row_stride(
+                    data,
+                    m.rows(),
+                    m.cols(),
+                    stride.max(m.cols()),
+                )?;
+                if keys {
+                    p.repack_rows(view)?;
+                } else {
+                    p.repack_columns(view)?;
+                }
+                Ok(())
+            },
+        )
     }
 }
 
@@ -336,7 +428,7 @@ mod tests {
             for (a, b) in fast.data().iter().zip(slow.data()) {
                 assert!((a - b).abs() < 1e-5, "{keys} keys: {a} vs {b}");
             }
-            assert_eq!(scratch.key_block_for(keys), block);
+            assert_eq!(scratch.key_block_for(keys, false), block);
             assert_eq!(scratch.workers[0].logits.len(), 40 * block, "{keys} keys");
         }
     }

@@ -4,7 +4,7 @@ use unicorrn_tensor::{MatMut, MatRef, Par, math};
 
 use crate::logits::Logits;
 use crate::stream::{self, Problem};
-use crate::{AttentionError, AttentionScratch, check, reference};
+use crate::{AttentionError, AttentionScratch, Bf16Backend, check, reference};
 
 /// The parameters of scaled-dot-product attention.
 ///
@@ -19,20 +19,33 @@ pub struct SdpaParams {
     pub heads: usize,
     /// The factor applied to `q·k` before the softmax.
     pub scale: f32,
+    /// Where set, the products `q·kᵀ` and `P·V` run in bf16 on this backend with f32
+    /// accumulation; the softmax and the normalisation stay f32. `None` (the default): f32
+    /// throughout.
+    pub bf16: Option<Bf16Backend>,
 }
 
 impl SdpaParams {
     /// `heads` heads and the factor `scale` applied to `q·k`. Nothing is checked here; the
     /// attention calls refuse zero heads and a non-finite `scale`.
     pub fn new(heads: usize, scale: f32) -> Self {
-        Self { heads, scale }
+        Self {
+            heads,
+            scale,
+            bf16: None,
+        }
     }
 
     /// The model's choice (and xFormers' default): `scale = head_dim^-1/2`.
     pub fn for_head_dim(heads: usize, head_dim: usize) -> Self {
+        Self::new(heads, 1.0 / math::sqrt(head_dim as f32))
+    }
+
+    /// These parameters with the products in bf16 on `backend` (`None`: f32).
+    pub fn with_bf16(self, backend: Option<Bf16Backend>) -> Self {
         Self {
-            heads,
-            scale: 1.0 / math::sqrt(head_dim as f32),
+            bf16: backend,
+            ..self
         }
     }
 }
@@ -90,6 +103,7 @@ fn problem<'a>(
     params: SdpaParams,
 ) -> Result<Problem<'a>, AttentionError> {
     let logits = Logits::scaled_dot(params.scale)?;
+    let bf16 = check::check_backend(params.bf16)?;
     let plan = check::check(q, k, values, outputs, params.heads)?;
     Ok(Problem {
         q,
@@ -97,6 +111,7 @@ fn problem<'a>(
         values,
         plan,
         logits,
+        bf16,
     })
 }
 
@@ -114,10 +129,7 @@ mod tests {
         let q = Mat::from_vec(alloc::vec![1.0, 0.0], 1, 2).unwrap();
         let k = Mat::from_vec(alloc::vec![0.0, 1.0, 2.0 * ln3, 0.0], 2, 2).unwrap();
         let v = Mat::from_vec(alloc::vec![4.0, -8.0, 8.0, 4.0], 2, 2).unwrap();
-        let params = SdpaParams {
-            heads: 1,
-            scale: 0.5,
-        };
+        let params = SdpaParams::new(1, 0.5);
         let expected = [4.0 * 0.25 + 8.0 * 0.75, -8.0 * 0.25 + 4.0 * 0.75];
         let mut fast = Mat::zeros(1, 2);
         let mut slow = Mat::zeros(1, 2);
@@ -189,10 +201,7 @@ mod tests {
                 heads: 4
             }
         ));
-        let bad = SdpaParams {
-            heads: 2,
-            scale: f32::INFINITY,
-        };
+        let bad = SdpaParams::new(2, f32::INFINITY);
         let err =
             sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), out.as_mut(), bad).unwrap_err();
         assert!(matches!(

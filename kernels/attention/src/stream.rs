@@ -12,13 +12,14 @@ use alloc::vec::Vec;
 
 use core::sync::atomic::{AtomicUsize, Ordering};
 
+use unicorrn_bf16_gemm::{F32View, F32ViewMut, product_bf16, round_to_bf16};
 use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add, matmul_packed};
 
 use crate::check::Plan;
 use crate::logits::Logits;
 use crate::rows::{iter_rows, row_mut};
-use crate::scratch::{Packs, Tiles, Worker};
-use crate::{AttentionError, AttentionScratch};
+use crate::scratch::{Packs, PacksBf16, Tiles, Worker};
+use crate::{AttentionError, AttentionScratch, Bf16Backend};
 
 /// One validated attention call.
 pub(crate) struct Problem<'a> {
@@ -27,6 +28,31 @@ pub(crate) struct Problem<'a> {
     pub(crate) values: &'a [MatRef<'a>],
     pub(crate) plan: Plan,
     pub(crate) logits: Logits,
+    /// The backend of the bf16 products, if they are asked for (checked to run here).
+    pub(crate) bf16: Option<Bf16Backend>,
+}
+
+impl<'a> Problem<'a> {
+    /// The part that does not depend on the queries.
+    pub(crate) fn memory(&self) -> Memory<'a> {
+        Memory {
+            k: self.k,
+            values: self.values,
+            plan: self.plan,
+            logits: self.logits,
+            bf16: self.bf16,
+        }
+    }
+}
+
+/// The keys and values of a call, validated, with how logits are formed from them.
+#[derive(Clone, Copy)]
+pub(crate) struct Memory<'a> {
+    pub(crate) k: MatRef<'a>,
+    pub(crate) values: &'a [MatRef<'a>],
+    pub(crate) plan: Plan,
+    pub(crate) logits: Logits,
+    pub(crate) bf16: Option<Bf16Backend>,
 }
 
 /// Runs `problem` into `outputs` (one per value stream, shapes validated): prepares its
@@ -40,7 +66,7 @@ pub(crate) fn attend(
     if problem.plan.queries == 0 || outputs.is_empty() {
         return Ok(());
     }
-    let memory = prepare_memory(problem, scratch, par)?;
+    let memory = prepare_memory(&problem.memory(), scratch, par)?;
     attend_prepared(problem, outputs, scratch, memory, par)
 }
 
@@ -53,15 +79,16 @@ static NEXT_MEMORY: AtomicUsize = AtomicUsize::new(1);
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct MemoryId {
     id: usize,
-    /// Whether the keys and values were packed for the GEMM kernel.
+    /// Whether the keys and values were packed for the GEMM kernel (f32), or in bf16.
     packable: bool,
+    bf16: Option<Bf16Backend>,
 }
 
 /// The work of a call that depends only on the keys and values — `‖k‖²`, the packed
-/// `Kₕᵀ` and `Vₕ`, the narrow streams transposed — done once into `scratch`, for any
-/// number of query sets. Only `problem`'s keys, values and logits are read.
+/// `Kₕᵀ` and `Vₕ` (f32 or bf16), the narrow streams transposed — done once into `scratch`,
+/// for any number of query sets.
 pub(crate) fn prepare_memory(
-    problem: &Problem<'_>,
+    memory: &Memory<'_>,
     scratch: &mut AttentionScratch,
     par: Par,
 ) -> Result<MemoryId, AttentionError> {
@@ -70,33 +97,35 @@ pub(crate) fn prepare_memory(
         heads,
         head_dim,
         ..
-    } = problem.plan;
+    } = memory.plan;
     scratch.memory = None;
-    let key_block = scratch.key_block_for(keys);
+    let key_block = scratch.key_block_for(keys, memory.bf16.is_some());
     // Every query block multiplies the same keys and values: packed once here for the GEMM
-    // kernel (key blocks of 256 fall on its slice boundaries), not once per block.
+    // kernel (key blocks of 256 fall on its slice boundaries), not once per block. The bf16
+    // products take any key block (a multiple of 32, see `key_block_for`).
     let packable = key_block == keys || key_block.is_multiple_of(PACK_SLICE);
-    if packable {
-        scratch.pack(
-            problem.k,
-            problem.values,
-            heads,
-            head_dim,
-            thread_budget(par),
-        )?;
+    match memory.bf16 {
+        Some(_) => {
+            scratch.pack_bf16(memory.k, memory.values, heads, head_dim, thread_budget(par))?
+        }
+        None if packable => {
+            scratch.pack(memory.k, memory.values, heads, head_dim, thread_budget(par))?
+        }
+        None => {}
     }
-    transpose_narrow(problem, &mut scratch.narrow);
+    transpose_narrow(memory, &mut scratch.narrow);
     scratch.key_norms.clear();
-    if problem.logits.uses_key_norms() {
+    if memory.logits.uses_key_norms() {
         scratch.key_norms.resize(keys * heads, 0.0);
-        fill_key_norms(problem, &mut scratch.key_norms);
+        fill_key_norms(memory, &mut scratch.key_norms);
     }
-    let memory = MemoryId {
+    let id = MemoryId {
         id: NEXT_MEMORY.fetch_add(1, Ordering::Relaxed),
         packable,
+        bf16: memory.bf16,
     };
-    scratch.memory = Some(memory);
-    Ok(memory)
+    scratch.memory = Some(id);
+    Ok(id)
 }
 
 /// Attention of `problem`'s queries over keys and values that [`prepare_memory`] put in
@@ -115,11 +144,18 @@ pub(crate) fn attend_prepared(
     if queries == 0 || outputs.is_empty() {
         return Ok(());
     }
-    let (rows, rows_per_thread) = split_queries(queries, thread_budget(par), scratch.query_block());
+    // The bf16 kernels multiply 32-row blocks (AMX: two 16-row tiles).
+    let tile_rows = if memory.bf16.is_some() { 32 } else { 12 };
+    let (rows, rows_per_thread) = split_queries(
+        queries,
+        thread_budget(par),
+        scratch.query_block(),
+        tile_rows,
+    );
     let threads = queries.div_ceil(rows_per_thread);
     let tiles = Tiles {
         rows,
-        keys: scratch.key_block_for(problem.plan.keys),
+        keys: scratch.key_block_for(problem.plan.keys, memory.bf16.is_some()),
         acc_width: problem.values.iter().map(|v| v.cols() / heads).sum(),
     };
     scratch.prepare(threads, tiles)?;
@@ -127,16 +163,31 @@ pub(crate) fn attend_prepared(
         key_norms,
         workers,
         packed,
+        packed_bf16,
         narrow,
         ..
     } = scratch;
-    let packs = memory.packable.then_some(Packs { all: packed, heads });
+    let (packs, packs_bf16) = match memory.bf16 {
+        Some(backend) => (
+            None,
+            Some(PacksBf16 {
+                all: packed_bf16,
+                heads,
+                backend,
+            }),
+        ),
+        None => (
+            memory.packable.then_some(Packs { all: packed, heads }),
+            None,
+        ),
+    };
     let workers = &mut workers[..threads];
     let shared = Shared {
         key_norms,
         narrow,
         tiles,
         packs,
+        packs_bf16,
     };
     match workers {
         #[cfg(feature = "std")]
@@ -149,19 +200,23 @@ pub(crate) fn attend_prepared(
 
 /// Query rows per block and per thread for `queries` queries on up to `threads` threads
 /// with blocks of at most `max_block` rows: every thread gets the same number of blocks of
-/// one size, a multiple of the GEMM tile's 12 rows where possible. (Whole blocks of
+/// one size, a multiple of the GEMM tile's `tile_rows` where possible. (Whole blocks of
 /// `max_block` would leave a thread idle: 768 queries in blocks of 256 split 512 / 256.)
 /// The blocking of the queries does not change any result: each query row is computed
 /// alone.
-fn split_queries(queries: usize, threads: usize, max_block: usize) -> (usize, usize) {
-    const TILE_ROWS: usize = 12;
+fn split_queries(
+    queries: usize,
+    threads: usize,
+    max_block: usize,
+    tile_rows: usize,
+) -> (usize, usize) {
     let threads = threads.clamp(1, queries.max(1));
     let per_thread = queries.div_ceil(threads);
     let blocks = per_thread.div_ceil(max_block.max(1));
     let rows = per_thread.div_ceil(blocks);
     // Blocks after the first start on a tile boundary; a lone block needs no rounding.
-    let rows = if blocks > 1 && rows.next_multiple_of(TILE_ROWS) <= max_block {
-        rows.next_multiple_of(TILE_ROWS)
+    let rows = if blocks > 1 && rows.next_multiple_of(tile_rows) <= max_block {
+        rows.next_multiple_of(tile_rows)
     } else {
         rows
     };
@@ -180,6 +235,7 @@ struct Shared<'a> {
     narrow: &'a [f32],
     tiles: Tiles,
     packs: Option<Packs<'a>>,
+    packs_bf16: Option<PacksBf16<'a>>,
 }
 
 /// How many threads `par` allows here: one without `std`.
@@ -208,9 +264,9 @@ pub(crate) fn is_narrow(width: usize) -> bool {
 /// Fills `narrow` with every narrow value stream transposed: stream by stream (in order),
 /// head by head, column by column, the column's value for every key — so that the softmax
 /// loop reads a column as a contiguous run of keys.
-fn transpose_narrow(problem: &Problem<'_>, narrow: &mut Vec<f32>) {
-    let Plan { keys, heads, .. } = problem.plan;
-    let total: usize = problem
+fn transpose_narrow(memory: &Memory<'_>, narrow: &mut Vec<f32>) {
+    let Plan { keys, heads, .. } = memory.plan;
+    let total: usize = memory
         .values
         .iter()
         .map(|v| v.cols() / heads)
@@ -219,7 +275,7 @@ fn transpose_narrow(problem: &Problem<'_>, narrow: &mut Vec<f32>) {
         .sum();
     narrow.clear();
     narrow.reserve_exact(total);
-    for v in problem.values {
+    for v in memory.values {
         let width = v.cols() / heads;
         if !is_narrow(width) {
             continue;
@@ -255,12 +311,22 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// `key_norms[h · keys + j] = ‖k_j‖²` restricted to head `h`: once per key, not per block.
-fn fill_key_norms(problem: &Problem<'_>, key_norms: &mut [f32]) {
-    let Plan { keys, head_dim, .. } = problem.plan;
-    for (j, row) in iter_rows(problem.k).enumerate() {
+/// With bf16 products, the norms of the keys rounded to bf16, so that each logit is
+/// `−‖q̃ − k̃‖²` of the rounded vectors up to the dropped constant.
+fn fill_key_norms(memory: &Memory<'_>, key_norms: &mut [f32]) {
+    let Plan { keys, head_dim, .. } = memory.plan;
+    let bf16 = memory.bf16.is_some();
+    for (j, row) in iter_rows(memory.k).enumerate() {
         // `row` has exactly `heads · head_dim` entries (validated).
         for (h, head) in row.chunks_exact(head_dim).enumerate() {
-            key_norms[h * keys + j] = head.iter().map(|x| x * x).sum();
+            key_norms[h * keys + j] = if bf16 {
+                head.iter()
+                    .map(|&x| round_to_bf16(x).to_f32())
+                    .map(|x| x * x)
+                    .sum()
+            } else {
+                head.iter().map(|x| x * x).sum()
+            };
         }
     }
 }
@@ -324,6 +390,7 @@ fn attend_rows(
         narrow,
         tiles,
         packs,
+        packs_bf16,
     } = shared;
     let Plan {
         keys,
@@ -336,7 +403,10 @@ fn attend_rows(
         acc: acc_buf,
         max: max_buf,
         sum: sum_buf,
+        queries_bf16,
+        weights_bf16,
     } = worker;
+    let streams = Streams::of(problem.values, heads);
     let mut i0 = 0;
     while i0 < rows {
         let n = tiles.rows.min(rows - i0);
@@ -345,6 +415,10 @@ fn attend_rows(
                 .q
                 .row_block(row0 + i0, n)?
                 .columns(h * head_dim, head_dim)?;
+            if let Some(p) = packs_bf16 {
+                // Rounded and packed once for every key block.
+                queries_bf16.pack(bf16_view(q)?, p.backend)?;
+            }
             let mut acc = MatMut::new(&mut acc_buf[..n * tiles.acc_width], n, tiles.acc_width)?;
             acc.fill(0.0);
             let (max, sum) = (&mut max_buf[..n], &mut sum_buf[..n]);
@@ -353,19 +427,31 @@ fn attend_rows(
             let mut j0 = 0;
             while j0 < keys {
                 let m = tiles.keys.min(keys - j0);
-                let k = problem
-                    .k
-                    .row_block(j0, m)?
-                    .columns(h * head_dim, head_dim)?;
                 let mut weights = MatMut::new(&mut logit_buf[..n * m], n, m)?;
                 let packed_keys = packs
                     .map(|p| p.keys(h))
                     .filter(|p| p.fits(&(0..head_dim), &(j0..j0 + m)));
-                match packed_keys {
-                    Some(p) => {
+                match (packs_bf16, packed_keys) {
+                    (Some(p), _) => product_bf16(
+                        queries_bf16,
+                        p.keys(h),
+                        j0..j0 + m,
+                        0..head_dim,
+                        None,
+                        bf16_view_mut(&mut weights)?,
+                        false,
+                        p.backend,
+                    )?,
+                    (None, Some(p)) => {
                         matmul_packed(q, p, 0..head_dim, j0..j0 + m, weights.reborrow(), false)?
                     }
-                    None => linear(q, k, None, weights.reborrow(), Par::Seq)?,
+                    (None, None) => {
+                        let k = problem
+                            .k
+                            .row_block(j0, m)?
+                            .columns(h * head_dim, head_dim)?;
+                        linear(q, k, None, weights.reborrow(), Par::Seq)?
+                    }
                 }
                 let norms: &[f32] = if key_norms.is_empty() {
                     &[]
@@ -374,50 +460,51 @@ fn attend_rows(
                 };
                 // The row loop is element-wise work on the whole tile: compiled for the
                 // widest SIMD the CPU has.
-                math::vectorize(|| {
-                    for i in 0..n {
-                        let row = weights.row_mut(i);
-                        problem.logits.finish_row(row, norms);
-                        let rescale = softmax_step(row, &mut max[i], &mut sum[i]);
-                        let acc_row = acc.row_mut(i);
-                        if rescale < 1.0 {
-                            acc_row.iter_mut().for_each(|a| *a *= rescale);
-                        }
-                        // The narrow streams' columns: one dot product each over this block.
-                        let (mut offset, mut column) = (0, 0);
-                        for v in problem.values {
-                            let width = v.cols() / heads;
-                            if is_narrow(width) {
-                                for c in 0..width {
-                                    let start = (column + h * width + c) * keys + j0;
-                                    acc_row[offset + c] += dot(row, &narrow[start..start + m]);
-                                }
-                                column += heads * width;
-                            }
-                            offset += width;
-                        }
-                    }
+                math::vectorize(SoftmaxRows {
+                    weights: weights.reborrow(),
+                    acc: acc.reborrow(),
+                    max: &mut max[..],
+                    sum: &mut sum[..],
+                    logits: problem.logits,
+                    norms,
+                    narrow_streams: &streams.narrow,
+                    narrow,
+                    head: h,
+                    keys,
+                    j0,
                 });
-                let mut offset = 0;
-                for (s, v) in problem.values.iter().enumerate() {
-                    let width = v.cols() / heads;
-                    if width > 0 && !is_narrow(width) {
-                        let dst = acc.columns_mut(offset, width)?;
-                        let packed_values = packs
-                            .map(|p| p.values(s, h))
-                            .filter(|p| p.fits(&(j0..j0 + m), &(0..width)));
-                        match packed_values {
-                            Some(p) => {
-                                let w = weights.as_ref();
-                                matmul_packed(w, p, j0..j0 + m, 0..width, dst, true)?;
-                            }
-                            None => {
-                                let v = v.row_block(j0, m)?.columns(h * width, width)?;
-                                matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
-                            }
+                if let (Some(p), false) = (packs_bf16, streams.wide.is_empty()) {
+                    // The weights, rounded and packed once for every wide stream.
+                    weights_bf16.pack(bf16_view(weights.as_ref())?, p.backend)?;
+                }
+                for stream in &streams.wide {
+                    let (s, width) = (stream.index, stream.width);
+                    let mut dst = acc.columns_mut(stream.offset, width)?;
+                    let packed_values = packs
+                        .map(|p| p.values(s, h))
+                        .filter(|p| p.fits(&(j0..j0 + m), &(0..width)));
+                    match (packs_bf16, packed_values) {
+                        (Some(p), _) => product_bf16(
+                            weights_bf16,
+                            p.values(s, h),
+                            0..width,
+                            j0..j0 + m,
+                            None,
+                            bf16_view_mut(&mut dst)?,
+                            true,
+                            p.backend,
+                        )?,
+                        (None, Some(p)) => {
+                            let w = weights.as_ref();
+                            matmul_packed(w, p, j0..j0 + m, 0..width, dst, true)?;
+                        }
+                        (None, None) => {
+                            let v = problem.values[s]
+                                .row_block(j0, m)?
+                                .columns(h * width, width)?;
+                            matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
                         }
                     }
-                    offset += width;
                 }
                 j0 += m;
             }
@@ -439,6 +526,121 @@ fn attend_rows(
         i0 += n;
     }
     Ok(())
+}
+
+/// One key block of the online softmax, row by row: logits finished, the running maximum
+/// and sum updated, the accumulators rescaled, the narrow streams summed.
+struct SoftmaxRows<'t, 'b> {
+    /// `n × m`: the block's dot products in, its unnormalised weights out.
+    weights: MatMut<'t>,
+    /// `n × Σ widths`.
+    acc: MatMut<'t>,
+    max: &'b mut [f32],
+    sum: &'b mut [f32],
+    logits: Logits,
+    /// `‖k‖²` of the block's keys (empty for SDPA).
+    norms: &'b [f32],
+    narrow_streams: &'b [StreamColumns],
+    /// The narrow streams transposed (see [`transpose_narrow`]).
+    narrow: &'b [f32],
+    head: usize,
+    keys: usize,
+    /// The block's first key.
+    j0: usize,
+}
+
+impl math::SimdLoop for SoftmaxRows<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run(mut self) {
+        let m = self.weights.cols();
+        for i in 0..self.weights.rows() {
+            let row = self.weights.row_mut(i);
+            self.logits.finish_row(row, self.norms);
+            let rescale = softmax_step(row, &mut self.max[i], &mut self.sum[i]);
+            let acc_row = self.acc.row_mut(i);
+            if rescale < 1.0 {
+                acc_row.iter_mut().for_each(|a| *a *= rescale);
+            }
+            // The narrow streams' columns: one dot product each over this block.
+            for stream in self.narrow_streams {
+                for c in 0..stream.width {
+                    let column = stream.column + self.head * stream.width + c;
+                    let start = column * self.keys + self.j0;
+                    acc_row[stream.offset + c] += dot(row, &self.narrow[start..start + m]);
+                }
+            }
+        }
+    }
+}
+
+/// Where each value stream's columns are, worked out once per call.
+struct Streams {
+    /// Streams summed in the softmax loop.
+    narrow: Vec<StreamColumns>,
+    /// Streams multiplied by a GEMM per key block (zero-width streams are in neither).
+    wide: Vec<StreamColumns>,
+}
+
+#[derive(Clone, Copy)]
+struct StreamColumns {
+    /// Index into the call's value streams.
+    index: usize,
+    /// Columns per head.
+    width: usize,
+    /// First column in the accumulator tile.
+    offset: usize,
+    /// For a narrow stream: its first column in the transposed narrow streams (see
+    /// [`transpose_narrow`]); head `h`'s column `c` is column `column + h·width + c`.
+    column: usize,
+}
+
+impl Streams {
+    fn of(values: &[MatRef<'_>], heads: usize) -> Self {
+        let (mut narrow, mut wide) = (Vec::new(), Vec::new());
+        let (mut offset, mut column) = (0, 0);
+        for (index, v) in values.iter().enumerate() {
+            let width = v.cols() / heads;
+            let stream = StreamColumns {
+                index,
+                width,
+                offset,
+                column,
+            };
+            if is_narrow(width) {
+                narrow.push(stream);
+                column += heads * width;
+            } else if width > 0 {
+                wide.push(stream);
+            }
+            offset += width;
+        }
+        Self { narrow, wide }
+    }
+}
+
+/// `m` as the bf16 kernels' view (same buffer, same stride).
+fn bf16_view(m: MatRef<'_>) -> Result<F32View<'_>, AttentionError> {
+    let (data, stride) = m.raw_parts();
+    Ok(F32View::with_row_stride(
+        data,
+        m.rows(),
+        m.cols(),
+        stride.max(m.cols()),
+    )?)
+}
+
+/// `m` as the bf16 kernels' output view.
+fn bf16_view_mut<'b>(m: &'b mut MatMut<'_>) -> Result<F32ViewMut<'b>, AttentionError> {
+    let (rows, cols) = (m.rows(), m.cols());
+    let (data, stride) = m.raw_parts_mut();
+    Ok(F32ViewMut::with_row_stride(
+        data,
+        rows,
+        cols,
+        stride.max(cols),
+    )?)
 }
 
 /// One online-softmax step for one query: turns `logits` (finite) into `exp(s − m_new)`,
@@ -488,14 +690,14 @@ mod tests {
     #[test]
     fn query_split_balances_the_threads() {
         // 768 ViT queries on 2 threads: 384 each, in two blocks of 192 (not 512 / 256).
-        assert_eq!(split_queries(768, 2, 256), (192, 384));
+        assert_eq!(split_queries(768, 2, 256, 12), (192, 384));
         // 5000 decoder queries: 10 blocks of 252 per thread (2520 + 2480).
-        assert_eq!(split_queries(5000, 2, 256), (252, 2520));
+        assert_eq!(split_queries(5000, 2, 256, 12), (252, 2520));
         // One thread keeps the largest blocks that split the rows evenly.
-        assert_eq!(split_queries(768, 1, 256), (256, 768));
+        assert_eq!(split_queries(768, 1, 256, 12), (256, 768));
         // Few queries: one small block per thread.
-        assert_eq!(split_queries(5, 2, 256), (3, 3));
-        assert_eq!(split_queries(1, 8, 256), (1, 1));
+        assert_eq!(split_queries(5, 2, 256, 12), (3, 3));
+        assert_eq!(split_queries(1, 8, 256, 12), (1, 1));
     }
 
     #[test]
@@ -503,7 +705,7 @@ mod tests {
         for queries in 1..700 {
             for threads in 1..5 {
                 for max_block in [1, 7, 12, 64, 256] {
-                    let (rows, per_thread) = split_queries(queries, threads, max_block);
+                    let (rows, per_thread) = split_queries(queries, threads, max_block, 12);
                     assert!(
                         rows >= 1 && rows <= max_block,
                         "{queries} {threads} {max_block}"

@@ -10,7 +10,6 @@
 //! * **Rows of `x`** (`A`): groups of 16 rows; for group `g` and k-block `b`, 16 lines
 //!   (one per row) hold that row's 32 consecutive k: one AMX A tile, contiguous.
 
-use alloc::vec;
 use alloc::vec::Vec;
 
 use half::bf16;
@@ -115,17 +114,8 @@ impl PackedBf16 {
     /// # Errors
     /// [`Bf16Error::Overflow`] when the packed size overflows.
     pub fn from_rows(w: F32View<'_>) -> Result<Self, Bf16Error> {
-        let (out_features, in_features) = (w.rows(), w.cols());
-        let mut packed = Self::zeroed(out_features, in_features)?;
-        let per_panel = packed.lines_per_panel();
-        for o in 0..out_features {
-            let row = w.row(o).unwrap_or(&[]);
-            let base = (o / PANEL) * per_panel;
-            let n = o % PANEL;
-            for (k, &x) in row.iter().enumerate() {
-                packed.lines[base + k / 2].0[2 * n + k % 2] = bf16_bits(x);
-            }
-        }
+        let mut packed = Self::empty();
+        packed.repack_rows(w)?;
         Ok(packed)
     }
 
@@ -137,34 +127,77 @@ impl PackedBf16 {
     /// # Errors
     /// [`Bf16Error::Overflow`] when the packed size overflows.
     pub fn from_columns(v: F32View<'_>) -> Result<Self, Bf16Error> {
-        let (out_features, in_features) = (v.cols(), v.rows());
-        let mut packed = Self::zeroed(out_features, in_features)?;
-        let per_panel = packed.lines_per_panel();
-        for k in 0..in_features {
+        let mut packed = Self::empty();
+        packed.repack_columns(v)?;
+        Ok(packed)
+    }
+
+    /// [`from_rows`](Self::from_rows) in place of what this held, reusing its memory.
+    ///
+    /// # Errors
+    /// As [`from_rows`](Self::from_rows); on error `self` is left empty (0 × 0).
+    pub fn repack_rows(&mut self, w: F32View<'_>) -> Result<(), Bf16Error> {
+        self.reshape(w.rows(), w.cols())?;
+        let per_panel = self.lines_per_panel();
+        for o in 0..w.rows() {
+            let row = w.row(o).unwrap_or(&[]);
+            let base = (o / PANEL) * per_panel;
+            let n = o % PANEL;
+            for (k, &x) in row.iter().enumerate() {
+                self.lines[base + k / 2].0[2 * n + k % 2] = bf16_bits(x);
+            }
+        }
+        Ok(())
+    }
+
+    /// [`from_columns`](Self::from_columns) in place of what this held, reusing its memory.
+    ///
+    /// # Errors
+    /// As [`from_columns`](Self::from_columns); on error `self` is left empty (0 × 0).
+    pub fn repack_columns(&mut self, v: F32View<'_>) -> Result<(), Bf16Error> {
+        self.reshape(v.cols(), v.rows())?;
+        let per_panel = self.lines_per_panel();
+        for k in 0..v.rows() {
             let row = v.row(k).unwrap_or(&[]);
             for (o, &x) in row.iter().enumerate() {
-                packed.lines[(o / PANEL) * per_panel + k / 2].0[2 * (o % PANEL) + k % 2] =
+                self.lines[(o / PANEL) * per_panel + k / 2].0[2 * (o % PANEL) + k % 2] =
                     bf16_bits(x);
             }
         }
-        Ok(packed)
+        Ok(())
+    }
+
+    /// A 0 × 0 weight.
+    fn empty() -> Self {
+        Self {
+            lines: Vec::new(),
+            out_features: 0,
+            in_features: 0,
+            k_blocks: 0,
+        }
     }
 
     /// An all-zero packed weight of this shape.
     fn zeroed(out_features: usize, in_features: usize) -> Result<Self, Bf16Error> {
-        let overflow = Bf16Error::Overflow { tensor: "weight" };
+        let mut packed = Self::empty();
+        packed.reshape(out_features, in_features)?;
+        Ok(packed)
+    }
+
+    /// Makes this an all-zero weight of this shape, reusing its memory (empty on error).
+    fn reshape(&mut self, out_features: usize, in_features: usize) -> Result<(), Bf16Error> {
+        self.lines.clear();
+        (self.out_features, self.in_features, self.k_blocks) = (0, 0, 0);
         let k_blocks = in_features.div_ceil(KBLOCK);
         let panels = out_features.div_ceil(2 * PANEL) * 2;
         let total = panels
             .checked_mul(k_blocks * (KBLOCK / 2))
             .filter(|n| n.checked_mul(64).is_some())
-            .ok_or(overflow)?;
-        Ok(Self {
-            lines: vec![Line::ZERO; total],
-            out_features,
-            in_features,
-            k_blocks,
-        })
+            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
+        self.lines.resize(total, Line::ZERO);
+        (self.out_features, self.in_features, self.k_blocks) =
+            (out_features, in_features, k_blocks);
+        Ok(())
     }
 
     fn pack(

@@ -119,6 +119,12 @@ proptest! {
         let transposed: Vec<f32> = (0..cols).flat_map(|c| (0..rows).map(|r| dense[r * cols + c]).collect::<Vec<_>>()).collect();
         prop_assert_eq!(PackedBf16::from_rows(view).unwrap(), PackedBf16::from_f32(&dense, rows, cols).unwrap());
         prop_assert_eq!(PackedBf16::from_columns(view).unwrap(), PackedBf16::from_f32(&transposed, cols, rows).unwrap());
+        // Repacking over a weight of another shape leaves nothing of it behind.
+        let mut reused = PackedBf16::from_f32(&values(71 * 33, seed), 71, 33).unwrap();
+        reused.repack_columns(view).unwrap();
+        prop_assert_eq!(&reused, &PackedBf16::from_f32(&transposed, cols, rows).unwrap());
+        reused.repack_rows(view).unwrap();
+        prop_assert_eq!(&reused, &PackedBf16::from_f32(&dense, rows, cols).unwrap());
     }
 }
 

@@ -196,24 +196,33 @@ pub(crate) fn vectorized<A, R>(
     plain(args)
 }
 
-/// Runs the loop `f` compiled for the widest SIMD the CPU has (AVX-512, AVX2 + FMA, or the
-/// baseline), for element-wise work in other crates: the compiler vectorises plain slice
-/// loops inside it (reductions only where they are written lane by lane, since it may not
-/// reorder floating-point sums). `f` is inlined into the dispatched function, so keep the
-/// functions it calls `#[inline]`.
+/// A loop for [`vectorize`] to compile for the widest SIMD the CPU has.
+///
+/// Implement [`run`](Self::run) with `#[inline(always)]`, and keep the functions it calls
+/// `#[inline(always)]` or `#[inline]`: its body must be inlined into the dispatched
+/// function to be compiled with that function's target features. (A closure would not do:
+/// the compiler may keep a large closure out of line, compiled for the baseline target.)
+pub trait SimdLoop {
+    /// What the loop returns.
+    type Output;
+    /// The loop itself.
+    fn run(self) -> Self::Output;
+}
+
+/// Runs `lp` compiled for AVX-512, else AVX2 + FMA, else the baseline, whichever the CPU
+/// has (detected at run time), for element-wise work in other crates: the compiler
+/// vectorises plain slice loops inside it (reductions only where they are written lane by
+/// lane, since it may not reorder floating-point sums).
 #[inline(always)]
-pub fn vectorize<R>(f: impl FnOnce() -> R) -> R {
-    let f = move |()| f();
+pub fn vectorize<L: SimdLoop>(lp: L) -> L::Output {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    let f = match crate::simd::try_avx512((), f) {
-        Ok(done) => return done,
-        Err(((), f)) => f,
-    };
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if let Some(simd) = pulp::x86::V3::try_new() {
-        return simd.vectorize(move || f(()));
+    {
+        crate::simd::run_loop(lp)
     }
-    f(())
+    #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+    {
+        lp.run()
+    }
 }
 
 /// `a·b + c`, fused into one instruction (one rounding) when `FMA`: only kernels run by

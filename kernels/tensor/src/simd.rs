@@ -48,3 +48,32 @@ pub(crate) fn try_avx512<A, R>(
 unsafe fn run_avx512<A, R>(args: A, f: impl FnOnce(A) -> R) -> R {
     f(args)
 }
+
+/// `lp.run()` compiled with AVX-512, else AVX2 + FMA, else for the baseline: its body is
+/// `#[inline(always)]` (see [`SimdLoop`](crate::math::SimdLoop)), so it takes on the
+/// features of the function it is inlined into.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) fn run_loop<L: crate::math::SimdLoop>(lp: L) -> L::Output {
+    if has_avx512() {
+        // SAFETY: the CPU has every feature `run_loop_avx512` enables (checked just above).
+        return unsafe { run_loop_avx512(lp) };
+    }
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { run_loop_avx2(lp) };
+    }
+    lp.run()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+unsafe fn run_loop_avx512<L: crate::math::SimdLoop>(lp: L) -> L::Output {
+    lp.run()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_loop_avx2<L: crate::math::SimdLoop>(lp: L) -> L::Output {
+    lp.run()
+}
