@@ -95,7 +95,9 @@ impl SelfAttention {
         }
         let qkv = qkv.as_ref();
         let mut o = scratch_mat(attended, n, dim)?;
-        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        // In a bf16 model the attention's products run in bf16 too (softmax in f32).
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?)
+            .with_bf16(self.qkv.bf16_backend());
         sdpa(
             qkv.columns(0, dim)?,
             qkv.columns(dim, dim)?,
@@ -144,7 +146,8 @@ impl SelfAttention {
         } = buffers;
         let mut qkv = scratch_mat(projected, n, 3 * dim)?;
         self.qkv.forward(x, qkv.reborrow(), par)?;
-        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?)
+            .with_bf16(self.qkv.bf16_backend());
         let mut o = scratch_mat(attended, n, dim)?;
         for start in (0..n).step_by(seq_len) {
             let mut seq = qkv.row_block_mut(start, seq_len)?;
@@ -242,7 +245,8 @@ impl CrossAttention {
             t.apply(k.reborrow(), self.heads, par)?;
         }
         let mut o = scratch_mat(attended, x.rows(), dim)?;
-        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?);
+        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?)
+            .with_bf16(self.projq.bf16_backend());
         sdpa(
             q.as_ref(),
             k.as_ref(),

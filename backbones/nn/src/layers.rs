@@ -193,6 +193,12 @@ impl Linear {
         }
     }
 
+    /// The bf16 backend of a bf16 layer (`None` for f32): the attention around a bf16
+    /// projection runs its products on the same backend.
+    pub fn bf16_backend(&self) -> Option<Backend> {
+        self.bf16_weight().map(|(_, backend)| backend)
+    }
+
     /// The bias, if any.
     pub fn bias(&self) -> Option<&[f32]> {
         self.bias.as_ref().map(Param::data)

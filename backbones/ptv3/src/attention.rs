@@ -176,7 +176,8 @@ impl SerializedAttention {
         rope.apply(seq.columns_mut(c, c)?, self.heads, par)?;
 
         let k = patches.size();
-        let params = SdpaParams::for_head_dim(self.heads, c / self.heads);
+        let params =
+            SdpaParams::for_head_dim(self.heads, c / self.heads).with_bf16(self.qkv.bf16_backend());
         let seq = seq.as_ref();
         let mut attended = scratch_mat(&mut buffers.attended, slots, c)?;
         for patch in 0..patches.count() {

@@ -41,6 +41,8 @@ pub(crate) struct MemorySide {
     rows: usize,
     dim: usize,
     heads: usize,
+    /// The backend of the bf16 products, in a bf16 model (that of the key projection).
+    bf16: Option<unicorrn_nn::Bf16Backend>,
 }
 
 impl MemorySide {
@@ -60,7 +62,8 @@ impl MemorySide {
             PositionValues::Pooled(_) => alloc::vec![values, gm_values],
             PositionValues::PooledPerHead { coords, .. } => alloc::vec![values, gm_values, *coords],
         };
-        let params = GaussianParams::for_head_dim(self.heads, self.dim / self.heads);
+        let params =
+            GaussianParams::for_head_dim(self.heads, self.dim / self.heads).with_bf16(self.bf16);
         Ok(GaussianMemory::prepare(
             self.keys()?,
             &streams,
@@ -172,6 +175,7 @@ impl DecoderBlock {
         side.rows = n;
         side.dim = d;
         side.heads = heads;
+        side.bf16 = self.projk.bf16_backend();
         Ok(())
     }
 
