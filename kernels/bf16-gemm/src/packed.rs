@@ -60,9 +60,20 @@ impl PackedBf16 {
         out_features: usize,
         in_features: usize,
     ) -> Result<Self, Bf16Error> {
-        Self::pack(weight.len(), out_features, in_features, |i| {
-            bf16_bits(weight[i])
-        })
+        let elements = out_features
+            .checked_mul(in_features)
+            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
+        if weight.len() != elements {
+            return Err(Bf16Error::Length {
+                tensor: "weight",
+                expected: elements,
+                actual: weight.len(),
+            });
+        }
+        if elements == 0 {
+            return Self::zeroed(out_features, in_features);
+        }
+        Self::from_rows(F32View::new(weight, out_features, in_features)?)
     }
 
     /// Packs bf16 data `weight (out_features, in_features)`, row-major, as it is (a bf16
@@ -139,6 +150,11 @@ impl PackedBf16 {
     pub fn repack_rows(&mut self, w: F32View<'_>) -> Result<(), Bf16Error> {
         self.reshape(w.rows(), w.cols())?;
         let per_panel = self.lines_per_panel();
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(token) = crate::x86::Avx512::new() {
+            crate::x86::avx512::pack_rows(token, &w, &mut self.lines, per_panel);
+            return Ok(());
+        }
         for o in 0..w.rows() {
             let row = w.row(o).unwrap_or(&[]);
             let base = (o / PANEL) * per_panel;
@@ -157,6 +173,11 @@ impl PackedBf16 {
     pub fn repack_columns(&mut self, v: F32View<'_>) -> Result<(), Bf16Error> {
         self.reshape(v.cols(), v.rows())?;
         let per_panel = self.lines_per_panel();
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(token) = crate::x86::Avx512::new() {
+            crate::x86::avx512::pack_columns(token, &v, &mut self.lines, per_panel);
+            return Ok(());
+        }
         for k in 0..v.rows() {
             let row = v.row(k).unwrap_or(&[]);
             for (o, &x) in row.iter().enumerate() {

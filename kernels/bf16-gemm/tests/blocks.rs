@@ -4,7 +4,8 @@
 
 use proptest::prelude::*;
 use unicorrn_bf16_gemm::{
-    Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, PackedRows, linear_bf16, product_bf16,
+    Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, PackedRows, bf16, linear_bf16,
+    product_bf16, round_to_bf16,
 };
 
 fn supported() -> Vec<Backend> {
@@ -113,18 +114,29 @@ proptest! {
     #[test]
     fn strided_packers_match_from_f32(rows in 1usize..70, cols in 1usize..70, gap in 0usize..5, seed in 1u32..1000) {
         let stride = cols + gap;
-        let data = values((rows - 1) * stride + cols, seed);
+        let mut data = values((rows - 1) * stride + cols, seed);
+        // The rounding's edge cases, bit for bit as the scalar packer does them.
+        for (d, x) in data.iter_mut().zip([1e-40, -1e-40, f32::NAN, f32::INFINITY, -0.0, 1.0 + 1.0 / 256.0, f32::MAX]) {
+            *d = x;
+        }
         let view = F32View::with_row_stride(&data, rows, cols, stride).unwrap();
         let dense: Vec<f32> = (0..rows).flat_map(|r| data[r * stride..r * stride + cols].to_vec()).collect();
         let transposed: Vec<f32> = (0..cols).flat_map(|c| (0..rows).map(|r| dense[r * cols + c]).collect::<Vec<_>>()).collect();
-        prop_assert_eq!(PackedBf16::from_rows(view).unwrap(), PackedBf16::from_f32(&dense, rows, cols).unwrap());
-        prop_assert_eq!(PackedBf16::from_columns(view).unwrap(), PackedBf16::from_f32(&transposed, cols, rows).unwrap());
+        // The expected packings through the scalar path: bf16 values packed as they are.
+        let scalar = |m: &[f32], o, i| {
+            let rounded: Vec<bf16> = m.iter().map(|&x| round_to_bf16(x)).collect();
+            PackedBf16::from_bf16(&rounded, o, i).unwrap()
+        };
+        let (want_rows, want_columns) = (scalar(&dense, rows, cols), scalar(&transposed, cols, rows));
+        prop_assert_eq!(&PackedBf16::from_rows(view).unwrap(), &want_rows);
+        prop_assert_eq!(&PackedBf16::from_f32(&dense, rows, cols).unwrap(), &want_rows);
+        prop_assert_eq!(&PackedBf16::from_columns(view).unwrap(), &want_columns);
         // Repacking over a weight of another shape leaves nothing of it behind.
         let mut reused = PackedBf16::from_f32(&values(71 * 33, seed), 71, 33).unwrap();
         reused.repack_columns(view).unwrap();
-        prop_assert_eq!(&reused, &PackedBf16::from_f32(&transposed, cols, rows).unwrap());
+        prop_assert_eq!(&reused, &want_columns);
         reused.repack_rows(view).unwrap();
-        prop_assert_eq!(&reused, &PackedBf16::from_f32(&dense, rows, cols).unwrap());
+        prop_assert_eq!(&reused, &want_rows);
     }
 }
 

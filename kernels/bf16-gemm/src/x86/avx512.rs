@@ -7,9 +7,11 @@
 //! 32-bit lane, so one `VDPBF16PS` adds two products to 16 outputs.
 
 use core::arch::x86_64::{
-    __m512, __m512bh, __m512i, __mmask16, _mm512_add_ps, _mm512_cvtne2ps_pbh, _mm512_dpbf16_ps,
+    __m256i, __m512, __m512bh, __m512i, __mmask16, _mm512_add_ps, _mm512_castps_si512,
+    _mm512_cvtepu16_epi32, _mm512_cvtne2ps_pbh, _mm512_cvtneps_pbh, _mm512_dpbf16_ps,
     _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-    _mm512_set1_epi32, _mm512_setzero_ps, _mm512_storeu_si512,
+    _mm512_or_si512, _mm512_set1_epi32, _mm512_setzero_ps, _mm512_shuffle_f32x4, _mm512_shuffle_ps,
+    _mm512_slli_epi32, _mm512_storeu_si512, _mm512_unpackhi_ps, _mm512_unpacklo_ps,
 };
 
 use super::Avx512;
@@ -62,6 +64,130 @@ fn pack_a_avx512(x: &crate::F32View<'_>, k_blocks: usize, a: &mut [Line]) {
             }
         }
     }
+}
+
+/// `W = w` packed into `lines` (`per_panel` lines per panel of 16 output features), as
+/// `PackedBf16::repack_rows` lays it out, bit for bit: per panel and k-block, the 16 rows'
+/// 32 values are converted and their k-pairs transposed, 16 lines at a time.
+pub(crate) fn pack_rows(
+    token: Avx512,
+    w: &crate::F32View<'_>,
+    lines: &mut [Line],
+    per_panel: usize,
+) {
+    let _ = token;
+    // SAFETY: the token proves AVX512F and AVX512-BF16.
+    unsafe { pack_rows_avx512(w, lines, per_panel) }
+}
+
+#[target_feature(enable = "avx512f,avx512bf16")]
+fn pack_rows_avx512(w: &crate::F32View<'_>, lines: &mut [Line], per_panel: usize) {
+    let (rows, cols) = (w.rows(), w.cols());
+    for p in 0..rows.div_ceil(PANEL) {
+        for b in 0..cols.div_ceil(KBLOCK) {
+            // Row `n` of the panel as 16 k-pairs (32-bit lanes) of this k-block.
+            let pairs: [__m512; 16] = core::array::from_fn(|n| {
+                let Some(row) = w.row(PANEL * p + n) else {
+                    return _mm512_setzero_ps();
+                };
+                let start = b * KBLOCK;
+                let take = |from: usize| -> __m512 {
+                    let m = mask(row.len().saturating_sub(from));
+                    // SAFETY: masked lanes only: columns `from .. min(from + 16, len)`.
+                    unsafe { _mm512_maskz_loadu_ps(m, row.as_ptr().wrapping_add(from)) }
+                };
+                let (lo, hi) = (take(start), take(start + 16));
+                // SAFETY: same-size reinterpretation of 32 bf16 as 16 32-bit lanes.
+                unsafe { core::mem::transmute::<__m512bh, __m512>(_mm512_cvtne2ps_pbh(hi, lo)) }
+            });
+            let transposed = transpose16(pairs);
+            for (q, v) in transposed.iter().enumerate() {
+                let at = p * per_panel + b * (KBLOCK / 2) + q;
+                if let Some(line) = lines.get_mut(at) {
+                    // SAFETY: `line` is 64 bytes.
+                    unsafe {
+                        _mm512_storeu_si512(line.0.as_mut_ptr().cast(), _mm512_castps_si512(*v))
+                    };
+                }
+            }
+        }
+    }
+}
+
+/// `W = vᵀ` packed into `lines`, as `PackedBf16::repack_columns` lays it out, bit for bit:
+/// each line interleaves 16 columns of two consecutive rows of `v` (one k-pair).
+pub(crate) fn pack_columns(
+    token: Avx512,
+    v: &crate::F32View<'_>,
+    lines: &mut [Line],
+    per_panel: usize,
+) {
+    let _ = token;
+    // SAFETY: the token proves AVX512F and AVX512-BF16.
+    unsafe { pack_columns_avx512(v, lines, per_panel) }
+}
+
+#[target_feature(enable = "avx512f,avx512bf16")]
+fn pack_columns_avx512(v: &crate::F32View<'_>, lines: &mut [Line], per_panel: usize) {
+    let (rows, cols) = (v.rows(), v.cols());
+    for q in 0..rows.div_ceil(2) {
+        let (even, odd) = (v.row(2 * q), v.row(2 * q + 1));
+        for p in 0..cols.div_ceil(PANEL) {
+            let from = p * PANEL;
+            let m = mask(cols - from);
+            let half = |row: Option<&[f32]>| -> __m512i {
+                let Some(row) = row else {
+                    return _mm512_castps_si512(_mm512_setzero_ps());
+                };
+                // SAFETY: masked lanes only: columns `from .. min(from + 16, cols)`.
+                let x = unsafe { _mm512_maskz_loadu_ps(m, row.as_ptr().wrapping_add(from)) };
+                // SAFETY: same-size reinterpretation of 16 bf16.
+                let h: __m256i = unsafe { core::mem::transmute(_mm512_cvtneps_pbh(x)) };
+                _mm512_cvtepu16_epi32(h)
+            };
+            // Lane `n`: the even row's value in the low half, the odd row's in the high.
+            let pair = _mm512_or_si512(half(even), _mm512_slli_epi32::<16>(half(odd)));
+            if let Some(line) = lines.get_mut(p * per_panel + q) {
+                // SAFETY: `line` is 64 bytes.
+                unsafe { _mm512_storeu_si512(line.0.as_mut_ptr().cast(), pair) };
+            }
+        }
+    }
+}
+
+/// Transposes 16 rows of 16 lanes: `out[c]` lane `r` is `rows[r]` lane `c`.
+#[target_feature(enable = "avx512f")]
+fn transpose16(rows: [__m512; 16]) -> [__m512; 16] {
+    // Pairs of rows interleaved within each 128-bit lane …
+    let t: [__m512; 16] = core::array::from_fn(|i| {
+        let (a, b) = (rows[i & !1], rows[i | 1]);
+        if i % 2 == 0 {
+            _mm512_unpacklo_ps(a, b)
+        } else {
+            _mm512_unpackhi_ps(a, b)
+        }
+    });
+    // … 4 × 4 blocks transposed within each lane …
+    let mut u = [_mm512_setzero_ps(); 16];
+    for j in 0..4 {
+        u[4 * j] = _mm512_shuffle_ps::<0x44>(t[4 * j], t[4 * j + 2]);
+        u[4 * j + 1] = _mm512_shuffle_ps::<0xEE>(t[4 * j], t[4 * j + 2]);
+        u[4 * j + 2] = _mm512_shuffle_ps::<0x44>(t[4 * j + 1], t[4 * j + 3]);
+        u[4 * j + 3] = _mm512_shuffle_ps::<0xEE>(t[4 * j + 1], t[4 * j + 3]);
+    }
+    // … and the 4 × 4 grid of 128-bit lanes transposed.
+    let mut out = [_mm512_setzero_ps(); 16];
+    for q in 0..4 {
+        let x0 = _mm512_shuffle_f32x4::<0x44>(u[q], u[4 + q]);
+        let x1 = _mm512_shuffle_f32x4::<0xEE>(u[q], u[4 + q]);
+        let y0 = _mm512_shuffle_f32x4::<0x44>(u[8 + q], u[12 + q]);
+        let y1 = _mm512_shuffle_f32x4::<0xEE>(u[8 + q], u[12 + q]);
+        out[q] = _mm512_shuffle_f32x4::<0x88>(x0, y0);
+        out[4 + q] = _mm512_shuffle_f32x4::<0xDD>(x0, y0);
+        out[8 + q] = _mm512_shuffle_f32x4::<0x88>(x1, y1);
+        out[12 + q] = _mm512_shuffle_f32x4::<0xDD>(x1, y1);
+    }
+    out
 }
 
 /// Where a micro-kernel writes: rows `row0..row0 + rows` and columns `col0..col0 + cols`
