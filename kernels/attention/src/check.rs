@@ -1,7 +1,7 @@
 //! Argument validation shared by every entry point: shapes first, then one cheap pass over
 //! the inputs that rules out NaN/Inf and overflow before any logit is formed.
 
-use unicorrn_tensor::{MatMut, MatRef};
+use unicorrn_tensor::{MatMut, MatRef, math};
 
 use crate::rows::iter_rows;
 use crate::{AttentionError, Operand};
@@ -179,39 +179,115 @@ fn divisible(operand: Operand, cols: usize, heads: usize) -> Result<(), Attentio
 
 /// Every row of `m` has a finite squared norm of at most [`MAX_ROW_SQUARED_NORM`].
 fn check_rows(m: MatRef<'_>, operand: Operand) -> Result<(), AttentionError> {
-    for (row, x) in iter_rows(m).enumerate() {
-        let squared: f32 = x.iter().map(|v| v * v).sum();
-        // NaN or Inf anywhere makes the sum NaN or Inf, so one comparison covers both.
-        if squared.is_nan() || squared > MAX_ROW_SQUARED_NORM {
-            return Err(match x.iter().position(|v| !v.is_finite()) {
-                Some(col) => AttentionError::NonFinite { operand, row, col },
-                None => AttentionError::TooLarge {
-                    operand,
-                    row,
-                    what: "squared norm",
-                    limit: MAX_ROW_SQUARED_NORM,
-                },
-            });
-        }
-    }
-    Ok(())
+    let Some(row) = math::vectorize(FirstBadRow {
+        m,
+        test: RowTest::SquaredNorm,
+    }) else {
+        return Ok(());
+    };
+    let x = m.row(row);
+    Err(match x.iter().position(|v| !v.is_finite()) {
+        Some(col) => AttentionError::NonFinite { operand, row, col },
+        None => AttentionError::TooLarge {
+            operand,
+            row,
+            what: "squared norm",
+            limit: MAX_ROW_SQUARED_NORM,
+        },
+    })
 }
 
 /// Every element of `m` is finite with magnitude at most `limit`.
 fn check_values(m: MatRef<'_>, operand: Operand, limit: f32) -> Result<(), AttentionError> {
-    for (row, x) in iter_rows(m).enumerate() {
-        if let Some(col) = x.iter().position(|v| v.is_nan() || v.abs() > limit) {
-            return Err(if x[col].is_finite() {
-                AttentionError::TooLarge {
-                    operand,
-                    row,
-                    what: "element magnitude",
-                    limit,
+    let Some(row) = math::vectorize(FirstBadRow {
+        m,
+        test: RowTest::Magnitude(limit),
+    }) else {
+        return Ok(());
+    };
+    let x = m.row(row);
+    let col = x
+        .iter()
+        .position(|v| v.is_nan() || v.abs() > limit)
+        .unwrap_or(0);
+    Err(if x[col].is_finite() {
+        AttentionError::TooLarge {
+            operand,
+            row,
+            what: "element magnitude",
+            limit,
+        }
+    } else {
+        AttentionError::NonFinite { operand, row, col }
+    })
+}
+
+/// What a row must pass.
+#[derive(Clone, Copy)]
+enum RowTest {
+    /// A finite squared norm of at most [`MAX_ROW_SQUARED_NORM`].
+    SquaredNorm,
+    /// Every element finite and at most this in magnitude.
+    Magnitude(f32),
+}
+
+/// The first row of `m` that fails `test`, scanned in 16 lanes per row (the scan decides
+/// only pass or fail, so the order of its additions does not matter; the error is then
+/// worked out on that row alone).
+struct FirstBadRow<'a> {
+    m: MatRef<'a>,
+    test: RowTest,
+}
+
+const LANES: usize = 16;
+
+impl math::SimdLoop for FirstBadRow<'_> {
+    type Output = Option<usize>;
+
+    #[inline(always)]
+    fn run(self) -> Option<usize> {
+        for (i, x) in iter_rows(self.m).enumerate() {
+            if row_fails(x, self.test) {
+                return Some(i);
+            }
+        }
+        None
+    }
+}
+
+/// Whether one row fails `test` (see [`FirstBadRow`]).
+#[inline(always)]
+fn row_fails(x: &[f32], test: RowTest) -> bool {
+    match test {
+        RowTest::SquaredNorm => {
+            let mut lanes = [0.0f32; LANES];
+            let mut chunks = x.chunks_exact(LANES);
+            for chunk in &mut chunks {
+                for (s, v) in lanes.iter_mut().zip(chunk) {
+                    *s += v * v;
                 }
-            } else {
-                AttentionError::NonFinite { operand, row, col }
-            });
+            }
+            let mut squared: f32 = chunks.remainder().iter().map(|v| v * v).sum();
+            for s in lanes {
+                squared += s;
+            }
+            // NaN or Inf anywhere makes the sum NaN or Inf: one comparison covers both.
+            squared.is_nan() || squared > MAX_ROW_SQUARED_NORM
+        }
+        RowTest::Magnitude(limit) => {
+            let mut worst = [0.0f32; LANES];
+            let mut chunks = x.chunks_exact(LANES);
+            for chunk in &mut chunks {
+                for (w, v) in worst.iter_mut().zip(chunk) {
+                    // `max` would drop a NaN; `+ 0·v` carries it (and an infinity) along.
+                    *w = w.max(v.abs()) + 0.0 * v;
+                }
+            }
+            let mut largest = 0.0f32;
+            for w in worst.into_iter().chain(chunks.remainder().iter().map(|v| v.abs() + 0.0 * v)) {
+                largest = if largest.is_nan() || w.is_nan() { f32::NAN } else { largest.max(w) };
+            }
+            largest.is_nan() || largest > limit
         }
     }
-    Ok(())
 }
