@@ -39,7 +39,7 @@ pub use param::{Param, Storage};
 pub use precision::{Precision, UnknownPrecision};
 pub use probe::{NoProbe, Probe};
 /// The bf16 kernel's backend and packed weight, for callers that choose or build them.
-pub use unicorrn_bf16_gemm::{Backend as Bf16Backend, PackedBf16};
+pub use unicorrn_bf16_gemm::{Backend as Bf16Backend, PackedBf16, round_to_bf16};
 pub use weights::{
     DType, LoadError, LoadKind, LoadReport, Loaded, Loader, Problem, SourceError, WeightPath,
     WeightSource,

@@ -164,6 +164,10 @@ pub struct LoadReport {
     pub copied: Vec<String>,
     /// Keys converted from half precision, with their stored type.
     pub converted: Vec<(String, DType)>,
+    /// In a bf16 load, the keys of the weights packed to bf16 (every other tensor is used
+    /// in f32), in load order; empty for an f32 load. `unicorrn convert --dtype bf16` stores
+    /// exactly these in bf16.
+    pub packed: Vec<String>,
     /// Everything wrong; empty for a successful load.
     pub problems: Vec<Problem>,
 }
@@ -411,7 +415,16 @@ impl<'l> WeightPath<'l> {
     /// whatever the precision: for a weight that is packed right away and then dropped (a
     /// bf16 load copies every other tensor out of the buffer).
     pub fn param_to_pack(&self, name: &str, shape: &[usize]) -> Param {
-        self.loader.take_attached(self.key(name), shape)
+        let key = self.key(name);
+        if self.loader.bf16.is_some() {
+            self.loader
+                .state
+                .borrow_mut()
+                .report
+                .packed
+                .push(key.clone());
+        }
+        self.loader.take_attached(key, shape)
     }
 
     /// The precision of the load (what [`Linear::load`](crate::Linear::load) builds).

@@ -284,8 +284,15 @@ fn row_fails(x: &[f32], test: RowTest) -> bool {
                 }
             }
             let mut largest = 0.0f32;
-            for w in worst.into_iter().chain(chunks.remainder().iter().map(|v| v.abs() + 0.0 * v)) {
-                largest = if largest.is_nan() || w.is_nan() { f32::NAN } else { largest.max(w) };
+            for w in worst
+                .into_iter()
+                .chain(chunks.remainder().iter().map(|v| v.abs() + 0.0 * v))
+            {
+                largest = if largest.is_nan() || w.is_nan() {
+                    f32::NAN
+                } else {
+                    largest.max(w)
+                };
             }
             largest.is_nan() || largest > limit
         }

@@ -337,6 +337,24 @@ pub struct ConvertArgs {
     pub input: PathBuf,
     /// The safetensors file to write.
     pub output: PathBuf,
+    /// Type of the weights a bf16 model packs: `f32` (every float tensor in f32, the exact
+    /// checkpoint) or `bf16` (those weights rounded to bf16, everything else in f32: half
+    /// the size, for `--precision bf16`, which then loads the same model as from the f32
+    /// file).
+    #[arg(long, value_enum, default_value_t = crate::model::PrecisionArg::F32)]
+    pub dtype: crate::model::PrecisionArg,
+    /// With `--dtype bf16`: the built-in config whose bf16 weights are rounded
+    /// (`large-stage2` or `tiny`).
+    #[arg(
+        long,
+        value_name = "NAME",
+        default_value = "large-stage2",
+        conflicts_with = "config"
+    )]
+    pub preset: String,
+    /// With `--dtype bf16`: a `config.json` (or `.yaml`) instead of a preset.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// `unicorrn download`.

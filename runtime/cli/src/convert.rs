@@ -15,7 +15,11 @@ use std::fs::{self, OpenOptions, Permissions};
 use std::io::ErrorKind;
 use std::path::{Path, PathBuf};
 
-use unicorrn_model::{PthError, convert_pth_to_safetensors};
+use std::collections::BTreeSet;
+
+use unicorrn_model::{
+    LoadOptions, Precision, PthCheckpoint, PthError, UniCorrn, convert_pth_to_safetensors_with,
+};
 
 use crate::CliError;
 use crate::args::ConvertArgs;
@@ -140,6 +144,7 @@ pub fn convert_into(
     input: &Path,
     out: &Path,
     dest: &Destination,
+    bf16_keys: &BTreeSet<String>,
 ) -> Result<unicorrn_model::ConvertReport, CliError> {
     let cannot_write = |what: &dyn std::fmt::Display| {
         CliError::new(format!("convert: cannot write {}: {what}", out.display()))
@@ -175,15 +180,41 @@ pub fn convert_into(
         .map_err(|e| cannot_write(&e))?
         .permissions();
     drop(placeholder);
-    let report = convert_pth_to_safetensors(input, &tmp_path).map_err(|e| match e {
-        PthError::Write { problem, .. } => cannot_write(&problem),
-        other => CliError::new(format!("{}: {other}", input.display())),
-    })?;
+    let report =
+        convert_pth_to_safetensors_with(input, &tmp_path, bf16_keys).map_err(|e| match e {
+            PthError::Write { problem, .. } => cannot_write(&problem),
+            other => CliError::new(format!("{}: {other}", input.display())),
+        })?;
     let mode = dest.keep.clone().unwrap_or(new_mode);
     fs::set_permissions(&tmp_path, mode).map_err(|e| cannot_write(&e))?;
     fs::rename(&tmp_path, &dest.file).map_err(|e| cannot_write(&e))?;
     tmp.0 = None;
     Ok(report)
+}
+
+/// The keys a bf16 model of the config `a` names packs, from a bf16 load of `input` (which
+/// also checks that the checkpoint fits the config).
+fn bf16_keys(a: &ConvertArgs) -> Result<BTreeSet<String>, CliError> {
+    let model_args = crate::model::ModelArgs {
+        preset: a.preset.clone(),
+        config: a.config.clone(),
+        ..crate::model::ModelArgs::default()
+    };
+    let (config, config_name) = crate::model::resolve_config(&model_args)?;
+    let source = PthCheckpoint::open(&a.input)
+        .map_err(|e| CliError::new(format!("{}: {e}", a.input.display())))?;
+    // Packing is the same on every backend; the portable one runs everywhere.
+    let options = LoadOptions {
+        precision: Precision::Bf16,
+        bf16_backend: Some(unicorrn_model::Bf16Backend::Portable),
+    };
+    let (_, report) = UniCorrn::load_with(&config, &source, &options).map_err(|e| {
+        CliError::new(format!(
+            "convert --dtype bf16: the weights {} do not fit the config {config_name}: {e}",
+            a.input.display()
+        ))
+    })?;
+    Ok(report.packed.into_iter().collect())
 }
 
 /// `unicorrn convert IN OUT`.
@@ -193,16 +224,35 @@ pub fn convert_into(
 pub fn run(ctx: &Context, a: &ConvertArgs) -> Result<(), CliError> {
     // Decided before the (long) read, so that a refused output costs nothing.
     let dest = destination(&a.output)?;
+    let keys = match a.dtype {
+        crate::model::PrecisionArg::F32 => BTreeSet::new(),
+        crate::model::PrecisionArg::Bf16 => {
+            let (keys, _) = step(
+                format!(
+                    "finding the weights a bf16 model packs in {}",
+                    a.input.display()
+                ),
+                ctx.verbosity,
+                || bf16_keys(a),
+            );
+            keys?
+        }
+    };
     let (report, _) = step(
         format!("converting {}", a.input.display()),
         ctx.verbosity,
-        || convert_into(&a.input, &a.output, &dest),
+        || convert_into(&a.input, &a.output, &dest, &keys),
     );
     let report = report?;
     ctx.say(format!(
-        "wrote {} tensors ({} parameters) to {}{}",
+        "wrote {} tensors ({} parameters{}) to {}{}",
         report.tensors,
         report.parameters,
+        if report.bf16.is_empty() {
+            String::new()
+        } else {
+            format!("; {} weights in bf16", report.bf16.len())
+        },
         a.output.display(),
         if report.stripped_module_prefix {
             "; stripped the `module.` prefix"

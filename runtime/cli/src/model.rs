@@ -178,6 +178,19 @@ pub fn load(
         Ok((model, report, parameters))
     });
     let (model, report, parameters) = loaded?;
+    let bf16_stored = report
+        .converted
+        .iter()
+        .filter(|(_, dtype)| *dtype == unicorrn_nn::DType::BF16)
+        .count();
+    if bf16_stored > 0 && args.precision == PrecisionArg::F32 && verbosity == Verbosity::Normal {
+        // An f32 run of a `convert --dtype bf16` file computes with rounded weights.
+        eprintln!(
+            "note: {bf16_stored} tensors of {} are stored in bf16: the f32 model uses them as \
+             stored, not the exact checkpoint (pass --precision bf16, or the f32 file)",
+            weights.display()
+        );
+    }
     Ok(LoadedModel {
         model,
         config,

@@ -483,6 +483,86 @@ fn convert_writes_exactly_the_fixture_weights() {
     }
 }
 
+/// `convert --dtype bf16` stores exactly the weights a bf16 model packs in bf16 (norms,
+/// biases and position encodings stay f32), at about half the size; a bf16 run of it
+/// matches a bf16 run of the f32 file byte for byte, and an f32 run of it says that it
+/// computes with rounded weights.
+#[test]
+fn convert_to_bf16_halves_the_file_and_gives_the_same_bf16_model() {
+    let fx = fixture_dir();
+    let config = fx.join("config.json");
+    let tmp = TempDir::new("convert-bf16");
+    let (exact, half) = (tmp.path("f32.safetensors"), tmp.path("bf16.safetensors"));
+    let pth = fx.join("checkpoint.pth");
+    ok(&["--quiet", "convert", s(&pth), s(&exact)]);
+    ok(&[
+        "--quiet",
+        "convert",
+        "--dtype",
+        "bf16",
+        "--config",
+        s(&config),
+        s(&pth),
+        s(&half),
+    ]);
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len() as f64;
+    assert!(
+        size(&half) < 0.6 * size(&exact),
+        "{} vs {}",
+        size(&half),
+        size(&exact)
+    );
+    let file = SafetensorsFile::open(&half).unwrap();
+    let mut bf16 = 0;
+    for key in file.keys() {
+        let dtype = file.raw(&key).unwrap().dtype;
+        if dtype == "BF16" {
+            bf16 += 1;
+            assert!(key.ends_with(".weight"), "{key} in bf16");
+        }
+        if key.ends_with(".bias") || key.contains("norm") || key.contains("abspe") {
+            assert_eq!(dtype, "F32", "{key} must stay f32");
+        }
+    }
+    assert!(bf16 > 0, "no tensor was written in bf16");
+    let (a, b) = fixture_pngs(&tmp);
+    let run = |weights: &Path, precision: &str| {
+        let args = [
+            "--threads",
+            "1",
+            "match",
+            s(&a),
+            s(&b),
+            "--config",
+            s(&config),
+            "--weights",
+            s(weights),
+            "--precision",
+            precision,
+            "--format",
+            "csv",
+        ];
+        let out = unicorrn(&args);
+        assert!(out.status.success(), "{}", describe(&args, &out));
+        (
+            out.stdout,
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let ((from_exact, _), (from_half, _)) = (run(&exact, "bf16"), run(&half, "bf16"));
+    assert!(
+        from_exact == from_half,
+        "the bf16 file changed the bf16 model's matches"
+    );
+    let (_, note) = run(&half, "f32");
+    assert!(
+        note.contains("stored in bf16"),
+        "no note on an f32 run of a bf16 file:\n{note}"
+    );
+    let (_, quiet) = run(&exact, "f32");
+    assert!(!quiet.contains("stored in bf16"), "{quiet}");
+}
+
 #[test]
 fn convert_refuses_truncated_and_corrupt_checkpoints() {
     let bytes = std::fs::read(fixture_dir().join("checkpoint.pth")).unwrap();

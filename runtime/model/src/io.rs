@@ -39,10 +39,11 @@ impl Input<'_> {
 /// ([`UniCorrn::load_with`](crate::UniCorrn::load_with)).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LoadOptions {
-    /// Arithmetic of every Linear layer and sparse convolution: f32 (the default, the parity
-    /// path) or bf16 (weights packed once at load, the f32 tensors dropped; LayerNorm,
-    /// softmax, the attention products, the coordinate streams, the position encodings and
-    /// the kNN pooling stay f32).
+    /// Arithmetic of every Linear layer, sparse convolution and attention product: f32 (the
+    /// default, the parity path) or bf16 (weights packed once at load, the f32 tensors
+    /// dropped; the attention's `q·kᵀ` and `P·V` in bf16 with f32 accumulation; LayerNorm,
+    /// the softmax, the coordinate streams, the position encodings and the kNN pooling stay
+    /// f32).
     pub precision: Precision,
     /// The bf16 kernel for [`Precision::Bf16`]; `None`: the `UNICORRN_BF16_BACKEND`
     /// override if set, else the fastest this CPU has (AMX, AVX512-BF16, portable f32).

@@ -62,7 +62,10 @@ pub use preprocess::{
     upscale_int_queries, upscale_predictions,
 };
 pub use presets::{Preset, large_stage2_shapes};
-pub use pth::{ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors};
+pub use pth::{
+    ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors,
+    convert_pth_to_safetensors_with,
+};
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
 pub use timing::{STAGE_NAMES, Stage, StageTimes};
 /// The arithmetic of the dense layers and the bf16 kernel's backend, chosen at load.

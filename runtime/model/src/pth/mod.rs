@@ -15,7 +15,7 @@
 mod pickle;
 mod zip;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -214,6 +214,9 @@ pub struct ConvertReport {
     pub converted: Vec<(String, DType)>,
     /// Tensors of a non-float type, written in their own type.
     pub kept_type: Vec<(String, DType)>,
+    /// Tensors written in bf16 (rounded to nearest, ties to even, as the bf16 kernels round
+    /// their weights), by request of [`convert_pth_to_safetensors_with`].
+    pub bf16: Vec<String>,
 }
 
 /// A `.pth` checkpoint's model state dict, memory-mapped (or in memory) and validated once: every tensor's
@@ -374,7 +377,7 @@ impl PthCheckpoint {
     }
 
     /// Writes the model tensors to `out` as safetensors.
-    fn write(&self, out: &Path) -> Result<ConvertReport, PthError> {
+    fn write(&self, out: &Path, bf16_keys: &BTreeSet<String>) -> Result<ConvertReport, PthError> {
         let mut report = ConvertReport {
             tensors: self.entries.len(),
             parameters: 0,
@@ -382,11 +385,22 @@ impl PthCheckpoint {
             dropped: self.dropped.clone(),
             converted: Vec::new(),
             kept_type: Vec::new(),
+            bf16: Vec::new(),
         };
         let mut blobs = Vec::with_capacity(self.entries.len());
         for (key, e) in &self.entries {
             report.parameters += e.numel();
             let raw = e.gather(self.file.bytes());
+            let is_float = matches!(e.elem, Elem::F32 | Elem::F16 | Elem::BF16);
+            if is_float && bf16_keys.contains(key) {
+                report.bf16.push(key.clone());
+                let bytes = to_f32(e.elem, &raw)
+                    .iter()
+                    .flat_map(|&x| unicorrn_nn::round_to_bf16(x).to_bits().to_le_bytes())
+                    .collect();
+                blobs.push((key, Dtype::BF16, &e.shape, bytes));
+                continue;
+            }
             let (dtype, bytes) = match e.elem {
                 Elem::F32 => (Dtype::F32, raw),
                 Elem::F16 | Elem::BF16 => {
@@ -430,7 +444,22 @@ impl PthCheckpoint {
 /// [`PthError`] naming what is malformed in the input, or [`PthError::Write`] /
 /// [`PthError::Io`] when the output cannot be written.
 pub fn convert_pth_to_safetensors(input: &Path, output: &Path) -> Result<ConvertReport, PthError> {
-    PthCheckpoint::open(input)?.write(output)
+    convert_pth_to_safetensors_with(input, output, &BTreeSet::new())
+}
+
+/// [`convert_pth_to_safetensors`], writing the float tensors named in `bf16_keys` in bf16
+/// (the rest as there): for a checkpoint that a bf16 model loads at half the size. The keys
+/// a bf16 model packs are its [`LoadReport::packed`](unicorrn_nn::LoadReport::packed); loaded
+/// in bf16, the file gives the same model as the f32 file, bit for bit.
+///
+/// # Errors
+/// As [`convert_pth_to_safetensors`].
+pub fn convert_pth_to_safetensors_with(
+    input: &Path,
+    output: &Path,
+    bf16_keys: &BTreeSet<String>,
+) -> Result<ConvertReport, PthError> {
+    PthCheckpoint::open(input)?.write(output, bf16_keys)
 }
 
 /// Checks a tensor view against its storage entry and locates it in the file.
