@@ -3,8 +3,8 @@
 //! Layers, lowest first: `kernels/` (0), `geometry/` (1), `backbones/` (2), `decoder/` (3),
 //! `runtime/` (4); `tests/` may use everything. A crate's normal and build dependencies may
 //! point only to lower layers, or to a sibling in the same folder where that folder's README
-//! allows it (backbones and runtime build on their own base crates; kernels use only
-//! `unicorrn-tensor`).
+//! allows it (backbones and runtime build on their own base crates; kernels use only the
+//! two GEMM crates, `unicorrn-tensor` and `unicorrn-bf16-gemm`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -147,7 +147,9 @@ fn dependencies_point_down_the_layers() {
             };
             let (dep_layer, dep_folder) = layer_of(&root, &target.dir);
             let ok = if folder == "kernels" {
-                dep == "unicorrn-tensor" && m.name != "unicorrn-tensor"
+                // The two GEMM crates are the kernels' base and depend on no workspace crate.
+                let bases = ["unicorrn-tensor", "unicorrn-bf16-gemm"];
+                bases.contains(&dep.as_str()) && !bases.contains(&m.name.as_str())
             } else {
                 dep_layer < layer || (dep_layer == layer && dep_folder == folder && layer != 5)
             };

@@ -17,3 +17,4 @@ mod parity_ptv3;
 mod parity_vit;
 mod preprocess;
 mod pth;
+mod workspace;

@@ -42,6 +42,20 @@ pub struct QueryDecoder {
     info_embed: Mlp,
 }
 
+/// The working memory of [`QueryDecoder::forward_in`]: grows on first use, then reused.
+#[derive(Default)]
+pub struct DecoderScratch {
+    side: MemorySide,
+    chunk: ChunkScratch,
+    hidden: Vec<f32>,
+}
+
+impl core::fmt::Debug for DecoderScratch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("DecoderScratch").finish_non_exhaustive()
+    }
+}
+
 impl QueryDecoder {
     /// Loads the decoder below `path` (the `decoder` module). The position embeddings'
     /// pseudo-inverses are computed here, once.
@@ -151,6 +165,35 @@ impl QueryDecoder {
         probe: &mut dyn Probe,
         par: Par,
     ) -> Result<Matches, MatchingError> {
+        let mut scratch = DecoderScratch::default();
+        self.forward_in(&mut scratch, source, memory, queries, options, probe, par)
+    }
+
+    /// [`forward`](Self::forward) with the layers' working memory in `scratch` (the memory
+    /// side's keys and values, the packed attention memory, the query chunks' buffers),
+    /// kept by the caller and reused by the next call: same results, bit for bit.
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "forward's arguments and the working memory"
+    )]
+    pub fn forward_in(
+        &self,
+        scratch: &mut DecoderScratch,
+        source: Source<'_>,
+        memory: Memory<'_>,
+        queries: MatRef<'_>,
+        options: &RunOptions,
+        probe: &mut dyn Probe,
+        par: Par,
+    ) -> Result<Matches, MatchingError> {
+        let DecoderScratch {
+            side,
+            chunk: scratch,
+            hidden,
+        } = scratch;
         let (src, tgt) = (source.modality(), memory.modality());
         self.check_inputs(&source, &memory, queries, options)?;
         let cfg = &self.config;
@@ -246,13 +289,11 @@ impl QueryDecoder {
         let mut h = Mat::zeros(nq, r);
         let mut gm = Mat::zeros(nq, GM_WIDTH);
         let mut qpos = Mat::zeros(nq, src.coord_dim());
-        let mut side = MemorySide::default();
-        let mut scratch = ChunkScratch::default();
         let chunk = options.query_chunk;
         for (l, block) in self.blocks.iter().enumerate() {
             let appearance_only = l == 0;
             let rope = (!appearance_only).then_some(&key_rope);
-            block.prepare_memory(mem.as_ref(), rope, cfg.heads, &mut side, par)?;
+            block.prepare_memory(mem.as_ref(), rope, cfg.heads, side, par)?;
             // Keys and values validated and packed once per layer, for every chunk.
             let memory =
                 side.prepare(&positions, gm_values.as_ref(), &mut scratch.attention, par)?;
@@ -275,7 +316,7 @@ impl QueryDecoder {
                     gm: gm_all.row_block_mut(start, c)?,
                     rope: table.as_ref(),
                 };
-                block.forward_chunk(state, &memory, cfg.heads, &positions, &mut scratch, par)?;
+                block.forward_chunk(state, &memory, cfg.heads, &positions, scratch, par)?;
             }
             if record {
                 probe.record(&format!("dec.layer{l}.q"), q.as_ref());
@@ -293,9 +334,8 @@ impl QueryDecoder {
         let mut corr = Mat::zeros(nq, cd);
         tgt_encoding.decode(h.as_ref(), corr.as_mut())?;
         let mut info = Mat::zeros(nq, 1);
-        let mut hidden = Vec::new();
         self.info_embed
-            .forward(q.as_ref(), info.as_mut(), &mut hidden, par)?;
+            .forward(q.as_ref(), info.as_mut(), hidden, par)?;
         if record {
             probe.record("out.corr_predictions", corr.as_ref());
             probe.record("out.info_predictions", info.as_ref());

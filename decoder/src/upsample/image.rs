@@ -100,6 +100,39 @@ impl ImageUpsampler {
         probe: &mut dyn Probe,
         name: &str,
     ) -> Result<UpsampledImage, ForwardError> {
+        let mut hidden = Vec::new();
+        self.forward_in(
+            &mut hidden,
+            backbone,
+            fused,
+            height,
+            width,
+            par,
+            probe,
+            name,
+        )
+    }
+
+    /// [`forward`](Self::forward) with the MLP's hidden activations in `hidden`, kept by the
+    /// caller and reused by the next call.
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "forward's arguments and the working memory"
+    )]
+    pub fn forward_in(
+        &self,
+        hidden: &mut Vec<f32>,
+        backbone: MatRef<'_>,
+        fused: MatRef<'_>,
+        height: usize,
+        width: usize,
+        par: Par,
+        probe: &mut dyn Probe,
+        name: &str,
+    ) -> Result<UpsampledImage, ForwardError> {
         let c = &self.config;
         let n = height.checked_mul(width).ok_or(TensorError::Overflow {
             tensor: "image grid",
@@ -122,9 +155,8 @@ impl ImageUpsampler {
         }
         let cat = Mat::from_vec(cat, n, width_in)?;
         let mut local = Mat::zeros(n, c.out_channels * c.factor * c.factor);
-        let mut hidden = Vec::new();
         self.mlp
-            .forward(cat.as_ref(), local.as_mut(), &mut hidden, par)?;
+            .forward(cat.as_ref(), local.as_mut(), hidden, par)?;
         let feat = pixel_shuffle(local.as_ref(), height, width, c.factor)?;
         if probe.enabled() {
             probe.record(&format!("{name}.feat_f"), feat.as_ref());

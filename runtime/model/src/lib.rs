@@ -43,6 +43,7 @@ mod presets;
 mod pth;
 mod safetensors_file;
 mod timing;
+mod workspace;
 
 pub use config::{ConfigError, ModelConfig, bounds as config_bounds};
 pub use error::ModelError;
@@ -70,3 +71,4 @@ pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
 pub use timing::{STAGE_NAMES, Stage, StageTimes};
 /// The arithmetic of the dense layers and the bf16 kernel's backend, chosen at load.
 pub use unicorrn_nn::{Bf16Backend, Precision};
+pub use workspace::Workspace;

@@ -3,8 +3,10 @@
 
 use core::time::Duration;
 
-use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
-use unicorrn_decoder::matching::{Memory, QueryDecoder, Source, corr_to_pixels};
+use std::sync::{Arc, Mutex};
+
+use unicorrn_decoder::fusion::{FusionEncoder, FusionSide, cell_centres};
+use unicorrn_decoder::matching::{DecoderScratch, Memory, QueryDecoder, Source, corr_to_pixels};
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
 use unicorrn_nn::{Bf16Backend, LoadReport, Loader, NoProbe, Precision, Probe, WeightSource};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
@@ -15,7 +17,7 @@ use crate::io::{
     Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
 };
 use crate::timing::{Stage, StageClock, StageTimes};
-use crate::{ConfigError, ModelConfig, ModelError};
+use crate::{ConfigError, ModelConfig, ModelError, Workspace};
 
 /// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
 ///
@@ -30,6 +32,9 @@ pub struct UniCorrn {
     decoder: QueryDecoder,
     /// The backend of a bf16 load; `None` for f32.
     bf16: Option<Bf16Backend>,
+    /// The working memory of the last forward, for the next one (shared by clones; a
+    /// forward that finds it taken by another makes its own).
+    workspace: Arc<Mutex<Option<Workspace>>>,
 }
 
 /// A module refused its config at build time: the config's section names it.
@@ -132,6 +137,7 @@ impl UniCorrn {
             decoder: QueryDecoder::load(&root.at("decoder"), &dec)
                 .map_err(|e| refused("DECODER", &e))?,
             bf16,
+            workspace: Arc::default(),
         };
         let report = loader.finish(&[])?;
         Ok((model, report))
@@ -178,6 +184,44 @@ impl UniCorrn {
             .map(|(c, _)| c)
     }
 
+    /// [`forward`](Self::forward) in the caller's working memory: `workspace` grows on its
+    /// first forward and is reused by the next ones (keep one per thread that runs
+    /// forwards). Same results as [`forward`](Self::forward), bit for bit.
+    ///
+    /// # Errors
+    /// As [`forward`](Self::forward).
+    pub fn forward_in(
+        &self,
+        workspace: &mut Workspace,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+    ) -> Result<Correspondences, ModelError> {
+        self.forward_observed(workspace, src, tgt, queries, options, probe, None)
+            .map(|(c, _)| c)
+    }
+
+    /// Frees the working memory the model keeps from its last forward (see [`Workspace`]);
+    /// the next forward allocates it again.
+    pub fn release_workspace(&self) {
+        if let Ok(mut kept) = self.workspace.lock() {
+            *kept = None;
+        }
+    }
+
+    /// `f` in the model's kept workspace, or a new one when another forward holds it.
+    fn in_kept_workspace<T>(&self, f: impl FnOnce(&mut Workspace) -> T) -> T {
+        let kept = self.workspace.lock().ok().and_then(|mut w| w.take());
+        let mut workspace = kept.unwrap_or_default();
+        let out = f(&mut workspace);
+        if let Ok(mut slot) = self.workspace.lock() {
+            *slot = Some(workspace);
+        }
+        out
+    }
+
     /// [`forward`](Self::forward), also returning what each side went through (the cloud
     /// levels with their serialization, patches and position cache; the image grids).
     ///
@@ -191,7 +235,9 @@ impl UniCorrn {
         options: &ForwardOptions,
         probe: &mut dyn Probe,
     ) -> Result<(Correspondences, Trace), ModelError> {
-        self.forward_observed(src, tgt, queries, options, probe, None)
+        self.in_kept_workspace(|ws| {
+            self.forward_observed(ws, src, tgt, queries, options, probe, None)
+        })
     }
 
     /// [`forward`](Self::forward) with the wall time of each stage: `observer`, when given,
@@ -207,12 +253,19 @@ impl UniCorrn {
         options: &ForwardOptions,
         observer: Option<&mut dyn FnMut(Stage, Duration)>,
     ) -> Result<(Correspondences, StageTimes), ModelError> {
-        self.forward_observed(src, tgt, queries, options, &mut NoProbe, observer)
-            .map(|(c, trace)| (c, trace.times))
+        self.in_kept_workspace(|ws| {
+            self.forward_observed(ws, src, tgt, queries, options, &mut NoProbe, observer)
+        })
+        .map(|(c, trace)| (c, trace.times))
     }
 
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "forward's arguments, the working memory and the stage observer"
+    )]
     fn forward_observed(
         &self,
+        ws: &mut Workspace,
         src: Input<'_>,
         tgt: Input<'_>,
         queries: MatRef<'_>,
@@ -238,7 +291,7 @@ impl UniCorrn {
         }
         let mut clock = StageClock::new(observer);
         let (enc_src, enc_tgt, up_src, up_tgt) =
-            self.encode_fuse_upsample(src, tgt, options, probe, &mut clock)?;
+            self.encode_fuse_upsample(ws, src, tgt, options, probe, &mut clock)?;
         if probe.enabled() {
             // The fixtures record the upsampled cell centres once (of the first image side).
             if let Some(up) = [&up_src, &up_tgt].into_iter().find(|u| u.coord.is_none()) {
@@ -250,7 +303,7 @@ impl UniCorrn {
         }
 
         let matches = clock.run(Stage::Decoder, || {
-            self.decode(&up_src, &up_tgt, queries, options, probe)
+            self.decode(&mut ws.decoder, &up_src, &up_tgt, queries, options, probe)
         })?;
         let trace = Trace {
             src: trace(enc_src, up_src.grid),
@@ -283,24 +336,36 @@ impl UniCorrn {
                 ),
             });
         }
-        let probe: &mut dyn Probe = &mut NoProbe;
-        let mut clock = StageClock::new(None);
-        let (_, _, up_src, up_tgt) = self.encode_fuse_upsample(
-            Input::Image(src),
-            Input::Image(tgt),
-            options,
-            probe,
-            &mut clock,
-        )?;
-        let forward = self.decode(&up_src, &up_tgt, queries, options, probe)?;
-        let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
-        let backward = self.decode(&up_tgt, &up_src, back_queries.as_ref(), options, probe)?;
-        Ok((forward, backward))
+        self.in_kept_workspace(|ws| {
+            let probe: &mut dyn Probe = &mut NoProbe;
+            let mut clock = StageClock::new(None);
+            let (_, _, up_src, up_tgt) = self.encode_fuse_upsample(
+                ws,
+                Input::Image(src),
+                Input::Image(tgt),
+                options,
+                probe,
+                &mut clock,
+            )?;
+            let forward =
+                self.decode(&mut ws.decoder, &up_src, &up_tgt, queries, options, probe)?;
+            let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
+            let backward = self.decode(
+                &mut ws.decoder,
+                &up_tgt,
+                &up_src,
+                back_queries.as_ref(),
+                options,
+                probe,
+            )?;
+            Ok((forward, backward))
+        })
     }
 
     /// Both sides through their backbones, the fusion encoder and their upsamplers.
     fn encode_fuse_upsample(
         &self,
+        ws: &mut Workspace,
         src: Input<'_>,
         tgt: Input<'_>,
         options: &ForwardOptions,
@@ -312,8 +377,11 @@ impl UniCorrn {
             pick(src, "img_src.", "pcd_src."),
             pick(tgt, "img_tgt.", "pcd_tgt."),
         );
-        let mut vit_scratch = VitScratch::new();
-        let mut pt_scratch = PtScratch::new();
+        let Workspace {
+            vit: [vit_a, vit_b],
+            pt: [pt_a, pt_b],
+            ..
+        } = ws;
         // Two images of one size: on several threads each image goes through the ViT on its
         // own half of them, so that no thread waits at the end of an op for the other
         // (LayerNorm, GELU and the attention's row blocks split unevenly); on one thread
@@ -326,23 +394,17 @@ impl UniCorrn {
             let [enc_src, enc_tgt] = clock
                 .run(Stage::ImageEncoder, || match halves(par) {
                     Some((pa, pb)) => {
-                        let encode = |image, par| {
-                            self.image_encoder.forward(
-                                image,
-                                &mut VitScratch::new(),
-                                par,
-                                &mut NoProbe,
-                            )
-                        };
-                        let (ea, eb) = rayon::join(|| encode(a, pa), || encode(b, pb));
+                        let (ea, eb) = rayon::join(
+                            || self.image_encoder.forward(a, vit_a, pa, &mut NoProbe),
+                            || self.image_encoder.forward(b, vit_b, pb, &mut NoProbe),
+                        );
                         Ok([ea?, eb?])
                     }
-                    None => self
-                        .image_encoder
-                        .forward_pair([a, b], &mut vit_scratch, par),
+                    None => self.image_encoder.forward_pair([a, b], vit_a, par),
                 })
                 .map_err(|e| ModelError::forward("img_encoder", &e))?;
             return self.fuse_upsample(
+                ws,
                 Encoded::Image(enc_src),
                 Encoded::Image(enc_tgt),
                 (src, tgt),
@@ -358,24 +420,21 @@ impl UniCorrn {
             && about_equal(a.len(), b.len())
         {
             let (enc_src, enc_tgt) = clock.run(Stage::PointEncoder, || {
-                let encode = |input, side, schedule, prefix, par| {
-                    let (mut vit, mut pt) = (VitScratch::new(), PtScratch::new());
-                    self.encode(
-                        input,
-                        side,
-                        schedule,
-                        prefix,
-                        &mut (&mut vit, &mut pt),
-                        par,
-                        &mut NoProbe,
-                    )
-                };
                 rayon::join(
-                    || encode(src, "src", &options.src_schedule, src_prefix, pa),
-                    || encode(tgt, "tgt", &options.tgt_schedule, tgt_prefix, pb),
+                    || {
+                        let mut scratch = (&mut *vit_a, &mut *pt_a);
+                        let (schedule, np) = (&options.src_schedule, &mut NoProbe);
+                        self.encode(src, "src", schedule, src_prefix, &mut scratch, pa, np)
+                    },
+                    || {
+                        let mut scratch = (&mut *vit_b, &mut *pt_b);
+                        let (schedule, np) = (&options.tgt_schedule, &mut NoProbe);
+                        self.encode(tgt, "tgt", schedule, tgt_prefix, &mut scratch, pb, np)
+                    },
                 )
             });
             return self.fuse_upsample(
+                ws,
                 enc_src?,
                 enc_tgt?,
                 (src, tgt),
@@ -385,7 +444,7 @@ impl UniCorrn {
                 clock,
             );
         }
-        let mut scratch = (&mut vit_scratch, &mut pt_scratch);
+        let mut scratch = (vit_a, pt_a);
         let enc_src = clock.run(backbone_stage(src), || {
             self.encode(
                 src,
@@ -410,6 +469,7 @@ impl UniCorrn {
         })?;
 
         self.fuse_upsample(
+            ws,
             enc_src,
             enc_tgt,
             (src, tgt),
@@ -423,10 +483,11 @@ impl UniCorrn {
     /// The encoded sides through the fusion encoder and their upsamplers.
     #[allow(
         clippy::too_many_arguments,
-        reason = "both sides, their inputs and prefixes, threads, probe and clock"
+        reason = "the working memory, both sides, their inputs and prefixes, threads, probe and clock"
     )]
     fn fuse_upsample(
         &self,
+        ws: &mut Workspace,
         mut enc_src: Encoded,
         mut enc_tgt: Encoded,
         (src, tgt): (Input<'_>, Input<'_>),
@@ -435,12 +496,18 @@ impl UniCorrn {
         probe: &mut dyn Probe,
         clock: &mut StageClock<'_>,
     ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
+        let Workspace {
+            fusion,
+            point_upsampler: [points_a, points_b],
+            image_upsampler: [image_a, image_b],
+            ..
+        } = ws;
         let fused = clock
             .run(Stage::Fusion, || {
                 self.fusion.forward(
                     fusion_side(&mut enc_src),
                     fusion_side(&mut enc_tgt),
-                    &mut FusionScratch::new(),
+                    fusion,
                     par,
                     probe,
                 )
@@ -461,21 +528,25 @@ impl UniCorrn {
             let (up_src, up_tgt) = clock.run(upsampler_stage(src), || {
                 rayon::join(
                     || {
+                        let scratch = (&mut *image_a, &mut *points_a);
                         self.upsample(
                             &mut enc_src,
                             &fused.src,
                             "src",
                             src_prefix,
+                            scratch,
                             pa,
                             &mut NoProbe,
                         )
                     },
                     || {
+                        let scratch = (&mut *image_b, &mut *points_b);
                         self.upsample(
                             &mut enc_tgt,
                             &fused.tgt,
                             "tgt",
                             tgt_prefix,
+                            scratch,
                             pb,
                             &mut NoProbe,
                         )
@@ -485,10 +556,28 @@ impl UniCorrn {
             return Ok((enc_src, enc_tgt, up_src?, up_tgt?));
         }
         let up_src = clock.run(upsampler_stage(src), || {
-            self.upsample(&mut enc_src, &fused.src, "src", src_prefix, par, probe)
+            let scratch = (&mut *image_a, &mut *points_a);
+            self.upsample(
+                &mut enc_src,
+                &fused.src,
+                "src",
+                src_prefix,
+                scratch,
+                par,
+                probe,
+            )
         })?;
         let up_tgt = clock.run(upsampler_stage(tgt), || {
-            self.upsample(&mut enc_tgt, &fused.tgt, "tgt", tgt_prefix, par, probe)
+            let scratch = (&mut *image_a, &mut *points_a);
+            self.upsample(
+                &mut enc_tgt,
+                &fused.tgt,
+                "tgt",
+                tgt_prefix,
+                scratch,
+                par,
+                probe,
+            )
         })?;
         Ok((enc_src, enc_tgt, up_src, up_tgt))
     }
@@ -497,6 +586,7 @@ impl UniCorrn {
     /// memory.
     fn decode(
         &self,
+        scratch: &mut DecoderScratch,
         up_src: &Upsampled,
         up_tgt: &Upsampled,
         queries: MatRef<'_>,
@@ -533,7 +623,15 @@ impl UniCorrn {
         };
         let matches = self
             .decoder
-            .forward(source, memory, queries, &options.run_options(), probe, par)
+            .forward_in(
+                scratch,
+                source,
+                memory,
+                queries,
+                &options.run_options(),
+                probe,
+                par,
+            )
             .map_err(|e| ModelError::forward("decoder", &e))?;
         Ok(Correspondences {
             corr: matches.corr,
@@ -576,13 +674,19 @@ impl UniCorrn {
         }
     }
 
-    /// One side's fused tokens onto the decoder's resolution (`H/4 × W/4`, or level 1).
+    /// One side's fused tokens onto the decoder's resolution (`H/4 × W/4`, or level 1), in
+    /// `scratch` (the image upsampler's hidden activations, the point upsampler's buffers).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the side, its fused tokens, names, scratch, threads and probe are all distinct"
+    )]
     fn upsample(
         &self,
         encoded: &mut Encoded,
         fused: &Mat,
         side: &'static str,
         prefix: &'static str,
+        (image_hidden, points): (&mut Vec<f32>, &mut PointUpsamplerScratch),
         par: Par,
         probe: &mut dyn Probe,
     ) -> Result<Upsampled, ModelError> {
@@ -590,7 +694,8 @@ impl UniCorrn {
             Encoded::Image(image) => {
                 let up = self
                     .image_upsampler
-                    .forward(
+                    .forward_in(
+                        image_hidden,
                         image.tokens.as_ref(),
                         fused.as_ref(),
                         image.rows,
@@ -613,13 +718,7 @@ impl UniCorrn {
                 };
                 let feat = self
                     .point_upsampler
-                    .forward(
-                        fused.as_ref(),
-                        cloud,
-                        &mut PointUpsamplerScratch::new(),
-                        par,
-                        &mut probe,
-                    )
+                    .forward(fused.as_ref(), cloud, points, par, &mut probe)
                     .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", &e))?;
                 // The upsampler wrote the parent level (level 1 of the official model).
                 let parent = cloud.levels.len().saturating_sub(2);
