@@ -5,7 +5,9 @@
 //! Per direction it reports the median wall seconds over `--reps` forwards, the seconds of
 //! each stage (of the median forward), the GFLOP/s the dense GEMMs reached (calls on all
 //! threads, wall clock) and the attention tiles' per-thread GFLOP/s, and the peak RSS of
-//! that direction. `--json` prints one document whose fields are listed in the README.
+//! that direction. The reps of a direction share the model's workspace (the first grows
+//! it, the others reuse it, as request after request of a server); each direction starts
+//! from an empty one. `--json` prints one document whose fields are listed in the README.
 //!
 //! `--precision bf16` times the model with bf16 Linear layers and sparse convolutions
 //! (packed once at load; the backend is the fastest the CPU has, or
@@ -306,6 +308,10 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
     // The first forward of each direction, for --compare-f32.
     let mut outputs = Vec::new();
     for &direction in &directions {
+        // Each direction starts from an empty workspace, which its reps then reuse (as a
+        // server does), so that its peak RSS is its own and not the union of the working
+        // memory of every direction before it.
+        model.release_workspace();
         reset_peak_rss();
         let (src, tgt, queries) = inputs.direction(direction);
         let name = direction.name();
