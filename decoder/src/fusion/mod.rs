@@ -16,7 +16,7 @@ use alloc::vec::Vec;
 
 use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, NoProbe, Probe, WeightPath};
 use unicorrn_ptv3::EncodedCloud;
-use unicorrn_tensor::{Mat, MatRef, Par};
+use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
 
 use block::FusionBlock;
 pub use coords::cell_centres;
@@ -140,19 +140,6 @@ struct SideScratch {
     hidden: Vec<f32>,
 }
 
-/// `par` split in two for the two sides, or `None` where that cannot help: one thread, or
-/// a build without threads.
-fn split_threads(par: Par) -> Option<(Par, Par)> {
-    let n = par.degree();
-    (cfg!(feature = "std") && n >= 2).then(|| (Par::threads(n / 2), Par::threads(n - n / 2)))
-}
-
-/// Whether two sides of `a` and `b` tokens are close enough in size for one half of the
-/// threads each (the smaller at least 4/5 of the larger).
-fn about_equal(a: usize, b: usize) -> bool {
-    5 * a.min(b) >= 4 * a.max(b)
-}
-
 impl FusionScratch {
     /// Empty scratch.
     pub fn new() -> Self {
@@ -249,8 +236,10 @@ impl FusionEncoder {
         // The two updates of a block read only the block's inputs (the target update reads
         // the *input* source, not the new one, §4.3), so with several threads and sides of
         // about one size they run side by side, each on half of the threads.
-        let side_by_side = split_threads(par)
-            .filter(|_| !probe.enabled() && about_equal(x_src.rows(), x_tgt.rows()));
+        // Side by side only with threads to split (a build without them has none).
+        let side_by_side = par.halves().filter(|_| {
+            cfg!(feature = "std") && !probe.enabled() && about_equal(x_src.rows(), x_tgt.rows())
+        });
         for (i, block) in self.blocks.iter().enumerate() {
             let ls = src.layer(block, both_points, par)?;
             let lt = tgt.layer(block, both_points, par)?;

@@ -42,15 +42,49 @@ pub(crate) fn check(
     outputs: &[MatMut<'_>],
     heads: usize,
 ) -> Result<Plan, AttentionError> {
-    // All shapes first (as one call reports them), then the scans of each part.
-    check_shapes(q, k, values, outputs, heads)?;
-    let plan = check_memory(k, values, heads)?;
-    check_queries(q, outputs, values, plan)
+    // All shapes first (as one call reports them), then the scans of each part. The keys
+    // are named first where they disagree with the queries.
+    if heads == 0 {
+        return Err(AttentionError::NoHeads);
+    }
+    dim(Operand::Key, "cols", q.cols(), k.cols())?;
+    if q.cols() == 0 {
+        return Err(AttentionError::ZeroHeadDim);
+    }
+    divisible(Operand::Query, q.cols(), heads)?;
+    let plan = memory_shapes(k, values, heads)?;
+    let plan = query_shapes(q, outputs, values, plan)?;
+    scan_memory(k, values)?;
+    check_rows(q, Operand::Query)?;
+    Ok(plan)
 }
 
 /// The keys' and values' part of [`check`]: shapes, then one scan. The plan it returns has
 /// no queries yet.
 pub(crate) fn check_memory(
+    k: MatRef<'_>,
+    values: &[MatRef<'_>],
+    heads: usize,
+) -> Result<Plan, AttentionError> {
+    let plan = memory_shapes(k, values, heads)?;
+    scan_memory(k, values)?;
+    Ok(plan)
+}
+
+/// The queries' and outputs' part of [`check`], against a checked memory `plan` of
+/// `values`.
+pub(crate) fn check_queries(
+    q: MatRef<'_>,
+    outputs: &[MatMut<'_>],
+    values: &[MatRef<'_>],
+    plan: Plan,
+) -> Result<Plan, AttentionError> {
+    let plan = query_shapes(q, outputs, values, plan)?;
+    check_rows(q, Operand::Query)?;
+    Ok(plan)
+}
+
+fn memory_shapes(
     k: MatRef<'_>,
     values: &[MatRef<'_>],
     heads: usize,
@@ -69,12 +103,6 @@ pub(crate) fn check_memory(
         dim(Operand::Value(s), "rows", k.rows(), v.rows())?;
         divisible(Operand::Value(s), v.cols(), heads)?;
     }
-    check_rows(k, Operand::Key)?;
-    // Weighted sums of up to `keys` values, each weight ≤ 1, must not overflow.
-    let limit = f32::MAX / (2.0 * k.rows() as f32);
-    for (s, v) in values.iter().enumerate() {
-        check_values(*v, Operand::Value(s), limit)?;
-    }
     Ok(Plan {
         queries: 0,
         keys: k.rows(),
@@ -83,9 +111,18 @@ pub(crate) fn check_memory(
     })
 }
 
-/// The queries' and outputs' part of [`check`], against a checked memory `plan` of
-/// `values`.
-pub(crate) fn check_queries(
+/// The keys and values are finite, and small enough for the logits and weighted sums.
+fn scan_memory(k: MatRef<'_>, values: &[MatRef<'_>]) -> Result<(), AttentionError> {
+    check_rows(k, Operand::Key)?;
+    // Weighted sums of up to `keys` values, each weight ≤ 1, must not overflow.
+    let limit = f32::MAX / (2.0 * k.rows() as f32);
+    for (s, v) in values.iter().enumerate() {
+        check_values(*v, Operand::Value(s), limit)?;
+    }
+    Ok(())
+}
+
+fn query_shapes(
     q: MatRef<'_>,
     outputs: &[MatMut<'_>],
     values: &[MatRef<'_>],
@@ -102,48 +139,9 @@ pub(crate) fn check_queries(
         dim(Operand::Output(s), "rows", q.rows(), out.rows())?;
         dim(Operand::Output(s), "cols", v.cols(), out.cols())?;
     }
-    check_rows(q, Operand::Query)?;
     Ok(Plan {
         queries: q.rows(),
         ..plan
-    })
-}
-
-fn check_shapes(
-    q: MatRef<'_>,
-    k: MatRef<'_>,
-    values: &[MatRef<'_>],
-    outputs: &[MatMut<'_>],
-    heads: usize,
-) -> Result<Plan, AttentionError> {
-    if heads == 0 {
-        return Err(AttentionError::NoHeads);
-    }
-    dim(Operand::Key, "cols", q.cols(), k.cols())?;
-    if q.cols() == 0 {
-        return Err(AttentionError::ZeroHeadDim);
-    }
-    divisible(Operand::Query, q.cols(), heads)?;
-    if k.rows() == 0 {
-        return Err(AttentionError::NoKeys);
-    }
-    if values.len() != outputs.len() {
-        return Err(AttentionError::StreamCount {
-            values: values.len(),
-            outputs: outputs.len(),
-        });
-    }
-    for (s, (v, out)) in values.iter().zip(outputs).enumerate() {
-        dim(Operand::Value(s), "rows", k.rows(), v.rows())?;
-        divisible(Operand::Value(s), v.cols(), heads)?;
-        dim(Operand::Output(s), "rows", q.rows(), out.rows())?;
-        dim(Operand::Output(s), "cols", v.cols(), out.cols())?;
-    }
-    Ok(Plan {
-        queries: q.rows(),
-        keys: k.rows(),
-        heads,
-        head_dim: q.cols() / heads,
     })
 }
 

@@ -71,7 +71,7 @@ pub use activation::{gelu, gelu_inplace};
 pub use error::TensorError;
 pub use linear::{PackedMat, linear, linear_add, matmul, matmul_add, matmul_packed};
 pub use norm::{layer_norm, layer_norm_inplace};
-pub use par::Par;
+pub use par::{Par, about_equal};
 pub use par_rows::par_rows;
 pub use sample::{FeatureMapRef, grid_sample_bilinear_border};
 pub use softmax::softmax_inplace;

@@ -29,4 +29,18 @@ impl Par {
             Self::Threads(n) => n.get(),
         }
     }
+
+    /// These threads split in two (`n/2` and `n − n/2`) for two pieces of work run side by
+    /// side, or `None` for one thread (nothing to split).
+    pub fn halves(self) -> Option<(Self, Self)> {
+        let n = self.degree();
+        (n >= 2).then(|| (Self::threads(n / 2), Self::threads(n - n / 2)))
+    }
+}
+
+/// Whether two pieces of work of sizes `a` and `b` are close enough to run side by side on
+/// [`Par::halves`] (the smaller at least 4/5 of the larger): otherwise the half with the
+/// smaller piece would wait for the other.
+pub fn about_equal(a: usize, b: usize) -> bool {
+    5 * a.min(b) >= 4 * a.max(b)
 }

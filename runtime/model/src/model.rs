@@ -10,7 +10,7 @@ use unicorrn_decoder::matching::{DecoderScratch, Memory, QueryDecoder, Source, c
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
 use unicorrn_nn::{Bf16Backend, LoadReport, Loader, NoProbe, Precision, Probe, WeightSource};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
-use unicorrn_tensor::{Mat, MatRef, Par};
+use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
 use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
 
 use crate::io::{
@@ -392,7 +392,7 @@ impl UniCorrn {
             && (a.height(), a.width()) == (b.height(), b.width())
         {
             let [enc_src, enc_tgt] = clock
-                .run(Stage::ImageEncoder, || match halves(par) {
+                .run(Stage::ImageEncoder, || match par.halves() {
                     Some((pa, pb)) => {
                         let (ea, eb) = rayon::join(
                             || self.image_encoder.forward(a, vit_a, pa, &mut NoProbe),
@@ -416,7 +416,7 @@ impl UniCorrn {
         }
         // Two clouds of about one size: each through the point encoder on half the threads.
         if let (Input::Cloud(a), Input::Cloud(b), Some((pa, pb)), false) =
-            (src, tgt, halves(par), probe.enabled())
+            (src, tgt, par.halves(), probe.enabled())
             && about_equal(a.len(), b.len())
         {
             let (enc_src, enc_tgt) = clock.run(Stage::PointEncoder, || {
@@ -524,7 +524,7 @@ impl UniCorrn {
             }
             _ => false,
         };
-        if let (true, Some((pa, pb)), false) = (same_kind, halves(par), probe.enabled()) {
+        if let (true, Some((pa, pb)), false) = (same_kind, par.halves(), probe.enabled()) {
             let (up_src, up_tgt) = clock.run(upsampler_stage(src), || {
                 rayon::join(
                     || {
@@ -750,19 +750,6 @@ impl UniCorrn {
 }
 
 /// The stage a side's backbone belongs to.
-/// `par` split in two for two equal pieces of work run side by side, or `None` for one
-/// thread (nothing to split).
-fn halves(par: Par) -> Option<(Par, Par)> {
-    let n = par.degree();
-    (n >= 2).then(|| (Par::threads(n / 2), Par::threads(n - n / 2)))
-}
-
-/// Whether two sides of `a` and `b` points are close enough in size for half of the threads
-/// each (the smaller at least 4/5 of the larger).
-fn about_equal(a: usize, b: usize) -> bool {
-    5 * a.min(b) >= 4 * a.max(b)
-}
-
 fn backbone_stage(input: Input<'_>) -> Stage {
     match input {
         Input::Image(_) => Stage::ImageEncoder,
