@@ -343,18 +343,9 @@ pub struct ConvertArgs {
     /// file).
     #[arg(long, value_enum, default_value_t = crate::model::PrecisionArg::F32)]
     pub dtype: crate::model::PrecisionArg,
-    /// With `--dtype bf16`: the built-in config whose bf16 weights are rounded
-    /// (`large-stage2` or `tiny`).
-    #[arg(
-        long,
-        value_name = "NAME",
-        default_value = "large-stage2",
-        conflicts_with = "config"
-    )]
-    pub preset: String,
-    /// With `--dtype bf16`: a `config.json` (or `.yaml`) instead of a preset.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
+    /// With `--dtype bf16`: the network whose bf16 weights are rounded.
+    #[command(flatten)]
+    pub network: crate::model::ConfigArgs,
 }
 
 /// `unicorrn download`.

@@ -195,12 +195,7 @@ pub fn convert_into(
 /// The keys a bf16 model of the config `a` names packs, from a bf16 load of `input` (which
 /// also checks that the checkpoint fits the config).
 fn bf16_keys(a: &ConvertArgs) -> Result<BTreeSet<String>, CliError> {
-    let model_args = crate::model::ModelArgs {
-        preset: a.preset.clone(),
-        config: a.config.clone(),
-        ..crate::model::ModelArgs::default()
-    };
-    let (config, config_name) = crate::model::resolve_config(&model_args)?;
+    let (config, config_name) = crate::model::resolve_config(&a.network)?;
     let source = PthCheckpoint::open(&a.input)
         .map_err(|e| CliError::new(format!("{}: {e}", a.input.display())))?;
     // Packing is the same on every backend; the portable one runs everywhere.

@@ -12,9 +12,9 @@ use unicorrn_nn::{LoadReport, WeightSource};
 use crate::progress::{Verbosity, step};
 use crate::{CliError, download};
 
-/// The model options every model command takes.
+/// Which network: a built-in config or a config file.
 #[derive(Args, Clone, Debug, Default)]
-pub struct ModelArgs {
+pub struct ConfigArgs {
     /// Built-in config: `large-stage2` (the released model) or `tiny` (the fixture model).
     #[arg(
         long,
@@ -26,6 +26,14 @@ pub struct ModelArgs {
     /// A `config.json` (or `.yaml`) with the official field names, instead of a preset.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+}
+
+/// The model options every model command takes.
+#[derive(Args, Clone, Debug, Default)]
+pub struct ModelArgs {
+    /// The network.
+    #[command(flatten)]
+    pub network: ConfigArgs,
     /// Checkpoint: `.safetensors` with the official names, or the official `.pth`. Default:
     /// the converted download in the cache (`unicorrn download`).
     #[arg(long, value_name = "FILE")]
@@ -78,7 +86,7 @@ pub struct LoadedModel {
 ///
 /// # Errors
 /// [`CliError`] for an unknown preset or an unreadable / malformed config file.
-pub fn resolve_config(args: &ModelArgs) -> Result<(ModelConfig, String), CliError> {
+pub fn resolve_config(args: &ConfigArgs) -> Result<(ModelConfig, String), CliError> {
     if let Some(path) = &args.config {
         let text = unicorrn_model::read_text_bounded(
             path,
@@ -151,7 +159,7 @@ pub fn load(
     verbosity: Verbosity,
     count_parameters: bool,
 ) -> Result<LoadedModel, CliError> {
-    let (config, config_name) = resolve_config(args)?;
+    let (config, config_name) = resolve_config(&args.network)?;
     let weights = resolve_weights(args)?;
     let label = format!("loading {} with {}", config_name, weights.display());
     let (loaded, _) = step(label, verbosity, || -> Result<_, CliError> {

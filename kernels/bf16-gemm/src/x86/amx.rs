@@ -19,7 +19,7 @@ use core::arch::asm;
 
 use super::{Amx, avx512};
 use crate::F32ViewMut;
-use crate::gemm::{Job, Lhs};
+use crate::gemm::Job;
 use crate::packed::{GROUP, KBLOCK, Line, PANEL, packed_a_lines};
 
 /// The 64-byte `LDTILECFG` operand (Intel SDM vol. 1, §18.2.2).
@@ -170,20 +170,9 @@ unsafe fn block(
 struct Scratch([f32; 32 * 32]);
 
 pub(crate) fn gemm(token: Amx, job: &Job<'_>, out: F32ViewMut<'_>) {
-    let kb = job.kb;
-    match job.x {
-        Lhs::Packed(a) => multiply(token, job, a.lines(), a.rows(), 0, out),
-        Lhs::Rows(x) => {
-            let mut out = out;
-            let mc = avx512::chunk_rows(kb);
-            let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(x.rows()), kb)];
-            for r0 in (0..x.rows()).step_by(mc) {
-                let xc = x.sub_rows(r0, mc);
-                avx512::pack_a(token.avx512(), &xc, kb, &mut a);
-                multiply(token, job, &a, xc.rows(), r0, out.reborrow());
-            }
-        }
-    }
+    avx512::in_packed_chunks(token.avx512(), job, out, |a, rows, r0, out| {
+        multiply(token, job, a, rows, r0, out);
+    });
 }
 
 /// Rows `r0 .. r0 + rows` of `out` from the packed rows `a` (their first `rows`).

@@ -213,17 +213,30 @@ impl Tile<'_> {
 }
 
 pub(crate) fn gemm(token: Avx512, job: &Job<'_>, out: F32ViewMut<'_>) {
+    in_packed_chunks(token, job, out, |a, rows, r0, out| {
+        multiply(token, job, a, rows, r0, out);
+    });
+}
+
+/// `multiply(a, rows, r0, out)` over `job`'s rows of `x` packed: at once when they were
+/// packed beforehand, else chunk by chunk (rows `r0 .. r0 + rows`, packed into one buffer
+/// that stays in L2 while the weight panels pass over it). The AMX backend shares it.
+pub(crate) fn in_packed_chunks(
+    token: Avx512,
+    job: &Job<'_>,
+    mut out: F32ViewMut<'_>,
+    mut multiply: impl FnMut(&[Line], usize, usize, F32ViewMut<'_>),
+) {
     let kb = job.kb;
     match job.x {
-        Lhs::Packed(a) => multiply(token, job, a.lines(), a.rows(), 0, out),
+        Lhs::Packed(a) => multiply(a.lines(), a.rows(), 0, out),
         Lhs::Rows(x) => {
-            let mut out = out;
             let mc = chunk_rows(kb);
             let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(x.rows()), kb)];
             for r0 in (0..x.rows()).step_by(mc) {
                 let xc = x.sub_rows(r0, mc);
                 pack_a(token, &xc, kb, &mut a);
-                multiply(token, job, &a, xc.rows(), r0, out.reborrow());
+                multiply(&a, xc.rows(), r0, out.reborrow());
             }
         }
     }
