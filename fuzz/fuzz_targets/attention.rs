@@ -1,11 +1,13 @@
-//! Attention with arbitrary shapes and values: never a panic; on success every output is
-//! finite, and the streaming kernel agrees with its reference twin.
+//! Attention with arbitrary shapes and values, in f32 or with bf16 products (portable, or
+//! the best backend here): never a panic; on success every output is finite, and the
+//! streaming kernel agrees with its reference twin.
 #![no_main]
 
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
 use unicorrn_attention::{
-    AttentionScratch, GaussianParams, SdpaParams, gaussian_attention, gaussian_attention_reference, sdpa,
+    AttentionScratch, Bf16Backend, GaussianParams, SdpaParams, gaussian_attention, gaussian_attention_reference,
+    sdpa,
 };
 use unicorrn_tensor::{Mat, MatRef, Par};
 
@@ -21,6 +23,8 @@ struct Input {
     query_block: u8,
     key_block: u8,
     threads: u8,
+    /// 0: f32; 1: bf16 products on the portable backend; 2: on the best backend here.
+    precision: u8,
     values: Vec<f32>,
 }
 
@@ -51,14 +55,19 @@ fuzz_target!(|input: Input| {
     };
     let par = Par::threads(usize::from(input.threads % 3));
     let heads = usize::from(input.heads % 4);
+    let bf16 = match input.precision % 3 {
+        0 => None,
+        1 => Some(Bf16Backend::Portable),
+        _ => Some(Bf16Backend::detect()),
+    };
     let mut out = Mat::zeros(nq, vw);
     let finite_input = q.iter().chain(&k).chain(&v).all(|x| x.is_finite());
     let result = if input.gaussian {
-        let params = GaussianParams::new(heads, input.factor);
+        let params = GaussianParams::new(heads, input.factor).with_bf16(bf16);
         let r = gaussian_attention(qm, km, &[vm], &mut [out.as_mut()], params, &mut scratch, par);
         if r.is_ok() {
             let mut twin = Mat::zeros(nq, vw);
-            gaussian_attention_reference(qm, km, &[vm], &mut [twin.as_mut()], params)
+            gaussian_attention_reference(qm, km, &[vm], &mut [twin.as_mut()], params.with_bf16(None))
                 .expect("the reference accepts what the streaming kernel accepted");
             let scale = v.iter().fold(1.0f32, |m, x| m.max(x.abs()));
             for (a, b) in out.data().iter().zip(twin.data()) {
@@ -69,7 +78,8 @@ fuzz_target!(|input: Input| {
         }
         r
     } else {
-        sdpa(qm, km, vm, out.as_mut(), SdpaParams::new(heads, input.factor), &mut scratch, par)
+        let params = SdpaParams::new(heads, input.factor).with_bf16(bf16);
+        sdpa(qm, km, vm, out.as_mut(), params, &mut scratch, par)
     };
     if result.is_ok() {
         assert!(finite_input);
