@@ -41,10 +41,3 @@ impl fmt::Display for CliError {
 }
 
 impl std::error::Error for CliError {}
-
-/// `context: error` as a failure.
-pub(crate) fn _unused_fail(
-    context: impl fmt::Display,
-) -> impl FnOnce(&dyn fmt::Display) -> CliError {
-    move |e| CliError::new(format!("{context}: {e}"))
-}

@@ -10,59 +10,14 @@
 //! decimal in JSON and CSV, and widened exactly to f64 in NPY.
 
 use core::fmt::{self, Write as _};
-use core::str::FromStr;
 
 use serde_json::{Map, Value};
 use unicorrn_pipeline::{Coords, MatchSet};
-
-/// The `--format` of a match table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Format {
-    /// [`matches_json`]: an array of objects (the default).
-    Json,
-    /// [`to_csv`]: a header line naming the columns, then one row per match.
-    Csv,
-    /// [`to_npy`]: one `<f8` matrix, one row per match.
-    Npy,
-}
-
-impl Format {
-    /// The formats by their command-line names.
-    pub const NAMES: [(&'static str, Self); 3] =
-        [("json", Self::Json), ("csv", Self::Csv), ("npy", Self::Npy)];
-
-    /// Parses `json`, `csv` or `npy` (any case).
-    ///
-    /// # Errors
-    /// [`OutputError::UnknownFormat`] naming what was given.
-    pub fn parse(name: &str) -> Result<Self, OutputError> {
-        Self::NAMES
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
-            .map(|&(_, f)| f)
-            .ok_or_else(|| OutputError::UnknownFormat {
-                given: name.to_owned(),
-            })
-    }
-}
-
-impl FromStr for Format {
-    type Err = OutputError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::parse(s)
-    }
-}
 
 /// A match table that could not be written.
 #[derive(Clone, Debug, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum OutputError {
-    /// `--format` named none of `json`, `csv`, `npy`.
-    UnknownFormat {
-        /// What was given.
-        given: String,
-    },
     /// The columns of a [`MatchSet`] disagree in length.
     Lengths {
         /// `queries.len()`.
@@ -79,9 +34,6 @@ pub enum OutputError {
 impl fmt::Display for OutputError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::UnknownFormat { given } => {
-                write!(f, "unknown output format {given:?}: use json, csv or npy")
-            }
             Self::Lengths {
                 queries,
                 matches,
@@ -394,14 +346,5 @@ mod tests {
         assert_eq!(to_csv(&set), Err(want.clone()));
         assert_eq!(to_npy(&set), Err(want.clone()));
         assert_eq!(matches_json(&set), Err(want));
-    }
-
-    #[test]
-    fn formats_parse_by_name() {
-        assert_eq!(Format::parse("json"), Ok(Format::Json));
-        assert_eq!("CSV".parse::<Format>(), Ok(Format::Csv));
-        assert_eq!(Format::parse("npy"), Ok(Format::Npy));
-        let err = Format::parse("xml").unwrap_err();
-        assert!(err.to_string().contains("\"xml\""), "{err}");
     }
 }
