@@ -15,7 +15,7 @@ use unicorrn_model::{
     normalize_resize_rgb8, parse_npy, read_npy, read_pcd, read_ply, read_xyz,
 };
 use unicorrn_nn::WeightSource;
-use unicorrn_protocol::{Limits, RequestHeader, Section, ValidRequest, validate_request};
+use unicorrn_protocol::{Limits, RequestHeader, ValidRequest, validate_request};
 
 /// The byte-input targets this test replays; `tests/fuzz-regressions/` may hold no other.
 const TARGETS: &[&str] = &[
@@ -225,45 +225,6 @@ fn config() {
     });
 }
 
-/// `fuzz/src/lib.rs`'s `request_header`: `PROTOCOL.md`'s layout, little-endian.
-fn request_header(bytes: &[u8]) -> RequestHeader {
-    let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
-    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
-    let section = |at: usize| Section {
-        offset: u64_at(at),
-        len: u64_at(at + 8),
-    };
-    RequestHeader {
-        magic: u32_at(0),
-        version: u32_at(4),
-        request_id: u64_at(8),
-        direction: u32_at(16),
-        query_mode: u32_at(20),
-        flags: u32_at(24),
-        grid_step: u32_at(28),
-        source_width: u32_at(32),
-        source_height: u32_at(36),
-        source_format: u32_at(40),
-        target_width: u32_at(44),
-        target_height: u32_at(48),
-        target_format: u32_at(52),
-        source_point_count: u32_at(56),
-        target_point_count: u32_at(60),
-        query_count: u32_at(64),
-        deadline_ms: u32_at(68),
-        cycle_radius: f32::from_bits(u32_at(72)),
-        voxel_size: f32::from_bits(u32_at(76)),
-        seed: u64_at(80),
-        client_listener_lo: u64_at(88),
-        client_listener_hi: u64_at(96),
-        source_image: section(104),
-        target_image: section(120),
-        source_points: section(136),
-        target_points: section(152),
-        queries: section(168),
-    }
-}
-
 fn exercise_request(valid: &ValidRequest<'_>) {
     let mut q = [0f32; 3];
     for i in [0, 1, valid.row_count / 2, valid.row_count.saturating_sub(1)] {
@@ -285,11 +246,10 @@ fn protocol() {
         let Some((&control, rest)) = bytes.split_first() else {
             return;
         };
-        if rest.len() < 184 {
+        let Some((head, body)) = rest.split_first_chunk::<{ RequestHeader::BYTES }>() else {
             return;
-        }
-        let header = request_header(&rest[..184]);
-        let body = &rest[184..];
+        };
+        let header = RequestHeader::from_le_bytes(head);
         let misalign = usize::from(control & 1);
         let mut words = vec![0u64; (body.len() + misalign).div_ceil(8)];
         let buffer: &mut [u8] = bytemuck::cast_slice_mut(&mut words);

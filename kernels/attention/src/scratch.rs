@@ -279,70 +279,51 @@ impl AttentionScratch {
         Ok(())
     }
 
-    /// Packs `Kₕᵀ` for every head and `Vₕ` for every stream and head, reusing the memory of
-    /// earlier calls, shared out among `threads` threads.
+    /// Packs the keys and values for the products of every head, reusing the memory of
+    /// earlier calls, shared out among `threads` threads: in f32, `Kₕᵀ` and `Vₕ` for the GEMM
+    /// kernel; with `bf16`, `Kₕ` and `Vₕᵀ` rounded to bf16 for `product_bf16`.
     pub(crate) fn pack(
         &mut self,
         k: MatRef<'_>,
         values: &[MatRef<'_>],
-        heads: usize,
-        head_dim: usize,
+        (heads, head_dim): (usize, usize),
+        bf16: bool,
         threads: usize,
     ) -> Result<(), AttentionError> {
         let empty = unicorrn_tensor::Mat::zeros(0, 0);
         let sources = pack_sources(k, values, heads, head_dim, empty.as_ref())?;
-        while self.packed.len() < sources.len() {
-            self.packed.push(PackedMat::plain(empty.as_ref()));
-        }
-        pack_all(
-            &mut self.packed[..sources.len()],
-            &sources,
-            threads,
-            &|p: &mut PackedMat, m, keys| {
-                if keys {
-                    p.refill_transposed(m);
-                } else {
-                    p.refill_plain(m);
-                }
-                Ok(())
-            },
-        )
-    }
-
-    /// [`pack`](Self::pack) for the bf16 products: `Kₕ` and `Vₕᵀ`, rounded to bf16.
-    pub(crate) fn pack_bf16(
-        &mut self,
-        k: MatRef<'_>,
-        values: &[MatRef<'_>],
-        heads: usize,
-        head_dim: usize,
-        threads: usize,
-    ) -> Result<(), AttentionError> {
-        let empty = unicorrn_tensor::Mat::zeros(0, 0);
-        let sources = pack_sources(k, values, heads, head_dim, empty.as_ref())?;
-        while self.packed_bf16.len() < sources.len() {
-            self.packed_bf16.push(PackedBf16::from_f32(&[], 0, 0)?);
-        }
-        pack_all(
-            &mut self.packed_bf16[..sources.len()],
-            &sources,
-            threads,
-            &|p: &mut PackedBf16, m, keys| {
-                let (data, stride) = m.raw_parts();
-                let view = unicorrn_bf16_gemm::F32View::with_row_stride(
-                    data,
-                    m.rows(),
-                    m.cols(),
-                    stride.max(m.cols()),
-                )?;
+        if bf16 {
+            while self.packed_bf16.len() < sources.len() {
+                self.packed_bf16.push(PackedBf16::from_f32(&[], 0, 0)?);
+            }
+            let work = |p: &mut PackedBf16, m: MatRef<'_>, keys: bool| {
+                let view = crate::stream::bf16_view(m)?;
                 if keys {
                     p.repack_rows(view)?;
                 } else {
                     p.repack_columns(view)?;
                 }
                 Ok(())
-            },
-        )
+            };
+            return pack_all(
+                &mut self.packed_bf16[..sources.len()],
+                &sources,
+                threads,
+                &work,
+            );
+        }
+        while self.packed.len() < sources.len() {
+            self.packed.push(PackedMat::plain(empty.as_ref()));
+        }
+        let work = |p: &mut PackedMat, m: MatRef<'_>, keys: bool| {
+            if keys {
+                p.refill_transposed(m);
+            } else {
+                p.refill_plain(m);
+            }
+            Ok(())
+        };
+        pack_all(&mut self.packed[..sources.len()], &sources, threads, &work)
     }
 }
 

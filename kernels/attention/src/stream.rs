@@ -104,14 +104,10 @@ pub(crate) fn prepare_memory(
     // kernel (key blocks of 256 fall on its slice boundaries), not once per block. The bf16
     // products take any key block (a multiple of 32, see `key_block_for`).
     let packable = key_block == keys || key_block.is_multiple_of(PACK_SLICE);
-    match memory.bf16 {
-        Some(_) => {
-            scratch.pack_bf16(memory.k, memory.values, heads, head_dim, thread_budget(par))?
-        }
-        None if packable => {
-            scratch.pack(memory.k, memory.values, heads, head_dim, thread_budget(par))?
-        }
-        None => {}
+    let bf16 = memory.bf16.is_some();
+    if bf16 || packable {
+        let shape = (heads, head_dim);
+        scratch.pack(memory.k, memory.values, shape, bf16, thread_budget(par))?;
     }
     transpose_narrow(memory, &mut scratch.narrow);
     scratch.key_norms.clear();
@@ -621,7 +617,7 @@ impl Streams {
 }
 
 /// `m` as the bf16 kernels' view (same buffer, same stride).
-fn bf16_view(m: MatRef<'_>) -> Result<F32View<'_>, AttentionError> {
+pub(crate) fn bf16_view(m: MatRef<'_>) -> Result<F32View<'_>, AttentionError> {
     let (data, stride) = m.raw_parts();
     Ok(F32View::with_row_stride(
         data,

@@ -334,6 +334,115 @@ impl RequestHeader {
         self.client_listener_lo = (id & u128::from(u64::MAX)) as u64;
         self.client_listener_hi = (id >> 64) as u64;
     }
+
+    /// Bytes of the header: `PROTOCOL.md`'s layout, no padding.
+    pub const BYTES: usize = 184;
+
+    /// The header stored little-endian in `bytes` at `PROTOCOL.md`'s offsets (those of this
+    /// `repr(C)` struct), as a client without this crate writes it: for readers of raw bytes
+    /// (the fuzz target, its replay test). Every bit pattern is a header; whether it is a
+    /// valid request is [`validate_request`](crate::validate_request)'s question.
+    pub fn from_le_bytes(bytes: &[u8; Self::BYTES]) -> Self {
+        let u32_at = |at: usize| {
+            let mut b = [0; 4];
+            b.copy_from_slice(&bytes[at..at + 4]);
+            u32::from_le_bytes(b)
+        };
+        let u64_at = |at: usize| {
+            let mut b = [0; 8];
+            b.copy_from_slice(&bytes[at..at + 8]);
+            u64::from_le_bytes(b)
+        };
+        let section = |at: usize| Section {
+            offset: u64_at(at),
+            len: u64_at(at + 8),
+        };
+        Self {
+            magic: u32_at(0),
+            version: u32_at(4),
+            request_id: u64_at(8),
+            direction: u32_at(16),
+            query_mode: u32_at(20),
+            flags: u32_at(24),
+            grid_step: u32_at(28),
+            source_width: u32_at(32),
+            source_height: u32_at(36),
+            source_format: u32_at(40),
+            target_width: u32_at(44),
+            target_height: u32_at(48),
+            target_format: u32_at(52),
+            source_point_count: u32_at(56),
+            target_point_count: u32_at(60),
+            query_count: u32_at(64),
+            deadline_ms: u32_at(68),
+            cycle_radius: f32::from_bits(u32_at(72)),
+            voxel_size: f32::from_bits(u32_at(76)),
+            seed: u64_at(80),
+            client_listener_lo: u64_at(88),
+            client_listener_hi: u64_at(96),
+            source_image: section(104),
+            target_image: section(120),
+            source_points: section(136),
+            target_points: section(152),
+            queries: section(168),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use core::mem::{offset_of, size_of};
+
+    use super::*;
+
+    /// The offsets `from_le_bytes` reads are the struct's own, so the wire layout and the
+    /// shared-memory layout are one.
+    #[test]
+    fn from_le_bytes_reads_the_struct_layout() {
+        assert_eq!(size_of::<RequestHeader>(), RequestHeader::BYTES);
+        let fields = [
+            (offset_of!(RequestHeader, magic), 0),
+            (offset_of!(RequestHeader, request_id), 8),
+            (offset_of!(RequestHeader, deadline_ms), 68),
+            (offset_of!(RequestHeader, cycle_radius), 72),
+            (offset_of!(RequestHeader, seed), 80),
+            (offset_of!(RequestHeader, client_listener_hi), 96),
+            (offset_of!(RequestHeader, source_image), 104),
+            (offset_of!(RequestHeader, queries), 168),
+        ];
+        for (struct_offset, wire_offset) in fields {
+            assert_eq!(struct_offset, wire_offset);
+        }
+        // Byte `i` holds `i`: each field reads its own bytes, little-endian.
+        let mut bytes = [0u8; RequestHeader::BYTES];
+        for (i, b) in bytes.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        let h = RequestHeader::from_le_bytes(&bytes);
+        assert_eq!(h.magic, u32::from_le_bytes([0, 1, 2, 3]));
+        assert_eq!(
+            h.request_id,
+            u64::from_le_bytes([8, 9, 10, 11, 12, 13, 14, 15])
+        );
+        assert_eq!(h.deadline_ms, u32::from_le_bytes([68, 69, 70, 71]));
+        assert_eq!(
+            h.cycle_radius.to_bits(),
+            u32::from_le_bytes([72, 73, 74, 75])
+        );
+        assert_eq!(h.voxel_size.to_bits(), u32::from_le_bytes([76, 77, 78, 79]));
+        assert_eq!(
+            h.queries.offset,
+            u64::from_le_bytes([168, 169, 170, 171, 172, 173, 174, 175])
+        );
+        assert_eq!(
+            h.queries.len,
+            u64::from_le_bytes([176, 177, 178, 179, 180, 181, 182, 183])
+        );
+        assert_eq!(
+            h.source_image.offset,
+            u64::from_le_bytes([104, 105, 106, 107, 108, 109, 110, 111])
+        );
+    }
 }
 
 impl ResponseHeader {

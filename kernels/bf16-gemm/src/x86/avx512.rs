@@ -232,14 +232,28 @@ pub(crate) fn in_packed_chunks(
         Lhs::Packed(a) => multiply(a.lines(), a.rows(), 0, out),
         Lhs::Rows(x) => {
             let mc = chunk_rows(kb);
-            let mut a = alloc::vec![Line::ZERO; packed_a_lines(mc.min(x.rows()), kb)];
+            let lines = packed_a_lines(mc.min(x.rows()), kb);
+            // This thread's buffer, taken for the call and put back: a model's Linear
+            // layers would otherwise allocate (and fault in) half a MiB per call.
+            let mut buffer = PACKED_X.take();
+            if buffer.len() < lines {
+                buffer.resize(lines, Line::ZERO);
+            }
+            let a = &mut buffer[..lines];
             for r0 in (0..x.rows()).step_by(mc) {
                 let xc = x.sub_rows(r0, mc);
-                pack_a(token, &xc, kb, &mut a);
-                multiply(&a, xc.rows(), r0, out.reborrow());
+                pack_a(token, &xc, kb, a);
+                multiply(a, xc.rows(), r0, out.reborrow());
             }
+            PACKED_X.set(buffer);
         }
     }
+}
+
+std::thread_local! {
+    /// The packed chunk of `x` of [`in_packed_chunks`], reused by this thread's next call.
+    static PACKED_X: core::cell::Cell<alloc::vec::Vec<Line>> =
+        const { core::cell::Cell::new(alloc::vec::Vec::new()) };
 }
 
 /// Rows `r0 .. r0 + rows` of `out` from the packed rows `a` (their first `rows`).
