@@ -389,6 +389,48 @@ impl RequestHeader {
     }
 }
 
+impl ResponseHeader {
+    /// A success header for `rows` rows of `direction`.
+    pub fn ok(request_id: u64, direction: Direction, rows: u32) -> Self {
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            request_id,
+            status: Status::Ok as u32,
+            direction: direction as u32,
+            row_count: rows,
+            // At most 7: the casts cannot truncate.
+            source_dims: direction.source_dims() as u32,
+            target_dims: direction.target_dims() as u32,
+            row_floats: direction.row_floats() as u32,
+            ..Self::default()
+        }
+    }
+
+    /// A header with no rows and a non-`Ok` status (`error` is `None` for `Busy`,
+    /// `DeadlineExceeded` and `ShuttingDown`). `direction` is copied raw: it may be the
+    /// unknown value that caused the error.
+    pub fn refusal(
+        request_id: u64,
+        direction: u32,
+        status: Status,
+        error: Option<(ErrorCode, Field, u64)>,
+    ) -> Self {
+        let (code, field, detail) = error.map_or((0, 0, 0), |(c, f, d)| (c as u32, f as u32, d));
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            request_id,
+            status: status as u32,
+            error_code: code,
+            error_detail: detail,
+            error_field: field,
+            direction,
+            ..Self::default()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use core::mem::{offset_of, size_of};
@@ -442,47 +484,5 @@ mod tests {
             h.source_image.offset,
             u64::from_le_bytes([104, 105, 106, 107, 108, 109, 110, 111])
         );
-    }
-}
-
-impl ResponseHeader {
-    /// A success header for `rows` rows of `direction`.
-    pub fn ok(request_id: u64, direction: Direction, rows: u32) -> Self {
-        Self {
-            magic: MAGIC,
-            version: PROTOCOL_VERSION,
-            request_id,
-            status: Status::Ok as u32,
-            direction: direction as u32,
-            row_count: rows,
-            // At most 7: the casts cannot truncate.
-            source_dims: direction.source_dims() as u32,
-            target_dims: direction.target_dims() as u32,
-            row_floats: direction.row_floats() as u32,
-            ..Self::default()
-        }
-    }
-
-    /// A header with no rows and a non-`Ok` status (`error` is `None` for `Busy`,
-    /// `DeadlineExceeded` and `ShuttingDown`). `direction` is copied raw: it may be the
-    /// unknown value that caused the error.
-    pub fn refusal(
-        request_id: u64,
-        direction: u32,
-        status: Status,
-        error: Option<(ErrorCode, Field, u64)>,
-    ) -> Self {
-        let (code, field, detail) = error.map_or((0, 0, 0), |(c, f, d)| (c as u32, f as u32, d));
-        Self {
-            magic: MAGIC,
-            version: PROTOCOL_VERSION,
-            request_id,
-            status: status as u32,
-            error_code: code,
-            error_detail: detail,
-            error_field: field,
-            direction,
-            ..Self::default()
-        }
     }
 }
