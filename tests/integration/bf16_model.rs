@@ -4,13 +4,11 @@
 //! agree with each other, and an f32 `load_with` is `load`, bit for bit.
 
 use unicorrn_model::{
-    Bf16Backend, Correspondences, ForwardOptions, LoadOptions, ModelConfig, Precision, UniCorrn,
+    Bf16Backend, Correspondences, ForwardOptions, LoadOptions, Precision, UniCorrn,
 };
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Par;
 use unicorrn_tests::parity::{Fixture, FixtureDir};
-
-use crate::parity_model::{Side, mat};
 
 const DIRECTIONS: [&str; 4] = ["img2img", "img2pcd", "pcd2img", "pcd2pcd"];
 
@@ -65,11 +63,6 @@ const BOUNDS: [(&str, Bound); 4] = [
     ),
 ];
 
-fn config(dir: &FixtureDir) -> ModelConfig {
-    let text = std::fs::read_to_string(dir.path().join("config.json")).expect("fixture config");
-    ModelConfig::from_json(&text).expect("fixture config parses")
-}
-
 fn options() -> ForwardOptions {
     ForwardOptions {
         par: Par::threads(2),
@@ -78,8 +71,8 @@ fn options() -> ForwardOptions {
 }
 
 fn forward(model: &UniCorrn, fx: &Fixture) -> Correspondences {
-    let (src, tgt) = (Side::of(fx, "src"), Side::of(fx, "tgt"));
-    let queries = mat(fx, "input.query_pos");
+    let (src, tgt) = (fx.side("src"), fx.side("tgt"));
+    let queries = fx.mat("input.query_pos");
     model
         .forward(
             src.input(),
@@ -135,7 +128,7 @@ fn deviation(
 #[test]
 fn bf16_model_agrees_with_f32_on_every_backend() {
     let dir = FixtureDir::from_env();
-    let cfg = config(&dir);
+    let cfg = dir.model_config("config.json");
     let weights = dir.weights();
     let image = cfg.image_size().expect("image size");
     let (f32_model, _) = UniCorrn::load(&cfg, &weights).expect("f32 load");
@@ -214,7 +207,7 @@ fn bf16_model_agrees_with_f32_on_every_backend() {
 #[test]
 fn an_f32_load_with_options_is_the_plain_load() {
     let dir = FixtureDir::from_env();
-    let cfg = config(&dir);
+    let cfg = dir.model_config("config.json");
     let weights = dir.weights();
     let (plain, _) = UniCorrn::load(&cfg, &weights).expect("load");
     let (with, _) =

@@ -11,13 +11,10 @@
 
 use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
 use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
-use unicorrn_model::ModelConfig;
 use unicorrn_nn::{Loader, Probe};
-use unicorrn_ptv3::{
-    EncodedCloud, IDENTITY, OrderSchedule, PointBatch, Positions, PtEncoder, PtScratch,
-};
+use unicorrn_ptv3::{EncodedCloud, Positions, PtEncoder, PtScratch};
 use unicorrn_tensor::{Mat, MatRef, Par};
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorded};
+use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorded, assert_all_pass};
 
 /// Collects every intermediate under `prefix` + its name.
 #[derive(Default)]
@@ -43,8 +40,7 @@ struct Modules {
 }
 
 fn load(dir: &FixtureDir, config_file: &str) -> Modules {
-    let text = std::fs::read_to_string(dir.path().join(config_file)).expect("fixture config");
-    let config = ModelConfig::from_json(&text).expect("fixture config parses");
+    let config = dir.model_config(config_file);
     let pt = config.ptv3().unwrap();
     let fusion_config = config.fusion().unwrap();
     let up = config.upsamplers().unwrap();
@@ -64,42 +60,6 @@ fn load(dir: &FixtureDir, config_file: &str) -> Modules {
         .finish(&["feat_encoder", "pcd_encoder"])
         .expect("feature encoder weights load cleanly");
     modules
-}
-
-fn batch(fx: &Fixture, side: &str) -> PointBatch {
-    let points = fx.f32(&format!("input.{side}_points"));
-    let grid = fx.i64(&format!("input.{side}_grid_coord"));
-    let lengths = fx.i64(&format!("input.{side}_lengths"));
-    let coord = points.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let grid = grid
-        .data
-        .chunks(3)
-        .map(|c| [c[0] as i32, c[1] as i32, c[2] as i32])
-        .collect();
-    let offsets = lengths
-        .data
-        .iter()
-        .scan(0usize, |end, &n| {
-            *end += n as usize;
-            Some(*end)
-        })
-        .collect();
-    PointBatch::from_points(coord, grid, offsets).expect("fixture clouds are valid")
-}
-
-fn schedule(fx: &Fixture, prefix: &str, stages: usize) -> OrderSchedule {
-    OrderSchedule::Explicit(
-        (0..stages)
-            .map(|s| {
-                let key = format!("{prefix}.stage{s}.randperm");
-                if !fx.has(&key) {
-                    return IDENTITY;
-                }
-                let p = fx.i64(&key).data;
-                [p[0], p[1], p[2], p[3]].map(|v| v as usize)
-            })
-            .collect(),
-    )
 }
 
 /// `(height, width)` of the model input image.
@@ -143,8 +103,8 @@ fn check(fx: &Fixture, m: &Modules, table: &mut ParityTable) -> usize {
                 Input::Cloud(
                     m.encoder
                         .forward(
-                            &batch(fx, side),
-                            &schedule(fx, &prefix, m.stages),
+                            &fx.cloud(side),
+                            &fx.schedule(&prefix, m.stages),
                             &mut pt_scratch,
                             Par::Seq,
                             &mut unicorrn_nn::NoProbe,
@@ -326,5 +286,5 @@ fn fusion_and_upsamplers_match_the_official_fixtures() {
         }
     }
     assert_eq!(files, 7, "expected all seven fixture files");
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }

@@ -7,10 +7,9 @@ use std::collections::BTreeMap;
 use unicorrn_decoder::matching::{
     Distance, Memory, PositionStream, QueryDecoder, RunOptions, Source, denormalize_points,
 };
-use unicorrn_model::ModelConfig;
-use unicorrn_nn::{Loader, Probe};
-use unicorrn_tensor::{Mat, MatRef, Par};
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable};
+use unicorrn_nn::Loader;
+use unicorrn_tensor::Par;
+use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass};
 
 const FILES: [&str; 7] = [
     "img2img",
@@ -22,19 +21,8 @@ const FILES: [&str; 7] = [
     "pcd2pcd_noshuffle",
 ];
 
-/// Collects every intermediate under its fixture name.
-#[derive(Default)]
-struct Recorder(BTreeMap<String, Vec<f32>>);
-
-impl Probe for Recorder {
-    fn record(&mut self, name: &str, tensor: MatRef<'_>) {
-        self.0.insert(name.to_owned(), tensor.to_mat().into_vec());
-    }
-}
-
 fn load_decoder(dir: &FixtureDir) -> QueryDecoder {
-    let text = std::fs::read_to_string(dir.path().join("config.json")).expect("fixture config");
-    let config = ModelConfig::from_json(&text).expect("fixture config parses");
+    let config = dir.model_config("config.json");
     let cfg = config.decoder().expect("fixture config has a decoder");
     let weights = dir.weights();
     let loader = Loader::new(&weights);
@@ -43,14 +31,6 @@ fn load_decoder(dir: &FixtureDir) -> QueryDecoder {
         .finish(&["decoder"])
         .expect("decoder weights load cleanly (none missing, none unused)");
     decoder
-}
-
-/// A recorded matrix with its last dimension as columns.
-fn mat(fx: &Fixture, key: &str) -> Mat {
-    let t = fx.f32(key);
-    let cols = *t.shape.last().expect("a matrix");
-    let rows = t.data.len() / cols.max(1);
-    Mat::from_vec(t.data, rows, cols).expect("consistent shape")
 }
 
 fn grid(fx: &Fixture, key: &str) -> (usize, usize) {
@@ -90,8 +70,8 @@ fn run(
     } else {
         "pcd_src.up.out.feat".to_owned()
     };
-    let src_feat = mat(fx, &src_feat_key);
-    let src_coord = (!src_img).then(|| mat(fx, "pcd_src.up.out.coord"));
+    let src_feat = fx.mat(&src_feat_key);
+    let src_coord = (!src_img).then(|| fx.mat("pcd_src.up.out.coord"));
     let source = match &src_coord {
         None => {
             let (height, width) = grid(fx, "fenc.img_up.src.HW");
@@ -111,14 +91,14 @@ fn run(
     };
     let (mem_feat, mem_coord) = if tgt_img {
         (
-            mat(fx, "fenc.img_up.tgt.feat_f"),
-            mat(fx, "fenc.upscale_patch_coord_map"),
+            fx.mat("fenc.img_up.tgt.feat_f"),
+            fx.mat("fenc.upscale_patch_coord_map"),
         )
     } else {
         assert_eq!(fx.i64("pcd_tgt.up.out.offset").data.len(), 1, "one cloud");
         (
-            mat(fx, "pcd_tgt.up.out.feat"),
-            mat(fx, "pcd_tgt.up.out.coord"),
+            fx.mat("pcd_tgt.up.out.feat"),
+            fx.mat("pcd_tgt.up.out.coord"),
         )
     };
     let memory = if tgt_img {
@@ -135,7 +115,7 @@ fn run(
             coord: mem_coord.as_ref(),
         }
     };
-    let queries = mat(fx, "input.query_pos");
+    let queries = fx.mat("input.query_pos");
     let mut rec = Recorder::default();
     let matches = decoder
         .forward(source, memory, queries.as_ref(), options, &mut rec, par)
@@ -166,22 +146,6 @@ fn knn_mismatches(fx: &Fixture, ours: &BTreeMap<String, Vec<f32>>) -> Option<usi
 }
 
 /// Every tensor name of a fixture file, from its safetensors header.
-pub(crate) fn recorded_keys(dir: &FixtureDir, file: &str) -> Vec<String> {
-    let bytes = std::fs::read(dir.path().join(format!("{file}.safetensors"))).expect("fixture");
-    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
-    let header: serde_json::Value =
-        serde_json::from_slice(&bytes[8..8 + n]).expect("safetensors header");
-    let mut keys: Vec<String> = header
-        .as_object()
-        .expect("header object")
-        .keys()
-        .filter(|k| *k != "__metadata__")
-        .cloned()
-        .collect();
-    keys.sort();
-    keys
-}
-
 fn compare(
     table: &mut ParityTable,
     fx: &Fixture,
@@ -243,7 +207,7 @@ fn matching_decoder_matches_the_official_fixtures() {
             options.knn_distance = Distance::MatrixProduct;
             ours = run(&decoder, &fx, &options, Par::Seq);
         }
-        let keys = recorded_keys(&dir, file);
+        let keys = fx.keys();
         compare(&mut table, &fx, &keys, "", &ours);
         // The same with small chunks, two threads and the position stream taken from the
         // pooled coordinates (the default): equal up to rounding.
@@ -273,5 +237,5 @@ fn matching_decoder_matches_the_official_fixtures() {
     }
     println!("{}", table.render());
     assert!(ran >= 4, "only {ran} fixture files had the decoder inputs");
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }

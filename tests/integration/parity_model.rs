@@ -4,18 +4,17 @@
 //! fixture files record — backbones, fusion, upsamplers, decoder, outputs — with serialized
 //! orders compared up to ties and integer tensors exactly.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 
-use unicorrn_decoder::matching::{Distance, PositionStream, denormalize_points};
+use unicorrn_decoder::matching::{PositionStream, denormalize_points};
 use unicorrn_model::{ForwardOptions, Input, ModelConfig, ModelError, SideTrace, Trace, UniCorrn};
-use unicorrn_nn::{NoProbe, Probe};
+use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::{PointBatch, Positions};
-use unicorrn_tensor::{Mat, MatRef, Par};
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable};
-use unicorrn_vit::{Image, PatchEmbed};
+use unicorrn_tensor::{Mat, Par};
+use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass};
+use unicorrn_vit::PatchEmbed;
 
-use crate::parity_matching::recorded_keys;
-use crate::parity_ptv3::{batch, compare_levels, schedule};
+use crate::parity_ptv3::compare_levels;
 
 const FILES: [&str; 7] = [
     "img2img",
@@ -27,72 +26,13 @@ const FILES: [&str; 7] = [
     "pcd2pcd_noshuffle",
 ];
 
-/// Collects every intermediate under its fixture name.
-#[derive(Default)]
-struct Recorder(BTreeMap<String, Vec<f32>>);
-
-impl Probe for Recorder {
-    fn record(&mut self, name: &str, tensor: MatRef<'_>) {
-        self.0.insert(name.to_owned(), tensor.to_mat().into_vec());
-    }
-}
-
-fn config(dir: &FixtureDir, file: &str) -> ModelConfig {
-    let text = std::fs::read_to_string(dir.path().join(file)).expect("fixture config");
-    ModelConfig::from_json(&text).expect("fixture config parses")
-}
-
-/// A recorded matrix with its last dimension as columns.
-pub(crate) fn mat(fx: &Fixture, key: &str) -> Mat {
-    let t = fx.f32(key);
-    let cols = *t.shape.last().expect("a matrix");
-    let rows = t.data.len() / cols.max(1);
-    Mat::from_vec(t.data, rows, cols).expect("consistent shape")
-}
-
-/// One side's model input, from the fixture's `input.*` tensors only.
-pub(crate) enum Side {
-    Image(Image),
-    Cloud(PointBatch),
-}
-
-impl Side {
-    pub(crate) fn of(fx: &Fixture, side: &str) -> Self {
-        let key = format!("input.{side}_img");
-        if fx.has(&key) {
-            let t = fx.f32(&key);
-            Self::Image(Image::new(t.data, t.shape[2], t.shape[3]).expect("fixture image"))
-        } else {
-            Self::Cloud(batch(fx, side))
-        }
-    }
-
-    pub(crate) fn input(&self) -> Input<'_> {
-        match self {
-            Self::Image(i) => Input::Image(i),
-            Self::Cloud(c) => Input::Cloud(c),
-        }
-    }
-}
-
-/// Reference-mode options: recorded orders, the fixtures' matrix-product kNN distances.
-fn reference_options(fx: &Fixture, stages: usize) -> ForwardOptions {
-    ForwardOptions {
-        src_schedule: schedule(fx, "pcd_src", stages),
-        tgt_schedule: schedule(fx, "pcd_tgt", stages),
-        knn_distance: Distance::MatrixProduct,
-        position_stream: PositionStream::Values,
-        ..ForwardOptions::default()
-    }
-}
-
 fn run(
     model: &UniCorrn,
     fx: &Fixture,
     options: &ForwardOptions,
 ) -> (Recorder, Trace, Mat, Vec<f32>) {
-    let (src, tgt) = (Side::of(fx, "src"), Side::of(fx, "tgt"));
-    let queries = mat(fx, "input.query_pos");
+    let (src, tgt) = (fx.side("src"), fx.side("tgt"));
+    let queries = fx.mat("input.query_pos");
     let mut rec = Recorder::default();
     let (out, trace) = model
         .forward_traced(
@@ -111,12 +51,12 @@ fn check(
     model: &UniCorrn,
     stages: usize,
     encoder_blocks: &[(usize, String)],
-    dir: &FixtureDir,
+    _dir: &FixtureDir,
     fx: &Fixture,
     table: &mut ParityTable,
 ) -> Vec<String> {
     let name = fx.name().to_owned();
-    let (mut rec, trace, corr, info) = run(model, fx, &reference_options(fx, stages));
+    let (mut rec, trace, corr, info) = run(model, fx, &fx.reference_options(stages));
     // The outputs returned equal the ones recorded.
     assert_eq!(
         rec.0.get("out.corr_predictions"),
@@ -138,10 +78,10 @@ fn check(
         par: Par::threads(2),
         query_chunk: 7,
         position_stream: PositionStream::FromCoordinates,
-        ..reference_options(fx, stages)
+        ..fx.reference_options(stages)
     };
-    let (src, tgt) = (Side::of(fx, "src"), Side::of(fx, "tgt"));
-    let queries = mat(fx, "input.query_pos");
+    let (src, tgt) = (fx.side("src"), fx.side("tgt"));
+    let queries = fx.mat("input.query_pos");
     let plain = model
         .forward(
             src.input(),
@@ -257,7 +197,7 @@ fn check(
     }
 
     let mut uncovered = Vec::new();
-    for key in recorded_keys(dir, &name) {
+    for key in fx.keys() {
         if key.starts_with("input.") || key.ends_with(".randperm") || covered.contains(&key) {
             continue;
         }
@@ -309,7 +249,7 @@ fn model_matches_the_official_fixtures_end_to_end() {
     let mut files = 0;
     let mut uncovered = Vec::new();
     for (config_file, suffix) in [("config.json", ""), ("config_noshuffle.json", "_noshuffle")] {
-        let cfg = config(&dir, config_file);
+        let cfg = dir.model_config(config_file);
         let weights = dir.weights();
         let (model, report) = UniCorrn::load(&cfg, &weights).expect("a clean load of every key");
         assert!(
@@ -345,25 +285,25 @@ fn model_matches_the_official_fixtures_end_to_end() {
         uncovered.is_empty(),
         "recorded but never compared: {uncovered:?}"
     );
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }
 
 #[test]
 fn correspondences_do_not_depend_on_the_query_chunk() {
     let dir = FixtureDir::from_env();
-    let cfg = config(&dir, "config.json");
+    let cfg = dir.model_config("config.json");
     let weights = dir.weights();
     let (model, _) = UniCorrn::load(&cfg, &weights).unwrap();
     let stages = cfg.ptv3().unwrap().stages();
     for file in ["img2img", "img2pcd", "pcd2img", "pcd2pcd"] {
         let fx = dir.direction(file).expect("fixture");
-        let (src, tgt) = (Side::of(&fx, "src"), Side::of(&fx, "tgt"));
-        let queries = mat(&fx, "input.query_pos");
+        let (src, tgt) = (fx.side("src"), fx.side("tgt"));
+        let queries = fx.mat("input.query_pos");
         let q = queries.rows();
         let decode = |chunk: usize| {
             let options = ForwardOptions {
                 query_chunk: chunk,
-                ..reference_options(&fx, stages)
+                ..fx.reference_options(stages)
             };
             model
                 .forward(
@@ -441,16 +381,16 @@ fn dims_that_disagree_with_the_weights_are_a_named_load_error() {
 #[test]
 fn bad_inputs_are_named_input_errors() {
     let dir = FixtureDir::from_env();
-    let cfg = config(&dir, "config.json");
+    let cfg = dir.model_config("config.json");
     let weights = dir.weights();
     let (model, _) = UniCorrn::load(&cfg, &weights).unwrap();
     let fx = dir.direction("pcd2pcd").expect("fixture");
-    let one = batch(&fx, "src");
+    let one = fx.cloud("src");
     let n = one.len();
     let two =
         PointBatch::from_points(one.coord().to_vec(), one.grid().to_vec(), vec![n / 2, n]).unwrap();
-    let tgt = batch(&fx, "tgt");
-    let queries = mat(&fx, "input.query_pos");
+    let tgt = fx.cloud("tgt");
+    let queries = fx.mat("input.query_pos");
     let err = model
         .forward(
             Input::Cloud(&two),

@@ -3,13 +3,10 @@
 //! patch padding, the position cache, and every recorded feature tensor — for every cloud of
 //! img2pcd, pcd2img and pcd2pcd, with and without shuffling.
 
-use unicorrn_model::ModelConfig;
 use unicorrn_nn::{Loader, NoProbe, Probe};
-use unicorrn_ptv3::{
-    EncodedCloud, IDENTITY, OrderSchedule, PointBatch, Positions, PtEncoder, PtScratch,
-};
+use unicorrn_ptv3::{EncodedCloud, OrderSchedule, Positions, PtEncoder, PtScratch};
 use unicorrn_tensor::{MatRef, Par};
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable};
+use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, assert_all_pass};
 
 /// Collects every intermediate under its fixture name.
 struct Recorder {
@@ -27,8 +24,7 @@ impl Probe for Recorder {
 }
 
 fn load_encoder(dir: &FixtureDir, config_file: &str) -> (PtEncoder, usize) {
-    let text = std::fs::read_to_string(dir.path().join(config_file)).expect("fixture config");
-    let config = ModelConfig::from_json(&text).expect("fixture config parses");
+    let config = dir.model_config(config_file);
     let pt = config.ptv3().expect("fixture config has a point encoder");
     let weights = dir.weights();
     let loader = Loader::new(&weights);
@@ -44,45 +40,6 @@ fn load_encoder(dir: &FixtureDir, config_file: &str) -> (PtEncoder, usize) {
         "{report}"
     );
     (encoder, pt.stages())
-}
-
-/// The cloud `side` of a fixture as a batch.
-pub(crate) fn batch(fx: &Fixture, side: &str) -> PointBatch {
-    let points = fx.f32(&format!("input.{side}_points"));
-    let grid = fx.i64(&format!("input.{side}_grid_coord"));
-    let lengths = fx.i64(&format!("input.{side}_lengths"));
-    let coord = points.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let grid = grid
-        .data
-        .chunks(3)
-        .map(|c| [c[0] as i32, c[1] as i32, c[2] as i32])
-        .collect();
-    let offsets = lengths
-        .data
-        .iter()
-        .scan(0usize, |end, &n| {
-            *end += n as usize;
-            Some(*end)
-        })
-        .collect();
-    PointBatch::from_points(coord, grid, offsets).expect("fixture clouds are valid")
-}
-
-/// Reference mode: the fixture's recorded `randperm` of every stage (identity when none was
-/// drawn).
-pub(crate) fn schedule(fx: &Fixture, prefix: &str, stages: usize) -> OrderSchedule {
-    OrderSchedule::Explicit(
-        (0..stages)
-            .map(|s| {
-                let key = format!("{prefix}.stage{s}.randperm");
-                if !fx.has(&key) {
-                    return IDENTITY;
-                }
-                let p = fx.i64(&key).data;
-                [p[0], p[1], p[2], p[3]].map(|v| v as usize)
-            })
-            .collect(),
-    )
 }
 
 fn widen(v: &[usize]) -> Vec<i64> {
@@ -255,8 +212,8 @@ fn point_encoder_matches_the_official_fixtures() {
                 };
                 let encoded = encoder
                     .forward(
-                        &batch(&fx, side),
-                        &schedule(&fx, &prefix, stages),
+                        &fx.cloud(side),
+                        &fx.schedule(&prefix, stages),
                         &mut scratch,
                         Par::Seq,
                         &mut rec,
@@ -278,7 +235,7 @@ fn point_encoder_matches_the_official_fixtures() {
         features >= 8 + 3 * 10,
         "only {features} feature tensors compared"
     );
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }
 
 #[test]
@@ -286,7 +243,7 @@ fn two_threads_and_repeated_runs_agree() {
     let dir = FixtureDir::from_env();
     let (encoder, _) = load_encoder(&dir, "config.json");
     let fx = dir.direction("pcd2pcd").expect("pcd2pcd fixture");
-    let b = batch(&fx, "tgt");
+    let b = fx.cloud("tgt");
     let schedule = OrderSchedule::Seeded(11);
     let mut s = PtScratch::new();
     let run = |s: &mut PtScratch, par| {

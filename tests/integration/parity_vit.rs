@@ -4,7 +4,7 @@
 use unicorrn_model::ModelConfig;
 use unicorrn_nn::{Loader, Probe};
 use unicorrn_tensor::{MatRef, Par};
-use unicorrn_tests::parity::{FixtureDir, ParityTable};
+use unicorrn_tests::parity::{FixtureDir, ParityTable, assert_all_pass};
 use unicorrn_vit::{Image, ImageEncoder, PatchEmbed, VitScratch};
 
 /// Collects every intermediate under its fixture name.
@@ -83,7 +83,7 @@ fn image_encoder_matches_the_official_fixtures() {
         images >= 4,
         "expected the images of img2img, img2pcd and pcd2img, found {images}"
     );
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }
 
 #[test]
@@ -177,5 +177,5 @@ fn the_pair_batch_encodes_each_image_as_alone() {
             );
         }
     }
-    table.assert_all_pass();
+    assert_all_pass(&table);
 }

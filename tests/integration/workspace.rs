@@ -9,13 +9,11 @@ use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Par;
 use unicorrn_tests::parity::{Fixture, FixtureDir};
 
-use crate::parity_model::{Side, mat};
-
 const DIRECTIONS: [&str; 4] = ["img2img", "img2pcd", "pcd2img", "pcd2pcd"];
 
 fn run(model: &UniCorrn, ws: Option<&mut Workspace>, fx: &Fixture, par: Par) -> Correspondences {
-    let (src, tgt) = (Side::of(fx, "src"), Side::of(fx, "tgt"));
-    let queries = mat(fx, "input.query_pos");
+    let (src, tgt) = (fx.side("src"), fx.side("tgt"));
+    let queries = fx.mat("input.query_pos");
     let options = ForwardOptions {
         par,
         ..ForwardOptions::default()

@@ -1,20 +1,22 @@
-//! The parity harness: fixtures made with the official PyTorch code, read by tensor name and
-//! compared with ours under one tolerance, `max |ours − ref| ≤ 1e-4 · max(1, max |ref|)`.
+//! The parity harness for tests: [`unicorrn_model::parity`] (the one `unicorrn parity` runs
+//! too) with the fixture directory taken from the environment, and every read that cannot
+//! succeed turned into a panic naming the fixture and the tensor.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use unicorrn_model::SafetensorsFile;
+use unicorrn_model::parity;
+use unicorrn_model::{ForwardOptions, ModelConfig, SafetensorsFile};
+use unicorrn_ptv3::{OrderSchedule, PointBatch};
+use unicorrn_tensor::Mat;
 
-/// Relative tolerance of every parity comparison.
-pub const TOLERANCE: f32 = 1e-4;
+pub use unicorrn_model::parity::{ParityTable, Recorded, Recorder, Row, Side, TOLERANCE};
 
 /// Environment variable naming the fixture directory.
 pub const FIXTURE_ENV: &str = "UNICORRN_FIXTURE_DIR";
 
 /// A fixture directory: `config.json`, `weights.safetensors` and one file per direction.
 pub struct FixtureDir {
-    path: PathBuf,
+    inner: parity::FixtureDir,
 }
 
 impl FixtureDir {
@@ -35,303 +37,148 @@ impl FixtureDir {
              (set {FIXTURE_ENV} to a fixture directory)",
             path.display()
         );
-        Self { path }
+        let inner = parity::FixtureDir::open(path).unwrap_or_else(|e| panic!("{e}"));
+        Self { inner }
+    }
+
+    /// The harness's own view of it.
+    pub fn inner(&self) -> &parity::FixtureDir {
+        &self.inner
     }
 
     /// The directory.
     pub fn path(&self) -> &Path {
-        &self.path
+        self.inner.path()
     }
 
-    /// `config.json`, parsed.
+    /// `config.json` as JSON, for tests that edit it.
     ///
     /// # Panics
     /// When it is not valid JSON.
     pub fn config(&self) -> serde_json::Value {
-        let p = self.path.join("config.json");
+        let p = self.path().join("config.json");
         let text =
             std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("read {}: {e}", p.display()));
         serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", p.display()))
     }
 
-    /// The weights file.
+    /// The config file `name`, parsed.
+    ///
+    /// # Panics
+    /// When it cannot be read or parsed.
+    pub fn model_config(&self, name: &str) -> ModelConfig {
+        self.inner.config(name).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The weights file, mapped anew (so that it can outlive the directory value).
     ///
     /// # Panics
     /// When it cannot be opened.
     pub fn weights(&self) -> SafetensorsFile {
-        open(&self.path.join("weights.safetensors"))
+        let p = self.path().join("weights.safetensors");
+        SafetensorsFile::open(&p).unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// The fixture of one direction (`"img2img"`, `"pcd2pcd_noshuffle"`, …), if present.
+    ///
+    /// # Panics
+    /// When it is present and malformed.
     pub fn direction(&self, name: &str) -> Option<Fixture> {
-        let p = self.path.join(format!("{name}.safetensors"));
-        p.is_file().then(|| Fixture {
-            name: name.to_owned(),
-            file: open(&p),
-        })
+        let fixture = self.inner.direction(name).unwrap_or_else(|e| panic!("{e}"));
+        fixture.map(Fixture)
     }
 }
 
-fn open(p: &Path) -> SafetensorsFile {
-    SafetensorsFile::open(p).unwrap_or_else(|e| panic!("{e}"))
-}
-
 /// One direction's recorded inputs, intermediates and outputs.
-pub struct Fixture {
-    name: String,
-    file: SafetensorsFile,
-}
+pub struct Fixture(parity::Fixture);
 
-/// A recorded tensor, converted to f32 / i64.
-#[derive(Clone, Debug)]
-pub struct Recorded<T> {
-    /// Shape, outermost first.
-    pub shape: Vec<usize>,
-    /// Elements, row-major.
-    pub data: Vec<T>,
+/// `result`'s value, or a panic with its error (which names the fixture and the tensor).
+fn or_panic<T>(result: Result<T, parity::ParityError>) -> T {
+    result.unwrap_or_else(|e| panic!("{e}"))
 }
 
 impl Fixture {
+    /// The harness's own view of it.
+    pub fn inner(&self) -> &parity::Fixture {
+        &self.0
+    }
+
     /// The direction's name.
     pub fn name(&self) -> &str {
-        &self.name
+        self.0.name()
     }
 
     /// Whether the fixture records `key`.
     pub fn has(&self, key: &str) -> bool {
-        self.file.raw(key).is_some()
+        self.0.has(key)
     }
 
-    /// A float tensor.
-    ///
-    /// # Panics
-    /// When absent or not F32.
-    pub fn f32(&self, key: &str) -> Recorded<f32> {
-        let raw = self
-            .file
-            .raw(key)
-            .unwrap_or_else(|| panic!("{}: no tensor `{key}`", self.name));
-        assert_eq!(raw.dtype, "F32", "{}: `{key}` is {}", self.name, raw.dtype);
-        let data = raw
-            .bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        Recorded {
-            shape: raw.shape.to_vec(),
-            data,
-        }
-    }
-
-    /// An integer tensor (I64 or I32), widened to i64.
-    ///
-    /// # Panics
-    /// When absent or of another type.
-    pub fn i64(&self, key: &str) -> Recorded<i64> {
-        let raw = self
-            .file
-            .raw(key)
-            .unwrap_or_else(|| panic!("{}: no tensor `{key}`", self.name));
-        let data = match raw.dtype {
-            "I64" => raw
-                .bytes
-                .chunks_exact(8)
-                .map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")))
-                .collect(),
-            "I32" => raw
-                .bytes
-                .chunks_exact(4)
-                .map(|c| i64::from(i32::from_le_bytes(c.try_into().expect("4 bytes"))))
-                .collect(),
-            other => panic!(
-                "{}: `{key}` is {other}, expected an integer type",
-                self.name
-            ),
-        };
-        Recorded {
-            shape: raw.shape.to_vec(),
-            data,
-        }
-    }
-
-    /// A byte tensor (U8).
-    ///
-    /// # Panics
-    /// When absent or of another type.
-    pub fn u8(&self, key: &str) -> Recorded<u8> {
-        let raw = self
-            .file
-            .raw(key)
-            .unwrap_or_else(|| panic!("{}: no tensor `{key}`", self.name));
-        assert_eq!(raw.dtype, "U8", "{}: `{key}` is {}", self.name, raw.dtype);
-        Recorded {
-            shape: raw.shape.to_vec(),
-            data: raw.bytes.to_vec(),
-        }
+    /// Every recorded tensor's name, sorted.
+    pub fn keys(&self) -> Vec<String> {
+        self.0.keys()
     }
 
     /// The header's `__metadata__` entry `key`.
     pub fn meta(&self, key: &str) -> Option<&str> {
-        self.file.metadata().get(key).map(String::as_str)
+        self.0.meta(key)
+    }
+
+    /// A float tensor. Panics when absent or not F32.
+    pub fn f32(&self, key: &str) -> Recorded<f32> {
+        or_panic(self.0.f32(key))
+    }
+
+    /// An integer tensor, widened to i64. Panics when absent or not I64/I32.
+    pub fn i64(&self, key: &str) -> Recorded<i64> {
+        or_panic(self.0.i64(key))
+    }
+
+    /// A byte tensor. Panics when absent or not U8.
+    pub fn u8(&self, key: &str) -> Recorded<u8> {
+        or_panic(self.0.u8(key))
+    }
+
+    /// A float tensor as a matrix (last dimension as columns). Panics as [`Fixture::f32`].
+    pub fn mat(&self, key: &str) -> Mat {
+        or_panic(self.0.mat(key))
+    }
+
+    /// Side `"src"` or `"tgt"` as the model takes it. Panics when it is not recorded.
+    pub fn side(&self, side: &str) -> Side {
+        or_panic(self.0.side(side))
+    }
+
+    /// The cloud of side `side`. Panics when it is not recorded or invalid.
+    pub fn cloud(&self, side: &str) -> PointBatch {
+        or_panic(self.0.cloud(side))
+    }
+
+    /// The recorded serialization orders of cloud `prefix`. Panics when one is malformed.
+    pub fn schedule(&self, prefix: &str, stages: usize) -> OrderSchedule {
+        or_panic(self.0.schedule(prefix, stages))
+    }
+
+    /// Reference-mode options (see [`parity::Fixture::reference_options`]).
+    pub fn reference_options(&self, stages: usize) -> ForwardOptions {
+        or_panic(self.0.reference_options(stages))
     }
 }
 
-/// One line of the parity table.
-#[derive(Clone, Debug)]
-pub struct Row {
-    /// `direction/tensor`.
-    pub name: String,
-    /// `max |ours − ref|`.
-    pub max_abs: f32,
-    /// `max_abs / max(1, max |ref|)`.
-    pub max_rel: f32,
-    /// Whether it is within [`TOLERANCE`] (and the shapes agree).
-    pub pass: bool,
-    /// What went wrong beyond the numbers (a shape mismatch, NaN).
-    pub note: String,
-}
-
-/// The comparisons of one test, printed as a table.
-#[derive(Default)]
-pub struct ParityTable {
-    rows: Vec<Row>,
-}
-
-impl ParityTable {
-    /// An empty table.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Compares `ours` with the recorded `reference` (same element order).
-    pub fn compare(&mut self, name: impl Into<String>, ours: &[f32], reference: &Recorded<f32>) {
-        let name = name.into();
-        if ours.len() != reference.data.len() {
-            self.rows.push(Row {
-                name,
-                max_abs: f32::INFINITY,
-                max_rel: f32::INFINITY,
-                pass: false,
-                note: format!(
-                    "{} elements, reference has {} (shape {:?})",
-                    ours.len(),
-                    reference.data.len(),
-                    reference.shape
-                ),
-            });
-            return;
-        }
-        let scale = reference.data.iter().fold(1.0f32, |m, v| m.max(v.abs()));
-        let mut max_abs = 0.0f32;
-        let mut nan = false;
-        for (a, b) in ours.iter().zip(&reference.data) {
-            let d = (a - b).abs();
-            nan |= d.is_nan();
-            max_abs = max_abs.max(d);
-        }
-        let max_rel = max_abs / scale;
-        let pass = !nan && max_rel <= TOLERANCE;
-        self.rows.push(Row {
-            name,
-            max_abs,
-            max_rel,
-            pass,
-            note: if nan { "NaN".into() } else { String::new() },
-        });
-    }
-
-    /// Compares integer tensors exactly.
-    pub fn compare_exact(
-        &mut self,
-        name: impl Into<String>,
-        ours: &[i64],
-        reference: &Recorded<i64>,
-    ) {
-        let name = name.into();
-        let mismatches = ours
-            .iter()
-            .zip(&reference.data)
-            .filter(|(a, b)| a != b)
-            .count();
-        let pass = ours.len() == reference.data.len() && mismatches == 0;
-        let note = if ours.len() != reference.data.len() {
-            format!(
-                "{} elements, reference has {}",
-                ours.len(),
-                reference.data.len()
-            )
-        } else if mismatches > 0 {
-            format!("{mismatches} elements differ")
-        } else {
-            String::new()
-        };
-        let err = if pass { 0.0 } else { f32::INFINITY };
-        self.rows.push(Row {
-            name,
-            max_abs: err,
-            max_rel: err,
-            pass,
-            note,
-        });
-    }
-
-    /// The rows so far.
-    pub fn rows(&self) -> &[Row] {
-        &self.rows
-    }
-
-    /// The table as text.
-    pub fn render(&self) -> String {
-        let width = self
-            .rows
-            .iter()
-            .map(|r| r.name.len())
-            .max()
-            .unwrap_or(6)
-            .max(6);
-        let mut s = format!(
-            "{:width$}  {:>12}  {:>12}  pass\n",
-            "tensor", "max abs err", "max rel err"
-        );
-        for r in &self.rows {
-            let _ = writeln!(
-                s,
-                "{:width$}  {:>12.3e}  {:>12.3e}  {}{}",
-                r.name,
-                r.max_abs,
-                r.max_rel,
-                if r.pass { "yes" } else { "NO" },
-                if r.note.is_empty() {
-                    String::new()
-                } else {
-                    format!("  ({})", r.note)
-                }
-            );
-        }
-        s
-    }
-
-    /// Prints the table and panics if any row failed (or if there is no row at all).
-    ///
-    /// # Panics
-    /// As said.
-    pub fn assert_all_pass(&self) {
-        println!("{}", self.render());
-        assert!(
-            !self.rows.is_empty(),
-            "the parity table is empty: nothing was compared"
-        );
-        let failed: Vec<&str> = self
-            .rows
-            .iter()
-            .filter(|r| !r.pass)
-            .map(|r| r.name.as_str())
-            .collect();
-        assert!(
-            failed.is_empty(),
-            "{} tensor(s) outside tolerance: {failed:?}\n{}",
-            failed.len(),
-            self.render()
-        );
-    }
+/// Prints the table and panics if any row failed (or if there is no row at all).
+///
+/// # Panics
+/// As said.
+pub fn assert_all_pass(table: &ParityTable) {
+    println!("{}", table.render());
+    assert!(
+        !table.rows().is_empty(),
+        "the parity table is empty: nothing was compared"
+    );
+    let failed = table.failed();
+    assert!(
+        failed.is_empty(),
+        "{} tensor(s) outside tolerance: {failed:?}\n{}",
+        failed.len(),
+        table.render()
+    );
 }

@@ -16,6 +16,8 @@
 //!   [`ModelError`] names what was refused.
 //! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
 //!   the reference sizes), for `unicorrn bench`. `forward_timed` also returns [`StageTimes`].
+//! * [`parity`](mod@parity): the parity harness (fixture files made with the official code,
+//!   reference mode, one tolerance), for `unicorrn parity` and the workspace's tests.
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
 //!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
 //!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed.
@@ -38,6 +40,7 @@ mod files;
 mod io;
 mod mapped;
 mod model;
+pub mod parity;
 mod preprocess;
 mod presets;
 mod pth;
