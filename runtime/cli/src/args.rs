@@ -178,18 +178,18 @@ pub struct MatchArgs {
     pub image_b: PathBuf,
     /// Query pixels of A: text `x,y` per line or NPY `(N, 2)`; integers are treated as the
     /// official int32 queries. Default: a uniform grid.
-    #[arg(long, value_name = "FILE", conflicts_with = "grid")]
+    #[arg(long, value_name = "FILE", conflicts_with = "grid_step")]
     pub queries: Option<PathBuf>,
     /// Grid step in pixels: of image A for `coarse` / `coarse-to-fine` (default 32), of the
     /// network image for `cycle` (default 8).
-    #[arg(long, value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
-    pub grid: Option<usize>,
+    #[arg(long, alias = "grid", value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
+    pub grid_step: Option<usize>,
     /// Matching mode.
     #[arg(long, value_enum, default_value_t = MatchMode::Coarse)]
     pub mode: MatchMode,
     /// Cycle mode: keep a query when it comes back within this many network pixels
     /// (strict; the official example uses 1).
-    #[arg(long, value_name = "PX", default_value_t = 1.0, value_parser = positive_f64, allow_hyphen_values = true)]
+    #[arg(long, value_name = "PX", default_value_t = unicorrn_pipeline::CYCLE_RADIUS_PX, value_parser = positive_f64, allow_hyphen_values = true)]
     pub cycle_radius: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of both images: estimate the relative pose.
     #[arg(long, value_name = "FX,FY,CX,CY")]
@@ -220,24 +220,25 @@ pub struct LocateArgs {
     pub reverse: bool,
     /// Queries: pixels `x,y` of the image, or with `--reverse` points `x,y,z` of the cloud.
     /// Default: a pixel grid, or with `--reverse` cloud points (at most `--max-queries`).
-    #[arg(long, value_name = "FILE", conflicts_with = "grid")]
+    #[arg(long, value_name = "FILE", conflicts_with = "grid_step")]
     pub queries: Option<PathBuf>,
     /// Pixel grid step of the image (default 32).
-    #[arg(long, value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
-    pub grid: Option<usize>,
+    #[arg(long, alias = "grid", value_name = "PX", value_parser = at_least_one, allow_hyphen_values = true)]
+    pub grid_step: Option<usize>,
     /// With `--reverse` and no `--queries`: use at most this many cloud points (evenly
     /// spaced in file order).
-    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = at_least_one, allow_hyphen_values = true)]
+    #[arg(long, value_name = "N", default_value_t = unicorrn_pipeline::MAX_POINT_QUERIES, value_parser = at_least_one, allow_hyphen_values = true)]
     pub max_queries: usize,
     /// Voxel size of the point grid, in the cloud's units (the official 0.02 = 2 cm).
     #[arg(
         long,
+        alias = "grid-size",
         value_name = "M",
-        default_value_t = unicorrn_pipeline::GRID_SIZE,
+        default_value_t = unicorrn_pipeline::VOXEL_SIZE,
         value_parser = positive_f64,
         allow_hyphen_values = true
     )]
-    pub grid_size: f64,
+    pub voxel_size: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of the image: estimate the camera pose in the cloud.
     #[arg(long, value_name = "FX,FY,CX,CY")]
     pub intrinsics: Option<String>,
@@ -267,24 +268,25 @@ pub struct RegisterArgs {
     pub queries: Option<PathBuf>,
     /// Without `--queries`: use at most this many source points (evenly spaced in file
     /// order).
-    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = at_least_one, allow_hyphen_values = true)]
+    #[arg(long, value_name = "N", default_value_t = unicorrn_pipeline::MAX_POINT_QUERIES, value_parser = at_least_one, allow_hyphen_values = true)]
     pub max_queries: usize,
     /// Skip the cycle filter (§8.5), keeping every match.
     #[arg(long)]
     pub no_cycle: bool,
     /// Cycle filter: keep a query when it comes back within this distance (source units;
     /// the official 0.02).
-    #[arg(long, value_name = "D", default_value_t = 0.02, value_parser = positive_f64, allow_hyphen_values = true)]
+    #[arg(long, value_name = "D", default_value_t = unicorrn_pipeline::CYCLE_RADIUS_3D, value_parser = positive_f64, allow_hyphen_values = true)]
     pub cycle_radius: f64,
     /// Voxel size of the grid of the normalised clouds (the official 0.02).
     #[arg(
         long,
+        alias = "grid-size",
         value_name = "S",
-        default_value_t = unicorrn_pipeline::GRID_SIZE,
+        default_value_t = unicorrn_pipeline::VOXEL_SIZE,
         value_parser = positive_f64,
         allow_hyphen_values = true
     )]
-    pub grid_size: f64,
+    pub voxel_size: f64,
     /// RANSAC inlier threshold for the transform, in the clouds' units.
     #[arg(long, value_name = "D", default_value_t = 0.05, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,

@@ -4,14 +4,12 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use unicorrn_geometry::{Intrinsics, RansacOptions};
-use unicorrn_model::{ForwardOptions, RgbImage};
+use unicorrn_model::RgbImage;
 use unicorrn_pipeline::{
-    CloudRole, Coords, MatchSet, PreparedCloud, PreparedImage, Queries2d, camera_pose,
-    grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine, match_cycle,
-    prepare_cloud, prepare_image, register, relative_pose, rigid_pose,
+    CYCLE_GRID_STEP, Coords, MatchSet, Mode, PIXEL_GRID_STEP, PipelineError, Prepared, Queries,
+    Queries2d, Request, Response, Settings, Side, VOXEL_SIZE, Which, camera_pose, relative_pose,
+    rigid_pose,
 };
-use unicorrn_ptv3::OrderSchedule;
-use unicorrn_tensor::Par;
 
 use crate::args::{
     Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, RegisterArgs, RunArgs,
@@ -69,20 +67,6 @@ impl Context {
     }
 }
 
-/// Forward options from the command line.
-pub fn forward_options(ctx: &Context, run: &RunArgs) -> Result<ForwardOptions, CliError> {
-    if run.query_chunk == 0 {
-        return Err(CliError::usage("--query-chunk must be at least 1"));
-    }
-    Ok(ForwardOptions {
-        par: Par::threads(ctx.threads),
-        query_chunk: run.query_chunk,
-        src_schedule: OrderSchedule::Seeded(run.seed),
-        tgt_schedule: OrderSchedule::Seeded(run.seed.wrapping_add(1)),
-        ..ForwardOptions::default()
-    })
-}
-
 /// `fx,fy,cx,cy` as intrinsics.
 ///
 /// # Errors
@@ -103,17 +87,6 @@ pub fn parse_intrinsics(text: &str) -> Result<Intrinsics, CliError> {
         .map_err(|e| CliError::usage(format!("--intrinsics `{text}`: {e}")))
 }
 
-fn network_size(m: &LoadedModel) -> Result<(usize, usize), CliError> {
-    m.config
-        .image_size()
-        .map_err(|e| CliError::new(format!("config {}: {e}", m.config_name)))
-}
-
-fn prepare(img: &RgbImage, m: &LoadedModel, what: &str) -> Result<PreparedImage, CliError> {
-    prepare_image(img.width, img.height, &img.data, network_size(m)?)
-        .map_err(|e| CliError::new(format!("{what}: {e}")))
-}
-
 fn model_json(m: &LoadedModel, ctx: &Context) -> Value {
     json!({
         "config": m.config_name,
@@ -128,24 +101,18 @@ pub(crate) fn image_json(path: &Path, img: &RgbImage) -> Value {
     json!({ "file": path.display().to_string(), "width": img.width, "height": img.height })
 }
 
-pub(crate) fn cloud_json(path: &Path, cloud: &PreparedCloud) -> Value {
+/// A cloud side for the result document: its file, point count and normalisation.
+pub(crate) fn cloud_json(path: &Path, cloud: Prepared) -> Value {
+    let (points, meta) = match cloud {
+        Prepared::Cloud { points, meta } => (points, Some(meta)),
+        Prepared::Image { .. } => (0, None),
+    };
     json!({
         "file": path.display().to_string(),
-        "points": cloud.len(),
-        "centroid": cloud.meta.centroid,
-        "length": cloud.meta.length,
+        "points": points,
+        "centroid": meta.map(|m| m.centroid),
+        "length": meta.map(|m| m.length),
     })
-}
-
-/// At most `max` of `points`, evenly spaced in order (all of them when there are fewer).
-pub(crate) fn evenly(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, CliError> {
-    if max == 0 {
-        return Err(CliError::usage("--max-queries must be at least 1"));
-    }
-    if points.len() <= max {
-        return Ok(points.to_vec());
-    }
-    Ok((0..max).map(|i| points[i * points.len() / max]).collect())
 }
 
 pub(crate) fn pixel_queries(path: &Path) -> Result<Queries2d, CliError> {
@@ -168,31 +135,8 @@ pub(crate) fn point_queries(path: &Path) -> Result<Vec<[f32; 3]>, CliError> {
     }
 }
 
-fn pipeline_error(e: unicorrn_pipeline::PipelineError) -> CliError {
+fn pipeline_error(e: PipelineError) -> CliError {
     CliError::new(e.to_string())
-}
-
-/// A pipeline error, naming the query file when a query was refused.
-fn with_queries(
-    queries: Option<&Path>,
-) -> impl FnOnce(unicorrn_pipeline::PipelineError) -> CliError + '_ {
-    move |e| {
-        let about_queries = matches!(
-            &e,
-            unicorrn_pipeline::PipelineError::Preprocess(
-                unicorrn_model::PreprocessError::QueryOutsideImage { .. }
-            ) | unicorrn_pipeline::PipelineError::Input {
-                input: "queries",
-                ..
-            }
-        );
-        match queries {
-            Some(path) if about_queries => {
-                CliError::new(format!("queries {}: {e}", path.display()))
-            }
-            _ => pipeline_error(e),
-        }
-    }
 }
 
 pub(crate) fn write_viz_png(
@@ -203,163 +147,201 @@ pub(crate) fn write_viz_png(
     viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
 }
 
+/// The request's settings from the run options: the one seed rule and the threads.
+pub fn settings(ctx: &Context, run: &RunArgs, voxel_size: f64) -> Result<Settings, CliError> {
+    if run.query_chunk == 0 {
+        return Err(CliError::usage("--query-chunk must be at least 1"));
+    }
+    Ok(Settings {
+        seed: run.seed,
+        threads: ctx.threads,
+        query_chunk: run.query_chunk,
+        voxel_size,
+    })
+}
+
+/// Runs `request` with a progress line, naming the query file when a query was refused and
+/// the input file when a side could not be prepared.
+fn run_request(
+    ctx: &Context,
+    m: &LoadedModel,
+    request: &Request<'_>,
+    label: String,
+    queries: Option<&Path>,
+    (source, target): (&Path, &Path),
+) -> Result<(Response, f64), CliError> {
+    let (response, elapsed) = step(label, ctx.verbosity, || {
+        unicorrn_pipeline::run(&m.model, request)
+    });
+    let response = response.map_err(|e| match (&e, queries) {
+        (_, Some(path)) if e.is_about_queries() => {
+            CliError::new(format!("queries {}: {e}", path.display()))
+        }
+        (PipelineError::Side { side, .. }, _) => {
+            let path = if *side == Which::Source {
+                source
+            } else {
+                target
+            };
+            CliError::new(format!("{}: {e}", path.display()))
+        }
+        _ => pipeline_error(e),
+    })?;
+    Ok((response, elapsed.as_secs_f64()))
+}
+
+fn image_side(img: &RgbImage) -> Side<'_> {
+    Side::Image {
+        width: img.width,
+        height: img.height,
+        rgb: &img.data,
+    }
+}
+
 fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
-    let options = forward_options(ctx, &a.run)?;
+    let settings = settings(ctx, &a.run, VOXEL_SIZE)?;
     // Checked before any work; the pose is estimated at the end.
     a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let m = load(&a.model, ctx.verbosity, false)?;
-    let (pa, pb) = (
-        prepare(&img_a, &m, "image A")?,
-        prepare(&img_b, &m, "image B")?,
-    );
     let user = a.queries.as_deref().map(pixel_queries).transpose()?;
-    let queries = match &user {
-        Some(q) => q.clone(),
-        None => Queries2d::Integer(
-            grid_queries(img_a.width, img_a.height, a.grid.unwrap_or(32))
-                .map_err(pipeline_error)?,
+    let (mode, mode_name) = match a.mode {
+        MatchMode::Coarse => (Mode::Coarse, "coarse"),
+        MatchMode::CoarseToFine => (Mode::CoarseToFine, "coarse-to-fine"),
+        MatchMode::Cycle => (
+            Mode::Cycle {
+                radius: Some(a.cycle_radius),
+            },
+            "cycle",
         ),
     };
-    let mode = match a.mode {
-        MatchMode::Coarse => "coarse",
-        MatchMode::CoarseToFine => "coarse-to-fine",
-        MatchMode::Cycle => "cycle",
+    let queries = match (user, a.mode) {
+        (Some(q), _) => Queries::Pixels(q),
+        (None, MatchMode::Cycle) => Queries::NetworkGrid {
+            step: a.grid_step.unwrap_or(CYCLE_GRID_STEP),
+        },
+        (None, _) => Queries::PixelGrid {
+            step: a.grid_step.unwrap_or(PIXEL_GRID_STEP),
+        },
     };
+    let request = Request {
+        source: image_side(&img_a),
+        target: image_side(&img_b),
+        queries,
+        mode,
+        settings,
+    };
+    let count = request.query_count().map_err(pipeline_error)?;
     let label = format!(
-        "matching ({mode}, {} queries)",
-        match (a.mode, &user) {
-            (MatchMode::Cycle, None) => "grid".to_owned(),
-            _ => queries.len().to_string(),
-        }
+        "matching ({mode_name}, {} queries)",
+        count.map_or_else(|| "grid".to_owned(), |n| n.to_string())
     );
-    let (set, elapsed) = step(label, ctx.verbosity, || match a.mode {
-        MatchMode::Coarse => match_coarse(&m.model, &pa, &pb, &queries, &options),
-        MatchMode::CoarseToFine => match_coarse_to_fine(
-            &m.model,
-            &pa,
-            &pb,
-            &queries,
-            &unicorrn_pipeline::fine::FineOptions::default(),
-            &options,
-        ),
-        MatchMode::Cycle => match_cycle(
-            &m.model,
-            &pa,
-            &pb,
-            user.as_ref(),
-            a.grid.unwrap_or(8),
-            a.cycle_radius,
-            &options,
-        ),
-    });
-    let set = set
-        .map_err(with_queries(a.queries.as_deref()))?
-        .with_min_confidence(a.out.min_confidence);
+    let paths = (a.image_a.as_path(), a.image_b.as_path());
+    let (response, seconds) = run_request(ctx, &m, &request, label, a.queries.as_deref(), paths)?;
+    let set = response.matches.with_min_confidence(a.out.min_confidence);
     finish_match(
         ctx,
         a,
-        mode,
+        mode_name,
         (&img_a, &img_b),
-        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        (("model", model_json(&m, ctx)), seconds),
         &set,
     )
 }
 
 fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
-    let options = forward_options(ctx, &a.run)?;
+    let settings = settings(ctx, &a.run, a.voxel_size)?;
     // Checked before any work; the pose is estimated at the end.
     a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
-    let cloud = prepare_cloud("point cloud", &points, CloudRole::Localisation, a.grid_size)
-        .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
     let m = load(&a.model, ctx.verbosity, false)?;
-    let prepared = prepare(&image, &m, "image")?;
-    let (set, elapsed) = if a.reverse {
+    let (request, label, paths) = if a.reverse {
         let queries = match &a.queries {
-            Some(p) => point_queries(p)?,
-            None => evenly(&points, a.max_queries)?,
+            Some(p) => Queries::Points(point_queries(p)?),
+            None => Queries::SourcePoints { max: a.max_queries },
         };
-        let (set, t) = step(
-            format!("locating {} points", queries.len()),
-            ctx.verbosity,
-            || locate_reverse(&m.model, &cloud, &prepared, &queries, &options),
-        );
-        (set, t)
+        let request = Request {
+            source: Side::Cloud(&points),
+            target: image_side(&image),
+            queries,
+            mode: Mode::Coarse,
+            settings,
+        };
+        let n = request.query_count().map_err(pipeline_error)?.unwrap_or(0);
+        let paths = (a.cloud.as_path(), a.image.as_path());
+        (request, format!("locating {n} points"), paths)
     } else {
         let queries = match &a.queries {
-            Some(p) => pixel_queries(p)?,
-            None => Queries2d::Integer(
-                grid_queries(image.width, image.height, a.grid.unwrap_or(32))
-                    .map_err(pipeline_error)?,
-            ),
+            Some(p) => Queries::Pixels(pixel_queries(p)?),
+            None => Queries::PixelGrid {
+                step: a.grid_step.unwrap_or(PIXEL_GRID_STEP),
+            },
         };
-        let (set, t) = step(
-            format!("locating {} pixels", queries.len()),
-            ctx.verbosity,
-            || locate(&m.model, &prepared, &cloud, &queries, &options),
-        );
-        (set, t)
+        let request = Request {
+            source: image_side(&image),
+            target: Side::Cloud(&points),
+            queries,
+            mode: Mode::Coarse,
+            settings,
+        };
+        let n = request.query_count().map_err(pipeline_error)?.unwrap_or(0);
+        let paths = (a.image.as_path(), a.cloud.as_path());
+        (request, format!("locating {n} pixels"), paths)
     };
-    let set = set
-        .map_err(with_queries(a.queries.as_deref()))?
-        .with_min_confidence(a.out.min_confidence);
+    let (response, seconds) = run_request(ctx, &m, &request, label, a.queries.as_deref(), paths)?;
+    let cloud = if a.reverse {
+        response.source
+    } else {
+        response.target
+    };
+    let set = response.matches.with_min_confidence(a.out.min_confidence);
     finish_locate(
         ctx,
         a,
-        (&image, &cloud),
-        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        (&image, cloud),
+        (("model", model_json(&m, ctx)), seconds),
         &set,
     )
 }
 
 fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
-    let options = forward_options(ctx, &a.run)?;
+    let settings = settings(ctx, &a.run, a.voxel_size)?;
     let src_points = read_cloud(&a.source)?;
     let tgt_points = read_cloud(&a.target)?;
-    let src = prepare_cloud(
-        "source cloud",
-        &src_points,
-        CloudRole::Registration,
-        a.grid_size,
-    )
-    .map_err(|e| CliError::new(format!("{}: {e}", a.source.display())))?;
-    let tgt = prepare_cloud(
-        "target cloud",
-        &tgt_points,
-        CloudRole::Registration,
-        a.grid_size,
-    )
-    .map_err(|e| CliError::new(format!("{}: {e}", a.target.display())))?;
     let queries = match &a.queries {
-        Some(p) => point_queries(p)?,
-        None => evenly(&src_points, a.max_queries)?,
+        Some(p) => Queries::Points(point_queries(p)?),
+        None => Queries::SourcePoints { max: a.max_queries },
     };
     let m = load(&a.model, ctx.verbosity, false)?;
-    let cycle = (!a.no_cycle).then_some(a.cycle_radius);
-    let (set, elapsed) = step(
-        format!(
-            "registering ({} queries{})",
-            queries.len(),
-            if cycle.is_some() {
-                ", cycle filter"
-            } else {
-                ""
-            }
-        ),
-        ctx.verbosity,
-        || register(&m.model, &src, &tgt, &queries, cycle, &options),
+    let mode = if a.no_cycle {
+        Mode::Coarse
+    } else {
+        Mode::Cycle {
+            radius: Some(a.cycle_radius),
+        }
+    };
+    let request = Request {
+        source: Side::Cloud(&src_points),
+        target: Side::Cloud(&tgt_points),
+        queries,
+        mode,
+        settings,
+    };
+    let n = request.query_count().map_err(pipeline_error)?.unwrap_or(0);
+    let label = format!(
+        "registering ({n} queries{})",
+        if a.no_cycle { "" } else { ", cycle filter" }
     );
-    let set = set
-        .map_err(with_queries(a.queries.as_deref()))?
-        .with_min_confidence(a.out.min_confidence);
+    let paths = (a.source.as_path(), a.target.as_path());
+    let (response, seconds) = run_request(ctx, &m, &request, label, a.queries.as_deref(), paths)?;
+    let set = response.matches.with_min_confidence(a.out.min_confidence);
     finish_register(
         ctx,
         a,
         (&src_points, &tgt_points),
-        (&src, &tgt),
-        (("model", model_json(&m, ctx)), elapsed.as_secs_f64()),
+        (response.source, response.target),
+        (("model", model_json(&m, ctx)), seconds),
         &set,
     )
 }
@@ -381,7 +363,7 @@ fn run_download(ctx: &Context, a: &DownloadArgs) -> Result<(), CliError> {
 
 fn run_info(ctx: &Context, a: &InfoArgs) -> Result<(), CliError> {
     let m = load(&a.model, ctx.verbosity, true)?;
-    let (w, h) = network_size(&m)?;
+    let (w, h) = m.model.network_size();
     let doc = json!({
         "config": m.config_name,
         "network_image": { "width": w, "height": h },
@@ -428,7 +410,7 @@ fn check_finite(set: &MatchSet, origin: &str) -> Result<(), CliError> {
 
 /// A pose estimate as JSON, or `{"error": …}` when it failed or is not finite.
 fn pose_or_error<T>(
-    estimate: Result<T, unicorrn_pipeline::PipelineError>,
+    estimate: Result<T, PipelineError>,
     finite: impl Fn(&T) -> bool,
     json_of: impl Fn(&T) -> Value,
 ) -> Value {
@@ -484,7 +466,7 @@ pub(crate) fn finish_match(
 pub(crate) fn finish_locate(
     ctx: &Context,
     a: &LocateArgs,
-    (image, cloud): (&RgbImage, &PreparedCloud),
+    (image, cloud): (&RgbImage, Prepared),
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
 ) -> Result<(), CliError> {
@@ -525,7 +507,7 @@ pub(crate) fn finish_register(
     ctx: &Context,
     a: &RegisterArgs,
     (src_points, tgt_points): (&[[f32; 3]], &[[f32; 3]]),
-    (src, tgt): (&PreparedCloud, &PreparedCloud),
+    (src, tgt): (Prepared, Prepared),
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
 ) -> Result<(), CliError> {

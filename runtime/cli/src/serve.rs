@@ -6,7 +6,9 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, Subcommand};
 use serde_json::{Value, json};
-use unicorrn_pipeline::{CloudRole, Coords, MatchSet, prepare_cloud};
+use unicorrn_pipeline::{
+    CYCLE_GRID_STEP, CloudRole, Coords, MatchSet, PIXEL_GRID_STEP, evenly_spaced, prepare_cloud,
+};
 use unicorrn_serve::protocol::Limits;
 use unicorrn_serve::{
     Capacity, Client, DEFAULT_SERVICE, Image, Input, ModelHandler, PipelineOptions, QuerySpec,
@@ -19,7 +21,7 @@ use crate::inputs::{read_cloud, read_image};
 use crate::model::{ModelArgs, load};
 use crate::progress::Verbosity;
 use crate::run::{
-    Context, evenly, finish_locate, finish_match, finish_register, parse_intrinsics, pixel_queries,
+    Context, finish_locate, finish_match, finish_register, parse_intrinsics, pixel_queries,
     point_queries,
 };
 
@@ -105,15 +107,11 @@ pub enum RequestCommand {
 pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
     unicorrn_serve::quiet_iceoryx2_logs();
     let m = load(&args.model, ctx.verbosity, false)?;
-    let network = m
-        .config
-        .image_size()
-        .map_err(|e| CliError::new(format!("config {}: {e}", m.config_name)))?;
     let precision = match m.model.bf16_backend() {
         Some(b) => format!("bf16 on {b}"),
         None => "f32".to_owned(),
     };
-    let handler = ModelHandler::new(m.model, network, ctx.threads, args.query_chunk);
+    let handler = ModelHandler::new(m.model, ctx.threads, args.query_chunk);
     let mut limits = Limits::default();
     limits.max_payload_bytes = args.max_request_mib.saturating_mul(1 << 20);
     limits.max_queries = args.max_queries;
@@ -129,6 +127,7 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         network_size: Some(handler.network_size()),
     };
     let server = Server::start(config).map_err(CliError::new)?;
+    let network = handler.network_size();
     eprintln!(
         "serving {} ({precision}) on {:?} (network image {}x{}, {} clients, queue {}, {} threads)",
         m.config_name,
@@ -264,10 +263,14 @@ fn request_match(
         seed: a.run.seed,
         ..options
     });
-    let default_grid = if a.mode == MatchMode::Cycle { 8 } else { 32 };
+    let default_grid = if a.mode == MatchMode::Cycle {
+        CYCLE_GRID_STEP
+    } else {
+        PIXEL_GRID_STEP
+    };
     let spec = match &queries {
         Some(q) => QuerySpec::Explicit(q),
-        None => QuerySpec::Grid(a.grid.unwrap_or(default_grid) as u32),
+        None => QuerySpec::Grid(a.grid_step.unwrap_or(default_grid) as u32),
     };
     let started = Instant::now();
     let reply = client
@@ -299,11 +302,16 @@ fn request_locate(
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
     // Only for the document's cloud fields; the server prepares its own copy.
-    let cloud = prepare_cloud("point cloud", &points, CloudRole::Localisation, a.grid_size)
-        .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
+    let cloud = prepare_cloud(
+        "point cloud",
+        &points,
+        CloudRole::Localisation,
+        a.voxel_size,
+    )
+    .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
     client.set_options(PipelineOptions {
         seed: a.run.seed,
-        voxel_size: a.grid_size as f32,
+        voxel_size: a.voxel_size as f32,
         ..PipelineOptions::default()
     });
     let view = view(&image)?;
@@ -311,7 +319,9 @@ fn request_locate(
     let reply = if a.reverse {
         let queries = match &a.queries {
             Some(p) => point_queries(p)?,
-            None => evenly(&points, a.max_queries)?,
+            None => {
+                evenly_spaced(&points, a.max_queries).map_err(|e| CliError::new(e.to_string()))?
+            }
         };
         let flat: Vec<f32> = queries.iter().flatten().copied().collect();
         client
@@ -326,7 +336,7 @@ fn request_locate(
         let queries = a.queries.as_deref().map(flat_pixel_queries).transpose()?;
         let spec = match &queries {
             Some(q) => QuerySpec::Explicit(q),
-            None => QuerySpec::Grid(a.grid.unwrap_or(32) as u32),
+            None => QuerySpec::Grid(a.grid_step.unwrap_or(PIXEL_GRID_STEP) as u32),
         };
         client
             .locate(view, &points, spec, timeout)
@@ -337,7 +347,7 @@ fn request_locate(
     finish_locate(
         ctx,
         a,
-        (&image, &cloud),
+        (&image, cloud.summary()),
         (
             ("served", served_json(client, &reply)),
             elapsed.as_secs_f64(),
@@ -355,19 +365,21 @@ fn request_register(
     let src_points = read_cloud(&a.source)?;
     let tgt_points = read_cloud(&a.target)?;
     let prepared = |what: &'static str, p: &[[f32; 3]], path: &std::path::Path| {
-        prepare_cloud(what, p, CloudRole::Registration, a.grid_size)
+        prepare_cloud(what, p, CloudRole::Registration, a.voxel_size)
             .map_err(|e| CliError::new(format!("{}: {e}", path.display())))
     };
     let src = prepared("source cloud", &src_points, &a.source)?;
     let tgt = prepared("target cloud", &tgt_points, &a.target)?;
     let queries = match &a.queries {
         Some(p) => point_queries(p)?,
-        None => evenly(&src_points, a.max_queries)?,
+        None => {
+            evenly_spaced(&src_points, a.max_queries).map_err(|e| CliError::new(e.to_string()))?
+        }
     };
     let cycle = (!a.no_cycle).then_some(a.cycle_radius);
     client.set_options(PipelineOptions {
         seed: a.run.seed,
-        voxel_size: a.grid_size as f32,
+        voxel_size: a.voxel_size as f32,
         cycle: cycle.map(|r| r as f32),
         ..PipelineOptions::default()
     });
@@ -387,7 +399,7 @@ fn request_register(
         ctx,
         a,
         (&src_points, &tgt_points),
-        (&src, &tgt),
+        (src.summary(), tgt.summary()),
         (
             ("served", served_json(client, &reply)),
             elapsed.as_secs_f64(),

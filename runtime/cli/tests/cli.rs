@@ -27,7 +27,7 @@ use unicorrn_model::{
 };
 use unicorrn_nn::WeightSource as _;
 use unicorrn_pipeline::{
-    CloudRole, GRID_SIZE, MatchSet, Queries2d, grid_queries, match_coarse, prepare_cloud,
+    CloudRole, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse, prepare_cloud,
     prepare_image, register,
 };
 use unicorrn_ptv3::OrderSchedule;
@@ -932,14 +932,14 @@ fn register_equals_the_library_call() {
         "source cloud",
         &cloud(&src_path),
         CloudRole::Registration,
-        GRID_SIZE,
+        VOXEL_SIZE,
     )
     .unwrap();
     let tgt = prepare_cloud(
         "target cloud",
         &cloud(&tgt_path),
         CloudRole::Registration,
-        GRID_SIZE,
+        VOXEL_SIZE,
     )
     .unwrap();
     for (flags, cycle) in [(&["--no-cycle"][..], None), (&[][..], Some(0.02))] {

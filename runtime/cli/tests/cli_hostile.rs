@@ -174,7 +174,7 @@ fn float_options_must_be_finite_and_in_range() {
         ),
         (
             vec!["locate", a, src, "--grid-size", "0"],
-            "--grid-size",
+            "--voxel-size",
             "0",
         ),
         (
@@ -188,8 +188,8 @@ fn float_options_must_be_finite_and_in_range() {
             "-0.02",
         ),
         (
-            vec!["register", src, src, "--grid-size", "NaN"],
-            "--grid-size",
+            vec!["register", src, src, "--voxel-size", "NaN"],
+            "--voxel-size",
             "NaN",
         ),
         (
@@ -283,7 +283,7 @@ fn a_cloud_too_far_out_is_refused_naming_the_cloud_and_the_bound() {
     let mut args: Vec<String> = vec!["locate".into(), s(&image).into(), s(&far).into()];
     args.extend(tiny());
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    fails(&args, 1, &["cli-far-cloud.xyz", "point cloud", "1e18"]);
+    fails(&args, 1, &["cli-far-cloud.xyz", "target cloud", "1e18"]);
 }
 
 // ---------------------------------------------------------------------------------------

@@ -74,4 +74,10 @@ pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
 pub use timing::{STAGE_NAMES, Stage, StageTimes};
 /// The arithmetic of the dense layers and the bf16 kernel's backend, chosen at load.
 pub use unicorrn_nn::{Bf16Backend, Precision};
+// The types of the forward options' fields, of the load report and of a weight source:
+// the model's users need no dependency on the crates that define them.
+pub use unicorrn_decoder::matching::{Distance, PositionStream};
+pub use unicorrn_nn::{DType, LoadReport, NoProbe, Probe, WeightSource};
+pub use unicorrn_ptv3::OrderSchedule;
+pub use unicorrn_tensor::Par;
 pub use workspace::Workspace;

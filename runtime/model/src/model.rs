@@ -30,6 +30,8 @@ pub struct UniCorrn {
     image_upsampler: ImageUpsampler,
     point_upsampler: PointUpsampler,
     decoder: QueryDecoder,
+    /// The network image size `(width, height)` (`IMG_SIZE`): images are resized to it.
+    network_size: (usize, usize),
     /// The backend of a bf16 load; `None` for f32.
     bf16: Option<Bf16Backend>,
     /// The working memory of the last forward, for the next one (shared by clones; a
@@ -114,6 +116,7 @@ impl UniCorrn {
         let fusion = config.fusion()?;
         let up = config.upsamplers()?;
         let dec = config.decoder()?;
+        let network_size = config.image_size()?;
         let loader = match bf16 {
             Some(backend) => Loader::bf16(source, backend),
             None => Loader::new(source),
@@ -136,11 +139,18 @@ impl UniCorrn {
                 .map_err(|e| refused("FEAT_ENCODER.PCD_UPSAMPLER", &e))?,
             decoder: QueryDecoder::load(&root.at("decoder"), &dec)
                 .map_err(|e| refused("DECODER", &e))?,
+            network_size,
             bf16,
             workspace: Arc::default(),
         };
         let report = loader.finish(&[])?;
         Ok((model, report))
+    }
+
+    /// The network image size `(width, height)` of the config (`IMG_SIZE`): the size
+    /// every image is resized to before the image encoder.
+    pub fn network_size(&self) -> (usize, usize) {
+        self.network_size
     }
 
     /// The arithmetic of the Linear layers, chosen at load.

@@ -6,6 +6,7 @@ use unicorrn_geometry::GeometryError;
 use unicorrn_model::{ModelError, PreprocessError};
 
 use crate::fine::FineError;
+use crate::request::Which;
 
 /// A pipeline stage refused its input.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,6 +34,16 @@ pub enum PipelineError {
         /// Its row (the query's position).
         index: usize,
     },
+    /// One side of a request could not be prepared for the model (a [`crate::run`]
+    /// request; the inner error names the image or cloud: "source cloud: point 3 …").
+    Side {
+        /// Which side.
+        side: Which,
+        /// Why.
+        error: Box<PipelineError>,
+    },
+    /// An image could not be prepared for the model.
+    Image(Box<PipelineError>),
     /// An input no stage can take (named, with the reason).
     Input {
         /// Which input (`"source cloud"`, `"queries"`, …).
@@ -65,12 +76,37 @@ impl fmt::Display for PipelineError {
             Self::NonFinite { stage, what, index } => {
                 write!(f, "{stage}: {what} {index} is NaN or infinite")
             }
+            Self::Side { side, error } => write!(f, "{side} {error}"),
+            Self::Image(error) => write!(f, "image: {error}"),
             Self::Input { input, problem } => write!(f, "{input}: {problem}"),
         }
     }
 }
 
-impl std::error::Error for PipelineError {}
+impl PipelineError {
+    /// Whether the queries were refused (outside the image, not finite, none at all): the
+    /// commands then name the query file.
+    pub fn is_about_queries(&self) -> bool {
+        match self {
+            Self::Preprocess(PreprocessError::QueryOutsideImage { .. }) => true,
+            Self::Input { input, .. } => *input == "queries",
+            _ => false,
+        }
+    }
+}
+
+impl std::error::Error for PipelineError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Preprocess(e) => Some(e),
+            Self::Model(e) => Some(e),
+            Self::Geometry { error, .. } => Some(error),
+            Self::Fine(e) => Some(e),
+            Self::Side { error, .. } | Self::Image(error) => Some(error.as_ref()),
+            Self::NonFinite { .. } | Self::Input { .. } => None,
+        }
+    }
+}
 
 impl From<PreprocessError> for PipelineError {
     fn from(e: PreprocessError) -> Self {

@@ -11,6 +11,10 @@
 //!   [`register`] (cloud → cloud, optional cycle filter).
 //! * Every pipeline returns a [`MatchSet`] of [`Coords`]; [`rigid_pose`], [`camera_pose`]
 //!   and [`relative_pose`] turn one into a pose.
+//! * One [`Request`] (two [`Side`]s, [`Queries`], a [`Mode`], [`Settings`]) is what the
+//!   `unicorrn` commands and the server both make; [`run`] prepares its sides and calls the
+//!   pipeline of its direction, returning a [`Response`]. The official defaults
+//!   ([`PIXEL_GRID_STEP`], [`CYCLE_RADIUS_PX`], [`VOXEL_SIZE`], …) live there once.
 //! * [`PipelineError`] names the stage and the input that was refused.
 #![forbid(unsafe_code)]
 #![allow(
@@ -27,6 +31,7 @@ mod images;
 mod matches;
 mod pose;
 mod prepare;
+mod request;
 
 pub use clouds::{locate, locate_reverse, register};
 pub use error::PipelineError;
@@ -34,5 +39,9 @@ pub use images::{Queries2d, grid_queries, match_coarse, match_coarse_to_fine, ma
 pub use matches::{Coords, MatchSet};
 pub use pose::{camera_pose, relative_pose, rigid_pose};
 pub use prepare::{
-    CloudRole, GRID_SIZE, PreparedCloud, PreparedImage, prepare_cloud, prepare_image,
+    CloudRole, PreparedCloud, PreparedImage, VOXEL_SIZE, prepare_cloud, prepare_image,
+};
+pub use request::{
+    CYCLE_GRID_STEP, CYCLE_RADIUS_3D, CYCLE_RADIUS_PX, MAX_POINT_QUERIES, Mode, PIXEL_GRID_STEP,
+    Prepared, Queries, Request, Response, Settings, Side, Which, evenly_spaced, run,
 };

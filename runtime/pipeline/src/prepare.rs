@@ -7,8 +7,9 @@ use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
 
 use crate::PipelineError;
 
-/// The official voxel size of the point grid (`GRID_SIZE: 0.02`).
-pub const GRID_SIZE: f64 = 0.02;
+/// The official voxel size of the point grid (the config's `VOXEL_SIZE: 0.02`), in the
+/// units the model sees: normalised for registration, the cloud's own for localisation.
+pub const VOXEL_SIZE: f64 = 0.02;
 
 /// One image ready for the model, with what the pipelines need to map results back.
 #[derive(Clone, Debug)]
@@ -94,6 +95,14 @@ impl PreparedCloud {
     /// (`denormalize_points_meta`: `p · length + centroid`, without the epsilon).
     pub fn denormalize(&self, points: &[[f32; 3]]) -> Vec<[f32; 3]> {
         unicorrn_geometry::denormalize(points, &self.meta)
+    }
+
+    /// What it is, for reports: its point count and normalisation.
+    pub fn summary(&self) -> crate::Prepared {
+        crate::Prepared::Cloud {
+            points: self.len(),
+            meta: self.meta,
+        }
     }
 
     /// Number of points.

@@ -10,46 +10,31 @@
 //! `non_finite_point` with the float's index, and the queries are checked where they become
 //! the pipeline's queries.
 
-use unicorrn_model::{ForwardOptions, LoadOptions, UniCorrn};
+use unicorrn_model::{LoadOptions, UniCorrn};
 use unicorrn_pipeline::{
-    CloudRole, Coords, GRID_SIZE, MatchSet, Queries2d, fine::FineOptions, grid_queries, locate,
-    locate_reverse, match_coarse, match_coarse_to_fine, match_cycle, prepare_cloud, prepare_image,
-    register,
+    Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Request, Settings, Side, VOXEL_SIZE,
+    Which, run,
 };
 use unicorrn_protocol::{
-    Direction, ErrorCode, Field, Queries, Side, ValidRequest, Violation, first_non_finite,
+    ErrorCode, Field, Queries as ProtocolQueries, Side as ProtocolSide, ValidRequest, Violation,
+    first_non_finite,
 };
-use unicorrn_ptv3::OrderSchedule;
-use unicorrn_tensor::Par;
 
 use crate::server::HandlerError;
-
-/// The official cycle radius of 2D↔2D matching, in network pixels (the CLI's default).
-const CYCLE_RADIUS_PX: f64 = 1.0;
-/// The official cycle radius of 3D↔3D registration, in source units.
-const CYCLE_RADIUS_3D: f64 = 0.02;
 
 /// The loaded model and how to run it.
 #[derive(Debug)]
 pub struct ModelHandler {
     model: UniCorrn,
-    network: (usize, usize),
     threads: usize,
     query_chunk: usize,
 }
 
 impl ModelHandler {
-    /// `network` is the config's image size `(width, height)`; `threads` and `query_chunk`
-    /// as `--threads` and `--query-chunk` locally.
-    pub fn new(
-        model: UniCorrn,
-        network: (usize, usize),
-        threads: usize,
-        query_chunk: usize,
-    ) -> Self {
+    /// `threads` and `query_chunk` as `--threads` and `--query-chunk` locally.
+    pub fn new(model: UniCorrn, threads: usize, query_chunk: usize) -> Self {
         Self {
             model,
-            network,
             threads,
             query_chunk: query_chunk.max(1),
         }
@@ -103,10 +88,7 @@ impl ModelHandler {
                 config.display()
             )
         })?;
-        let network = config_value
-            .image_size()
-            .map_err(|e| format!("{}: {e}", config.display()))?;
-        Ok(Self::new(model, network, threads, query_chunk))
+        Ok(Self::new(model, threads, query_chunk))
     }
 
     /// The loaded model (to run the same pipelines locally, as the tests do).
@@ -120,7 +102,8 @@ impl ModelHandler {
     /// [`ServerConfig::network_size`]: crate::ServerConfig::network_size
     pub fn network_size(&self) -> (u32, u32) {
         let side = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
-        (side(self.network.0), side(self.network.1))
+        let (width, height) = self.model.network_size();
+        (side(width), side(height))
     }
 
     /// Runs the request's pipeline and fills the match and confidence columns of `rows`
@@ -131,174 +114,110 @@ impl ModelHandler {
     /// non-finite point or query, a query outside the image); [`HandlerError::Failed`] with
     /// the pipeline's message otherwise (a cloud of one point, a model refusal…).
     pub fn handle(&self, request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), HandlerError> {
-        let seed = request.options.seed;
-        let forward = ForwardOptions {
-            par: Par::threads(self.threads),
-            query_chunk: self.query_chunk,
-            src_schedule: OrderSchedule::Seeded(seed),
-            tgt_schedule: OrderSchedule::Seeded(seed.wrapping_add(1)),
-            ..ForwardOptions::default()
+        let (source, target) = (side(&request.source)?, side(&request.target)?);
+        let options = request.options;
+        // 0 on the wire: the official value.
+        let official = |v: f32| (v > 0.0).then_some(f64::from(v));
+        let mode = match (options.cycle, options.coarse_to_fine) {
+            (Some(r), _) => Mode::Cycle {
+                radius: official(r),
+            },
+            (None, true) => Mode::CoarseToFine,
+            (None, false) => Mode::Coarse,
         };
-        let voxel = match request.options.voxel_size {
-            v if v > 0.0 => f64::from(v),
-            _ => GRID_SIZE,
+        let pipeline_request = Request {
+            source,
+            target,
+            queries: queries(request, mode)?,
+            mode,
+            settings: Settings {
+                seed: options.seed,
+                threads: self.threads,
+                query_chunk: self.query_chunk,
+                voxel_size: official(options.voxel_size).unwrap_or(VOXEL_SIZE),
+            },
         };
-        let set = self.run(request, &forward, voxel)?;
-        Ok(write_rows(request, &set, rows)?)
-    }
-
-    fn run(
-        &self,
-        request: &ValidRequest<'_>,
-        forward: &ForwardOptions,
-        voxel: f64,
-    ) -> Result<MatchSet, HandlerError> {
-        let image = |side: &Side<'_>, what: &str| match side {
-            Side::Image(view) => prepare_image(
-                view.width as usize,
-                view.height as usize,
-                view.rgb,
-                self.network,
-            )
-            .map_err(|e| format!("{what} image: {e}")),
-            Side::Cloud(_) => Err(format!("the {what} is not an image")),
-        };
-        fn points<'a>(side: &Side<'a>, what: &str) -> Result<&'a [[f32; 3]], String> {
-            match *side {
-                // Validation made the length a multiple of 3 (count · 12 bytes).
-                Side::Cloud(p) => bytemuck::try_cast_slice(p).map_err(|e| format!("{what}: {e}")),
-                Side::Image(_) => Err(format!("the {what} is not a cloud")),
-            }
-        }
-        let m = &self.model;
-        let pipeline = |e: unicorrn_pipeline::PipelineError| HandlerError::Failed(e.to_string());
-        match request.direction {
-            Direction::Img2Img => {
-                let a = image(&request.source, "source")?;
-                let b = image(&request.target, "target")?;
-                let options = request.options;
-                if let (Some(r), Queries::NetworkGrid { step, .. }) =
-                    (options.cycle, request.queries)
-                {
-                    // The official grid on the network image, laid by the pipeline itself.
-                    let radius = if r > 0.0 {
-                        f64::from(r)
-                    } else {
-                        CYCLE_RADIUS_PX
-                    };
-                    return match_cycle(m, &a, &b, None, step as usize, radius, forward)
-                        .map_err(pipeline);
-                }
-                let queries = pixel_queries(request)?;
-                match (options.cycle, options.coarse_to_fine) {
-                    (Some(r), _) => {
-                        let radius = if r > 0.0 {
-                            f64::from(r)
-                        } else {
-                            CYCLE_RADIUS_PX
-                        };
-                        // Explicit queries (or a grid on image A at a server without a network
-                        // size), so the network grid step is unused.
-                        match_cycle(m, &a, &b, Some(&queries), 8, radius, forward)
-                    }
-                    (None, true) => {
-                        match_coarse_to_fine(m, &a, &b, &queries, &FineOptions::default(), forward)
-                    }
-                    (None, false) => match_coarse(m, &a, &b, &queries, forward),
-                }
-                .map_err(pipeline)
-            }
-            Direction::Img2Pcd => {
-                let a = image(&request.source, "source")?;
-                let cloud = points(&request.target, "target")?;
-                let b = prepare_cloud("target cloud", cloud, CloudRole::Localisation, voxel)
-                    .map_err(refused(cloud, Field::TargetPoints))?;
-                locate(m, &a, &b, &pixel_queries(request)?, forward).map_err(pipeline)
-            }
-            Direction::Pcd2Img => {
-                let cloud = points(&request.source, "source")?;
-                let a = prepare_cloud("source cloud", cloud, CloudRole::Localisation, voxel)
-                    .map_err(refused(cloud, Field::SourcePoints))?;
-                let b = image(&request.target, "target")?;
-                locate_reverse(m, &a, &b, &point_queries(request)?, forward).map_err(pipeline)
-            }
-            Direction::Pcd2Pcd => {
-                let src = points(&request.source, "source")?;
-                let tgt = points(&request.target, "target")?;
-                let a = prepare_cloud("source cloud", src, CloudRole::Registration, voxel)
-                    .map_err(refused(src, Field::SourcePoints))?;
-                let b = prepare_cloud("target cloud", tgt, CloudRole::Registration, voxel)
-                    .map_err(refused(tgt, Field::TargetPoints))?;
-                let cycle = request.options.cycle.map(|r| {
-                    if r > 0.0 {
-                        f64::from(r)
-                    } else {
-                        CYCLE_RADIUS_3D
-                    }
-                });
-                register(m, &a, &b, &point_queries(request)?, cycle, forward).map_err(pipeline)
-            }
-        }
+        let response = run(&self.model, &pipeline_request).map_err(|e| refused(request, e))?;
+        Ok(write_rows(request, &response.matches, rows)?)
     }
 }
 
-/// Maps a `prepare_cloud` refusal: a cloud with a NaN or infinite coordinate breaks the
-/// protocol's finite-points rule (answered `non_finite_point`, detail the float's index, as
-/// validation used to); anything else is the pipeline's message. The scan runs only on this
-/// error path: `prepare_cloud` already read every point.
-fn refused(
-    points: &[[f32; 3]],
-    field: Field,
-) -> impl FnOnce(unicorrn_pipeline::PipelineError) -> HandlerError + '_ {
-    move |e| match first_non_finite(points.as_flattened()) {
-        Some(i) => Violation::new(ErrorCode::NonFinitePoint, field, i).into(),
-        None => HandlerError::Failed(e.to_string()),
-    }
+/// A side of the wire request as the pipeline's.
+fn side<'a>(side: &ProtocolSide<'a>) -> Result<Side<'a>, HandlerError> {
+    Ok(match *side {
+        ProtocolSide::Image(view) => Side::Image {
+            width: view.width as usize,
+            height: view.height as usize,
+            rgb: view.rgb,
+        },
+        // Validation made the length a multiple of 3 (count · 12 bytes).
+        ProtocolSide::Cloud(p) => {
+            Side::Cloud(bytemuck::try_cast_slice(p).map_err(|e| e.to_string())?)
+        }
+    })
 }
 
-/// Pixel queries as the local commands build them: the official integer grid, integer
-/// queries when every coordinate is a whole number (as an integer query file), sub-pixel
-/// otherwise. Explicit queries are checked finite and inside the image first.
-fn pixel_queries(request: &ValidRequest<'_>) -> Result<Queries2d, HandlerError> {
+/// Maps a pipeline refusal: a side the pipeline could not prepare because a coordinate is
+/// NaN or infinite breaks the protocol's finite-points rule (answered `non_finite_point`,
+/// detail the float's index); anything else is the pipeline's message. The scan runs only
+/// on this error path: preparing the cloud already read every point.
+fn refused(request: &ValidRequest<'_>, e: PipelineError) -> HandlerError {
+    if let PipelineError::Side { side, .. } = &e {
+        let (cloud, field) = match side {
+            Which::Source => (&request.source, Field::SourcePoints),
+            Which::Target => (&request.target, Field::TargetPoints),
+        };
+        if let ProtocolSide::Cloud(points) = *cloud
+            && let Some(i) = first_non_finite(points)
+        {
+            return Violation::new(ErrorCode::NonFinitePoint, field, i).into();
+        }
+    }
+    HandlerError::Failed(e.to_string())
+}
+
+/// The request's queries as the pipeline's: pixel queries as the local commands build them
+/// (the official integer grid; integer queries when every coordinate is a whole number, as
+/// from an integer query file; sub-pixel otherwise), point queries explicit or every
+/// `step`-th source point. Explicit queries are checked finite and inside the image first.
+fn queries(request: &ValidRequest<'_>, mode: Mode) -> Result<Queries, HandlerError> {
     request.check_queries()?;
-    match (request.queries, request.source) {
-        (Queries::Grid { step }, Side::Image(view)) => {
-            let (w, h) = (view.width as usize, view.height as usize);
-            let grid = grid_queries(w, h, step as usize).map_err(|e| e.to_string())?;
-            Ok(Queries2d::Integer(grid))
+    let pixels = matches!(request.source, ProtocolSide::Image(_));
+    Ok(match (request.queries, pixels) {
+        (ProtocolQueries::NetworkGrid { step, .. }, true) if matches!(mode, Mode::Cycle { .. }) => {
+            Queries::NetworkGrid {
+                step: step as usize,
+            }
         }
-        (Queries::Explicit(q), _) => {
+        (ProtocolQueries::Grid { step }, true) => Queries::PixelGrid {
+            step: step as usize,
+        },
+        (ProtocolQueries::Explicit(q), true) => {
             let pairs = q.chunks_exact(2);
-            if q.iter().all(|v| v.fract() == 0.0) {
+            Queries::Pixels(if q.iter().all(|v| v.fract() == 0.0) {
                 // Validated inside the image, so within i32.
-                Ok(Queries2d::Integer(
-                    pairs.map(|p| [p[0] as i32, p[1] as i32]).collect(),
-                ))
+                Queries2d::Integer(pairs.map(|p| [p[0] as i32, p[1] as i32]).collect())
             } else {
-                Ok(Queries2d::Subpixel(
-                    pairs.map(|p| [f64::from(p[0]), f64::from(p[1])]).collect(),
-                ))
-            }
+                Queries2d::Subpixel(pairs.map(|p| [f64::from(p[0]), f64::from(p[1])]).collect())
+            })
         }
-        (Queries::NetworkGrid { .. }, _) | (Queries::Grid { .. }, Side::Cloud(_)) => {
-            Err(HandlerError::Failed(
-                "pixel queries asked of a cloud source, or a network grid outside cycle mode"
-                    .into(),
-            ))
+        (ProtocolQueries::NetworkGrid { .. }, true) => {
+            return Err(HandlerError::Failed(
+                "a network grid outside cycle mode".into(),
+            ));
         }
-    }
-}
-
-/// Point queries: explicit (checked finite first), or every `step`-th source point.
-fn point_queries(request: &ValidRequest<'_>) -> Result<Vec<[f32; 3]>, HandlerError> {
-    request.check_queries()?;
-    let mut q = [0f32; 3];
-    Ok((0..request.row_count)
-        .filter_map(|i| {
-            request.query(i, &mut q)?;
-            Some(q)
-        })
-        .collect())
+        (_, false) => {
+            let mut q = [0f32; 3];
+            Queries::Points(
+                (0..request.row_count)
+                    .filter_map(|i| {
+                        request.query(i, &mut q)?;
+                        Some(q)
+                    })
+                    .collect(),
+            )
+        }
+    })
 }
 
 /// Writes each kept match into its query's row; rows of dropped queries get NaN.
