@@ -8,7 +8,7 @@ use unicorrn_model::ModelConfig;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
-    let Ok(json) = unicorrn_cli::yaml::to_json(&text) else {
+    let Ok(json) = unicorrn_model::yaml::to_json(&text) else {
         return;
     };
     if let Ok(config) = ModelConfig::from_json(&json.to_string()) {

@@ -207,7 +207,7 @@ fn exercise_config(config: &ModelConfig, weights: Option<&SafetensorsFile>) {
 fn yaml() {
     let weights = tiny_weights();
     replay("yaml", |_, bytes| {
-        if let Ok(json) = unicorrn_cli::yaml::to_json(&String::from_utf8_lossy(bytes))
+        if let Ok(json) = unicorrn_model::yaml::to_json(&String::from_utf8_lossy(bytes))
             && let Ok(config) = ModelConfig::from_json(&json.to_string())
         {
             exercise_config(&config, weights.as_ref());

@@ -31,12 +31,13 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
+use unicorrn_model::Par;
+use unicorrn_model::bench::counters;
 use unicorrn_model::bench::{BenchInputs, Direction, random_large_model_with};
 use unicorrn_model::{
     Correspondences, ForwardOptions, LoadOptions, Precision, STAGE_NAMES, Stage, StageTimes,
     UniCorrn,
 };
-use unicorrn_tensor::{Par, counters};
 
 use crate::CliError;
 use crate::model::PrecisionArg;

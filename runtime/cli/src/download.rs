@@ -650,7 +650,7 @@ mod tests {
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     use unicorrn_model::SafetensorsFile;
-    use unicorrn_nn::WeightSource as _;
+    use unicorrn_model::WeightSource as _;
 
     /// The tiny fixture directory: `UNICORRN_FIXTURE_DIR`, else `shared/fixtures/tiny` next to
     /// the repository. Panics (never skips) when the checkpoint is not there.

@@ -10,9 +10,8 @@
 //! * [`convert`](mod@convert) (the official checkpoint to safetensors, OUT replaced only
 //!   when it is a regular file), [`download`] (the released checkpoint, resumable),
 //!   [`parity`] (fixture directories), [`solve`] (poses from correspondence files),
-//!   [`yaml`] (the official config format), [`serve`](mod@serve) (the shared-memory server
-//!   and its command-line client), [`bench`](mod@bench) (the LARGE model's timing on this
-//!   machine).
+//!   [`serve`](mod@serve) (the shared-memory server and its command-line client),
+//!   [`bench`](mod@bench) (the LARGE model's timing on this machine).
 //! * [`CliError`]: the message and the exit code (1 failure, 2 usage).
 #![deny(unsafe_code)]
 #![allow(
@@ -36,7 +35,6 @@ pub mod run;
 pub mod serve;
 pub mod solve;
 pub mod viz;
-pub mod yaml;
 
 pub use error::CliError;
 pub use run::run;

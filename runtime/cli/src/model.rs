@@ -1,13 +1,13 @@
 //! Which model a command runs: a preset or a config file, and weights from a file or the
 //! download cache.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use unicorrn_model::{
-    LoadOptions, ModelConfig, Precision, Preset, PthCheckpoint, SafetensorsFile, UniCorrn,
+    DType, LoadOptions, LoadReport, ModelConfig, Precision, Preset, UniCorrn, load_checkpoint,
+    parameter_count, read_config,
 };
-use unicorrn_nn::{LoadReport, WeightSource};
 
 use crate::progress::{Verbosity, step};
 use crate::{CliError, download};
@@ -88,23 +88,7 @@ pub struct LoadedModel {
 /// [`CliError`] for an unknown preset or an unreadable / malformed config file.
 pub fn resolve_config(args: &ConfigArgs) -> Result<(ModelConfig, String), CliError> {
     if let Some(path) = &args.config {
-        let text = unicorrn_model::read_text_bounded(
-            path,
-            "config",
-            unicorrn_model::MAX_CONFIG_FILE_BYTES,
-        )
-        .map_err(|e| CliError::new(e.to_string()))?;
-        let is_yaml = path
-            .extension()
-            .is_some_and(|x| x.eq_ignore_ascii_case("yaml") || x.eq_ignore_ascii_case("yml"));
-        let config = if is_yaml {
-            let json = crate::yaml::to_json(&text)
-                .map_err(|e| CliError::new(format!("config {}: {e}", path.display())))?;
-            ModelConfig::from_json(&json.to_string())
-        } else {
-            ModelConfig::from_json(&text)
-        }
-        .map_err(|e| CliError::new(format!("config {}: {e}", path.display())))?;
+        let config = read_config(path).map_err(|e| CliError::new(e.to_string()))?;
         return Ok((config, path.display().to_string()));
     }
     let preset = Preset::from_name(&args.preset).ok_or_else(|| {
@@ -132,23 +116,6 @@ pub fn resolve_weights(args: &ModelArgs) -> Result<PathBuf, CliError> {
         .ok_or_else(|| CliError::new(download::missing_weights_hint(&dir)))
 }
 
-fn is_zip(path: &Path) -> bool {
-    use std::io::Read;
-    let mut magic = [0u8; 4];
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_exact(&mut magic))
-        .is_ok_and(|()| &magic == b"PK\x03\x04")
-}
-
-fn parameter_count(source: &dyn WeightSource) -> usize {
-    source
-        .keys()
-        .iter()
-        .filter_map(|k| source.load(k).ok())
-        .map(|t| t.param.shape().iter().product::<usize>())
-        .sum()
-}
-
 /// Loads the model the options name (strict: every tensor used, none missing).
 ///
 /// # Errors
@@ -163,33 +130,17 @@ pub fn load(
     let weights = resolve_weights(args)?;
     let label = format!("loading {} with {}", config_name, weights.display());
     let (loaded, _) = step(label, verbosity, || -> Result<_, CliError> {
-        let source: Box<dyn WeightSource> = if is_zip(&weights) {
-            Box::new(
-                PthCheckpoint::open(&weights)
-                    .map_err(|e| CliError::new(format!("checkpoint {}: {e}", weights.display())))?,
-            )
-        } else {
-            Box::new(
-                SafetensorsFile::open(&weights)
-                    .map_err(|e| CliError::new(format!("checkpoint {}: {e}", weights.display())))?,
-            )
-        };
         let options = LoadOptions::with_precision(args.precision.precision());
-        let (model, report) =
-            UniCorrn::load_with(&config, source.as_ref(), &options).map_err(|e| {
-                CliError::new(format!(
-                    "the weights {} do not fit the config {config_name}: {e}",
-                    weights.display()
-                ))
-            })?;
-        let parameters = count_parameters.then(|| parameter_count(source.as_ref()));
-        Ok((model, report, parameters))
+        let loaded = load_checkpoint(&config, &config_name, &weights, &options)
+            .map_err(|e| CliError::new(e.to_string()))?;
+        let parameters = count_parameters.then(|| parameter_count(loaded.source.as_ref()));
+        Ok((loaded.model, loaded.report, parameters))
     });
     let (model, report, parameters) = loaded?;
     let bf16_stored = report
         .converted
         .iter()
-        .filter(|(_, dtype)| *dtype == unicorrn_nn::DType::BF16)
+        .filter(|(_, dtype)| *dtype == DType::BF16)
         .count();
     if bf16_stored > 0 && args.precision == PrecisionArg::F32 && verbosity == Verbosity::Normal {
         // An f32 run of a `convert --dtype bf16` file computes with rounded weights.

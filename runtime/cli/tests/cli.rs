@@ -21,17 +21,17 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::Value;
+use unicorrn_model::OrderSchedule;
+use unicorrn_model::Par;
+use unicorrn_model::WeightSource as _;
 use unicorrn_model::{
     ForwardOptions, LoadOptions, Precision, Preset, RgbImage, SafetensorsFile, UniCorrn,
     decode_image, read_cloud_file, read_ply,
 };
-use unicorrn_nn::WeightSource as _;
 use unicorrn_pipeline::{
     CloudRole, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse, prepare_cloud,
     prepare_image, register,
 };
-use unicorrn_ptv3::OrderSchedule;
-use unicorrn_tensor::Par;
 
 /// The tiny model's parameter count (fixtures README).
 const TINY_PARAMETERS: u64 = 509_642;

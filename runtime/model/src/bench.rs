@@ -16,6 +16,9 @@ use unicorrn_vit::Image;
 
 use crate::{Input, LoadOptions, ModelError, Preset, UniCorrn, large_stage2_shapes};
 
+/// The GEMM counters a benchmark reads its FLOP rates from.
+pub use unicorrn_tensor::counters;
+
 /// Network image height of the timing inputs.
 pub const IMAGE_HEIGHT: usize = 384;
 /// Network image width of the timing inputs.

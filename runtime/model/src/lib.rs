@@ -16,6 +16,9 @@
 //!   [`ModelError`] names what was refused.
 //! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
 //!   the reference sizes), for `unicorrn bench`. `forward_timed` also returns [`StageTimes`].
+//! * One loader of files: [`read_config`] (the official JSON or YAML, [`yaml`]) and
+//!   [`load_checkpoint`] (safetensors or the official `.pth`) into a [`Loaded`] model with its
+//!   load report; [`LoadFileError`] names the file.
 //! * [`parity`](mod@parity): the parity harness (fixture files made with the official code,
 //!   reference mode, one tolerance), for `unicorrn parity` and the workspace's tests.
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
@@ -38,6 +41,7 @@ mod config;
 mod error;
 mod files;
 mod io;
+mod load;
 mod mapped;
 mod model;
 pub mod parity;
@@ -47,6 +51,7 @@ mod pth;
 mod safetensors_file;
 mod timing;
 mod workspace;
+pub mod yaml;
 
 pub use config::{ConfigError, ModelConfig, bounds as config_bounds};
 pub use error::ModelError;
@@ -56,6 +61,9 @@ pub use files::{
 };
 pub use io::{
     CloudInput, Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
+};
+pub use load::{
+    LoadFileError, Loaded, load_checkpoint, open_checkpoint, parameter_count, read_config,
 };
 pub use model::UniCorrn;
 pub use preprocess::{CLOUD_EXTENSIONS, NpyArray, NpyDtype, parse_npy, read_cloud_file, read_pcd};

@@ -10,7 +10,7 @@
 //! `non_finite_point` with the float's index, and the queries are checked where they become
 //! the pipeline's queries.
 
-use unicorrn_model::{LoadOptions, UniCorrn};
+use unicorrn_model::{LoadOptions, LoadReport, UniCorrn, load_checkpoint, read_config};
 use unicorrn_pipeline::{
     Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Request, Settings, Side, VOXEL_SIZE,
     Which, run,
@@ -26,6 +26,8 @@ use crate::server::HandlerError;
 #[derive(Debug)]
 pub struct ModelHandler {
     model: UniCorrn,
+    /// The strict load report of [`load`](Self::load).
+    report: Option<LoadReport>,
     threads: usize,
     query_chunk: usize,
 }
@@ -35,13 +37,14 @@ impl ModelHandler {
     pub fn new(model: UniCorrn, threads: usize, query_chunk: usize) -> Self {
         Self {
             model,
+            report: None,
             threads,
             query_chunk: query_chunk.max(1),
         }
     }
 
-    /// Loads a `config.json` and a `.safetensors` checkpoint (what `unicorrn serve --config …
-    /// --weights …` does through the CLI's model options).
+    /// Loads a config file and a checkpoint, as `unicorrn serve --config … --weights …`
+    /// does (JSON or the official YAML; safetensors or the official `.pth`).
     ///
     /// # Errors
     /// A message naming the file that could not be read or does not fit.
@@ -71,24 +74,18 @@ impl ModelHandler {
         query_chunk: usize,
         options: &LoadOptions,
     ) -> Result<Self, String> {
-        let text = unicorrn_model::read_text_bounded(
-            config,
-            "config",
-            unicorrn_model::MAX_CONFIG_FILE_BYTES,
-        )
-        .map_err(|e| e.to_string())?;
-        let config_value = unicorrn_model::ModelConfig::from_json(&text)
-            .map_err(|e| format!("{}: {e}", config.display()))?;
-        let file = unicorrn_model::SafetensorsFile::open(weights)
-            .map_err(|e| format!("{}: {e}", weights.display()))?;
-        let (model, _) = UniCorrn::load_with(&config_value, &file, options).map_err(|e| {
-            format!(
-                "{} does not fit {}: {e}",
-                weights.display(),
-                config.display()
-            )
-        })?;
-        Ok(Self::new(model, threads, query_chunk))
+        let parsed = read_config(config).map_err(|e| e.to_string())?;
+        let name = config.display().to_string();
+        let loaded =
+            load_checkpoint(&parsed, &name, weights, options).map_err(|e| e.to_string())?;
+        let mut handler = Self::new(loaded.model, threads, query_chunk);
+        handler.report = Some(loaded.report);
+        Ok(handler)
+    }
+
+    /// The load report, when the handler loaded the model itself.
+    pub fn report(&self) -> Option<&LoadReport> {
+        self.report.as_ref()
     }
 
     /// The loaded model (to run the same pipelines locally, as the tests do).

@@ -16,17 +16,17 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{TESTKIT, scratch, unique_service};
+use unicorrn_model::OrderSchedule;
+use unicorrn_model::Par;
 use unicorrn_model::{ForwardOptions, LoadOptions, Precision};
 use unicorrn_pipeline::{
     CloudRole, Coords, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, locate, locate_reverse,
     match_coarse, match_cycle, prepare_cloud, prepare_image, register,
 };
-use unicorrn_ptv3::OrderSchedule;
 use unicorrn_serve::protocol::{ErrorCode, Field, Status};
 use unicorrn_serve::{
     Client, ClientError, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply,
 };
-use unicorrn_tensor::Par;
 
 fn fixture_dir() -> PathBuf {
     std::env::var_os("UNICORRN_FIXTURE_DIR")

@@ -10,7 +10,7 @@ use serde_json::{Map, Value};
 /// is 128) far from the end of the stack.
 pub const MAX_DEPTH: usize = 32;
 
-/// Converts config YAML to the JSON value [`unicorrn_model::ModelConfig`] reads.
+/// Converts config YAML to the JSON value [`crate::ModelConfig`] reads.
 ///
 /// # Errors
 /// A message naming the line and what is not understood, including nesting deeper than
