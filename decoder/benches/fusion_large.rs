@@ -9,16 +9,15 @@
 
 use std::time::Instant;
 
-use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide};
-use unicorrn_decoder::upsample::ImageUpsampler;
-use unicorrn_model::{Preset, large_stage2_shapes};
+use unicorrn_decoder::fusion::{FusionConfig, FusionEncoder, FusionScratch, FusionSide};
+use unicorrn_decoder::large_stage2_shapes;
+use unicorrn_decoder::upsample::{ImageUpsampler, ImageUpsamplerConfig};
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
 use unicorrn_tensor::{Mat, Par};
 
 fn main() {
-    let config = Preset::LargeStage2.config().expect("LARGE preset");
-    let fusion_config = config.fusion().expect("fusion config");
-    let up_config = config.upsamplers().expect("upsampler config").image;
+    let fusion_config = FusionConfig::LARGE;
+    let up_config = ImageUpsamplerConfig::LARGE;
     let shapes: Vec<_> = large_stage2_shapes()
         .into_iter()
         .filter(|(k, _)| {

@@ -14,8 +14,10 @@
 
 use std::time::Instant;
 
-use unicorrn_decoder::matching::{Memory, PositionStream, QueryDecoder, RunOptions, Source};
-use unicorrn_model::{Preset, large_stage2_shapes};
+use unicorrn_decoder::large_stage2_shapes;
+use unicorrn_decoder::matching::{
+    MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
+};
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
 use unicorrn_tensor::{Mat, Par};
 
@@ -47,11 +49,7 @@ fn main() {
     let threads = env("UNICORRN_BENCH_THREADS", 2);
     let reps = env("UNICORRN_BENCH_REPS", 3).max(1);
     let nq = env("UNICORRN_BENCH_QUERIES", 5000);
-    let config = Preset::LargeStage2
-        .config()
-        .expect("LARGE preset")
-        .decoder()
-        .expect("decoder config");
+    let config = MatchingConfig::LARGE;
     let shapes: Vec<_> = large_stage2_shapes()
         .into_iter()
         .filter(|(k, _)| k.starts_with("decoder."))

@@ -4,7 +4,7 @@
 
 use proptest::prelude::*;
 use unicorrn_decoder::fusion::{Fused, FusionConfig, FusionEncoder, FusionScratch, FusionSide};
-use unicorrn_decoder::upsample::pixel_shuffle;
+use unicorrn_decoder::upsample::{UpsamplerConfigs, pixel_shuffle};
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
 use unicorrn_ptv3::{EncodedCloud, IDENTITY, Level, PositionCache};
 use unicorrn_serialize::{CURVES, serialize};
@@ -274,9 +274,8 @@ fn mismatched_inputs_are_named_errors() {
 }
 
 #[test]
-fn large_preset_configs_agree_with_the_spec() {
-    let config = unicorrn_model::Preset::LargeStage2.config().unwrap();
-    let f = config.fusion().unwrap();
+fn large_configs_agree_with_the_spec() {
+    let f = FusionConfig::LARGE;
     f.check().unwrap();
     assert_eq!(
         (
@@ -293,7 +292,7 @@ fn large_preset_configs_agree_with_the_spec() {
         (f.order_rows, f.patch_size, f.image_patch, f.head_dim()),
         (4, 1024, 16, 48)
     );
-    let up = config.upsamplers().unwrap();
+    let up = UpsamplerConfigs::LARGE;
     let i = &up.image;
     assert_eq!(
         (

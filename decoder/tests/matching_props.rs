@@ -403,10 +403,8 @@ fn bad_inputs_are_named_errors() {
 }
 
 #[test]
-fn the_presets_read_as_the_spec_says() {
-    use unicorrn_model::Preset;
-    let large = Preset::LargeStage2.config().unwrap().decoder().unwrap();
-    let tiny = Preset::Tiny.config().unwrap().decoder().unwrap();
+fn the_large_shape_is_the_spec() {
+    let large = MatchingConfig::LARGE;
     let dims = |c: &MatchingConfig| {
         (
             c.in_dim,
@@ -419,8 +417,7 @@ fn the_presets_read_as_the_spec_says() {
         )
     };
     assert_eq!(dims(&large), (512, 256, 256, 8, 1, 4, 4));
-    assert_eq!(dims(&tiny), (24, 12, 16, 2, 1, 4, 4));
-    assert!(large.check().is_ok() && tiny.check().is_ok());
+    assert!(large.check().is_ok());
 }
 
 /// A decoder shape that takes 1, 2 or 4 heads (head dim 16 / H, a multiple of 4 down to 4).

@@ -4,7 +4,7 @@
 //!   mirror the official state-dict keys, with a shape check per tensor), [`LoadReport`]
 //!   (missing, unused, mis-shaped, mistyped keys — all errors), [`Param`] (an immutable tensor,
 //!   zero-copy from a memory map where possible), [`MemoryWeights`] (tensors in memory, and
-//!   random weights with any shapes for benchmarks).
+//!   random weights with any shapes for benchmarks; [`parse_shapes`] reads a shape list).
 //! * Layers: [`Linear`], [`LayerNorm`], [`Mlp`], [`SelfAttention`], [`CrossAttention`]
 //!   (with caller-owned [`AttentionBuffers`]); errors of a forward pass: [`ForwardError`].
 //! * [`Precision`]: f32 (the default, the parity path) or bf16 Linear layers, chosen at load
@@ -34,7 +34,7 @@ mod weights;
 pub use attention::{AttentionBuffers, CrossAttention, CrossRope, SelfAttention};
 pub use error::ForwardError;
 pub use layers::{LayerNorm, Linear, Mlp, bf16_linear, scratch_mat};
-pub use memory::{MemoryWeights, RandomWeights};
+pub use memory::{MemoryWeights, RandomWeights, parse_shapes};
 pub use param::{Param, Storage};
 pub use precision::{Precision, UnknownPrecision};
 pub use probe::{NoProbe, Probe};

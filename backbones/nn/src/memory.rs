@@ -158,6 +158,30 @@ impl WeightSource for MemoryWeights {
     }
 }
 
+/// Reads a list of state-dict shapes, one `<key> <shape>` a line: the shape as comma-separated
+/// dimensions (`1024,3,16,16`), or `scalar` for a 0-dimensional tensor (shape `[]`). Lines
+/// starting with `#` and blank lines are skipped, and so is a malformed line. The crates
+/// ship their part of the LARGE state dict in this form, for [`MemoryWeights::random`] and
+/// [`RandomWeights`].
+pub fn parse_shapes(text: &str) -> Vec<(String, Vec<usize>)> {
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .filter_map(|l| {
+            let (key, shape) = l.split_once(' ')?;
+            let shape = shape.trim();
+            let dims = if shape == "scalar" {
+                Vec::new()
+            } else {
+                shape
+                    .split(',')
+                    .map(|d| d.trim().parse().ok())
+                    .collect::<Option<Vec<usize>>>()?
+            };
+            Some((key.into(), dims))
+        })
+        .collect()
+}
+
 /// A tiny, fast, reproducible generator (SplitMix64) for random weights.
 struct SplitMix64(u64);
 
@@ -174,5 +198,22 @@ impl SplitMix64 {
 
     fn next_f32(&mut self) -> f32 {
         (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shape_lists_read_keys_dims_and_scalars() {
+        let text = "# a comment\n\na.weight 4,3\nb.sigma scalar\nbroken 4,x\nc.bias  2 \n";
+        let shapes = parse_shapes(text);
+        let want: [(&str, &[usize]); 3] =
+            [("a.weight", &[4, 3]), ("b.sigma", &[]), ("c.bias", &[2])];
+        assert_eq!(shapes.len(), want.len());
+        for ((key, dims), (k, d)) in shapes.iter().zip(want) {
+            assert_eq!((key.as_str(), dims.as_slice()), (k, d));
+        }
     }
 }

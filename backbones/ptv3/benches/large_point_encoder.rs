@@ -10,10 +10,10 @@
 
 use std::time::Instant;
 
-use unicorrn_model::{Preset, large_stage2_shapes};
 use unicorrn_nn::{Bf16Backend, Loader, MemoryWeights, NoProbe, Param, Precision};
 use unicorrn_ptv3::{
-    ConvScratch, NeighbourMap, OrderSchedule, PointBatch, PtEncoder, PtScratch, SparseConv3d,
+    ConvScratch, NeighbourMap, OrderSchedule, PointBatch, PtConfig, PtEncoder, PtScratch,
+    SparseConv3d, large_stage2_shapes,
 };
 use unicorrn_tensor::{Mat, Par};
 
@@ -61,11 +61,7 @@ fn cloud(n: usize) -> PointBatch {
 fn main() {
     let threads = env("UNICORRN_BENCH_THREADS", 2);
     let reps = env("UNICORRN_BENCH_REPS", 3).max(1);
-    let config = Preset::LargeStage2
-        .config()
-        .expect("preset parses")
-        .ptv3()
-        .expect("preset has a point encoder");
+    let config = PtConfig::large();
     let shapes: Vec<_> = large_stage2_shapes()
         .into_iter()
         .filter(|(k, _)| k.starts_with("pcd_encoder."))

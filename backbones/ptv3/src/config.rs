@@ -1,7 +1,8 @@
 //! The encoder's hyper-parameters.
 
-use alloc::format;
+use alloc::string::String;
 use alloc::vec::Vec;
+use alloc::{format, vec};
 
 use unicorrn_nn::ForwardError;
 
@@ -31,6 +32,22 @@ pub struct PtConfig {
 }
 
 impl PtConfig {
+    /// The released LARGE stage-2 point encoder (3 stages of 32, 128 and 512 channels); the
+    /// model's LARGE preset is built from it.
+    pub fn large() -> Self {
+        Self {
+            in_channels: 3,
+            depths: vec![3, 6, 6],
+            channels: vec![32, 128, 512],
+            heads: vec![2, 8, 32],
+            patch_sizes: vec![1024; 3],
+            mlp_ratio: 4.0,
+            qkv_bias: true,
+            shuffle_orders: true,
+            strides: vec![2, 2],
+        }
+    }
+
     /// Number of stages (levels).
     pub fn stages(&self) -> usize {
         self.channels.len()
@@ -95,4 +112,11 @@ impl PtConfig {
         }
         Ok(())
     }
+}
+
+/// The keys and shapes of the LARGE stage-2 state dict this crate loads (`pcd_encoder.*`;
+/// 281 tensors, in registration order), for random weights of the released shapes without a
+/// download.
+pub fn large_stage2_shapes() -> Vec<(String, Vec<usize>)> {
+    unicorrn_nn::parse_shapes(include_str!("../presets/large-stage2-state-dict.txt"))
 }

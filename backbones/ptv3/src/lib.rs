@@ -13,6 +13,8 @@
 //! * [`PtBlock`] (CPE + attention + MLP, pre-norm, eps as a parameter), [`SerializedPooling`]
 //!   (stride 2), [`PtEncoder`] (stem + stages) → [`EncodedCloud`] (every [`Level`] and the
 //!   [`PositionCache`]).
+//! * [`PtConfig`]: the hyper-parameters; [`PtConfig::large`] and [`large_stage2_shapes`]: the
+//!   released LARGE encoder.
 //! * [`OrderSchedule`]: which curve each serialization row follows at each level.
 //!
 //! # Order selection
@@ -61,7 +63,7 @@ pub use attention::{AttentionBuffers, Serialized, SerializedAttention, slot_posi
 pub use batch::{MAX_GRID_COORDINATE, MIN_POINTS_PER_CLOUD, PointBatch, PointBatchError};
 pub use block::{BlockContext, BlockScratch, CPE_KERNEL, ENCODER_EPS, PtBlock};
 pub use cache::{PositionCache, Positions};
-pub use config::PtConfig;
+pub use config::{PtConfig, large_stage2_shapes};
 pub use conv::{ConvScratch, SparseConv3d};
 pub use encoder::{EncodedCloud, Level, PtEncoder, PtScratch, STEM_KERNEL};
 pub use neighbours::{MAX_KERNEL, NeighbourMap, Tap};

@@ -1,6 +1,7 @@
 //! The CroCo-v2 ViT image encoder of UniCorrn.
 //!
-//! * [`VitConfig`]: depth, width, heads, MLP width, patch size, RoPE base.
+//! * [`VitConfig`]: depth, width, heads, MLP width, patch size, RoPE base;
+//!   [`VitConfig::LARGE`] and [`large_stage2_shapes`]: the released LARGE encoder.
 //! * [`Image`]: a normalised `3 × H × W` image, checked at construction.
 //! * [`PatchEmbed`]: the 16×16/16 convolution, computed as one matmul over patches; tokens
 //!   row-major, positions `(row, col)`.
@@ -23,7 +24,7 @@ mod image;
 mod patch_embed;
 
 pub use block::VitBlock;
-pub use config::VitConfig;
+pub use config::{VitConfig, large_stage2_shapes};
 pub use encoder::{EncodedImage, ImageEncoder, VitScratch};
 pub use image::Image;
 pub use patch_embed::PatchEmbed;

@@ -52,6 +52,21 @@ pub struct FusionConfig {
 }
 
 impl FusionConfig {
+    /// The released LARGE stage-2 fusion encoder (12 blocks of width 768); the model's LARGE
+    /// preset is built from it.
+    pub const LARGE: Self = Self {
+        image_channels: 1024,
+        point_channels: 512,
+        dim: 768,
+        depth: 12,
+        heads: 16,
+        mlp_hidden: 3072,
+        qkv_bias: true,
+        order_rows: 4,
+        patch_size: 1024,
+        image_patch: 16,
+    };
+
     /// Checks sizes the layers cannot check themselves.
     ///
     /// # Errors

@@ -29,6 +29,19 @@ pub struct MatchingConfig {
 }
 
 impl MatchingConfig {
+    /// The released LARGE stage-2 decoder (8 blocks, descriptor 256, position code 256); the
+    /// model's LARGE preset is built from it.
+    pub const LARGE: Self = Self {
+        in_dim: 512,
+        query_dim: 256,
+        pos_dim: 256,
+        depth: 8,
+        heads: 1,
+        mlp_ratio: 4.0,
+        k: 4,
+        cell_size: 4,
+    };
+
     /// Head width `D / heads` (the RoPE dim and the Gaussian divisor).
     pub fn head_dim(&self) -> usize {
         self.query_dim / self.heads.max(1)

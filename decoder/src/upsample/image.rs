@@ -21,6 +21,17 @@ pub struct ImageUpsamplerConfig {
     pub mlp_hidden: usize,
 }
 
+impl ImageUpsamplerConfig {
+    /// The released LARGE stage-2 image upsampler (×4 to 512 channels).
+    pub const LARGE: Self = Self {
+        backbone_channels: 1024,
+        fused_channels: 768,
+        factor: 4,
+        out_channels: 512,
+        mlp_hidden: 7168,
+    };
+}
+
 /// The fine feature map of one image.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UpsampledImage {

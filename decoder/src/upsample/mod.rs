@@ -20,3 +20,11 @@ pub struct UpsamplerConfigs {
     /// `FEAT_ENCODER.PCD_UPSAMPLER.*`.
     pub points: PointUpsamplerConfig,
 }
+
+impl UpsamplerConfigs {
+    /// The released LARGE stage-2 upsamplers; the model's LARGE preset is built from them.
+    pub const LARGE: Self = Self {
+        image: ImageUpsamplerConfig::LARGE,
+        points: PointUpsamplerConfig::LARGE,
+    };
+}

@@ -35,6 +35,21 @@ pub struct PointUpsamplerConfig {
     pub order_rows: usize,
 }
 
+impl PointUpsamplerConfig {
+    /// The released LARGE stage-2 point upsampler (level 1 to 512 channels, 3 blocks).
+    pub const LARGE: Self = Self {
+        backbone_channels: 128,
+        fused_channels: 768,
+        channels: 512,
+        depth: 3,
+        heads: 32,
+        mlp_hidden: 2048,
+        qkv_bias: true,
+        patch_size: 1024,
+        order_rows: 4,
+    };
+}
+
 /// Working memory of [`PointUpsampler::forward`].
 #[derive(Debug, Default)]
 pub struct PointUpsamplerScratch {
