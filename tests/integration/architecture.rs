@@ -1,10 +1,11 @@
 //! The layering rules of the workspace, checked over `cargo metadata`.
 //!
 //! Layers, lowest first: `kernels/` (0), `geometry/` (1), `backbones/` (2), `decoder/` (3),
-//! `runtime/` (4); `tests/` may use everything. A crate's normal and build dependencies may
-//! point only to lower layers, or to a sibling in the same folder where that folder's README
-//! allows it (backbones and runtime build on their own base crates; kernels use only the
-//! two GEMM crates, `unicorrn-tensor` and `unicorrn-bf16-gemm`).
+//! `runtime/` (4); `tests/` may use everything. Every dependency of a crate, normal, build
+//! or dev, points only to a lower layer, or to a sibling in the same folder where that
+//! folder's README allows it: kernels use only the two GEMM crates (`unicorrn-tensor`,
+//! `unicorrn-bf16-gemm`), backbones only `unicorrn-nn`, and a runtime crate only those
+//! before it in [`RUNTIME_ORDER`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -26,10 +27,34 @@ const TOP_LEVEL: &[&str] = &[
     "README.md",
 ];
 
+/// The kernels' base crates: the other kernels may use them, they use no workspace crate.
+const KERNEL_BASES: &[&str] = &["unicorrn-tensor", "unicorrn-bf16-gemm"];
+
+/// The backbones' base crate: the encoders build on it, it builds on no sibling.
+const BACKBONE_BASE: &str = "unicorrn-nn";
+
+/// The order inside `runtime/`, lowest first: a runtime crate may depend only on those
+/// before it. The wire format comes first because the model, the pipelines and the server
+/// all share its rules of where queries may lie.
+const RUNTIME_ORDER: &[&str] = &[
+    "unicorrn-protocol",
+    "unicorrn-model",
+    "unicorrn-pipeline",
+    "unicorrn-serve",
+    "unicorrn-cli",
+];
+
+/// A dependency as `cargo metadata` lists it.
+struct Dep {
+    name: String,
+    /// `normal`, `build` or `dev`.
+    kind: String,
+}
+
 struct Member {
     name: String,
     dir: PathBuf,
-    deps: Vec<(String, Option<String>)>,
+    deps: Vec<Dep>,
 }
 
 fn members() -> Vec<Member> {
@@ -62,11 +87,10 @@ fn members() -> Vec<Member> {
                 .as_array()
                 .expect("dependencies array")
                 .iter()
-                .map(|d| {
-                    (
-                        d["name"].as_str().unwrap_or_default().to_owned(),
-                        d["kind"].as_str().map(str::to_owned),
-                    )
+                .map(|d| Dep {
+                    name: d["name"].as_str().unwrap_or_default().to_owned(),
+                    // `null` is a normal dependency.
+                    kind: d["kind"].as_str().unwrap_or("normal").to_owned(),
                 })
                 .collect();
             Member {
@@ -101,6 +125,52 @@ fn layer_of(root: &Path, dir: &Path) -> (u8, String) {
     (layer, folder)
 }
 
+/// Where a crate sits.
+#[derive(Clone, Copy, Debug)]
+struct Place<'a> {
+    name: &'a str,
+    folder: &'a str,
+    layer: u8,
+}
+
+/// Whether `from` may depend on `to` (any kind of dependency); `Err` says why not, naming
+/// the edge.
+fn check_edge(from: Place<'_>, to: Place<'_>, kind: &str) -> Result<(), String> {
+    let sibling = from.folder == to.folder;
+    let ok = if from.folder == "tests" {
+        // The integration tests use everything.
+        true
+    } else if !sibling {
+        to.layer < from.layer
+    } else {
+        match from.folder {
+            "kernels" => KERNEL_BASES.contains(&to.name) && !KERNEL_BASES.contains(&from.name),
+            "backbones" => to.name == BACKBONE_BASE && from.name != BACKBONE_BASE,
+            "runtime" => {
+                let rank = |name| RUNTIME_ORDER.iter().position(|&c| c == name);
+                match (rank(from.name), rank(to.name)) {
+                    (Some(f), Some(t)) => t < f,
+                    _ => {
+                        return Err(format!(
+                            "`{}` -> `{}`: every runtime crate needs a place in RUNTIME_ORDER",
+                            from.name, to.name
+                        ));
+                    }
+                }
+            }
+            _ => false,
+        }
+    };
+    if ok {
+        return Ok(());
+    }
+    Err(format!(
+        "`{}` ({}/, layer {}) has a {kind} dependency on `{}` ({}/, layer {}): dependencies \
+         point down the layers, to a sibling only where the folder's README allows it",
+        from.name, from.folder, from.layer, to.name, to.folder, to.layer
+    ))
+}
+
 #[test]
 fn top_level_is_exactly_the_designed_set() {
     let root = repo_root();
@@ -118,7 +188,7 @@ fn top_level_is_exactly_the_designed_set() {
             "unexpected top-level entry `{name}`"
         );
     }
-    for folder in ["kernels", "backbones", "runtime"] {
+    for folder in ["kernels", "geometry", "backbones", "decoder", "runtime"] {
         assert!(
             root.join(folder).join("README.md").is_file(),
             "{folder}/ needs a README stating its contract"
@@ -130,36 +200,100 @@ fn top_level_is_exactly_the_designed_set() {
 fn dependencies_point_down_the_layers() {
     let root = repo_root();
     let members = members();
-    let by_name: BTreeMap<&str, &Member> = members.iter().map(|m| (m.name.as_str(), m)).collect();
+    let places: BTreeMap<&str, (u8, String)> = members
+        .iter()
+        .map(|m| (m.name.as_str(), layer_of(&root, &m.dir)))
+        .collect();
+    let place = |name| {
+        places.get(name).map(|(layer, folder)| Place {
+            name,
+            folder,
+            layer: *layer,
+        })
+    };
+    let mut wrong = Vec::new();
     for m in &members {
         assert!(
             m.name.starts_with("unicorrn-"),
             "crate `{}` lacks the unicorrn- prefix",
             m.name
         );
-        let (layer, folder) = layer_of(&root, &m.dir);
-        for (dep, kind) in &m.deps {
-            if kind.as_deref() == Some("dev") {
+        let from = place(m.name.as_str()).expect("every member has a place");
+        for dep in &m.deps {
+            // Outside crates are not layered.
+            let Some(to) = place(dep.name.as_str()) else {
                 continue;
+            };
+            if let Err(e) = check_edge(from, to, &dep.kind) {
+                wrong.push(e);
             }
-            let Some(target) = by_name.get(dep.as_str()) else {
-                continue;
-            };
-            let (dep_layer, dep_folder) = layer_of(&root, &target.dir);
-            let ok = if folder == "kernels" {
-                // The two GEMM crates are the kernels' base and depend on no workspace crate.
-                let bases = ["unicorrn-tensor", "unicorrn-bf16-gemm"];
-                bases.contains(&dep.as_str()) && !bases.contains(&m.name.as_str())
-            } else {
-                dep_layer < layer || (dep_layer == layer && dep_folder == folder && layer != 5)
-            };
-            assert!(
-                ok,
-                "`{}` ({folder}) must not depend on `{dep}` ({dep_folder})",
-                m.name
-            );
         }
     }
+    assert!(wrong.is_empty(), "layering broken:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn the_edge_rule_rejects_what_it_should() {
+    let at = |name, folder, layer| Place {
+        name,
+        folder,
+        layer,
+    };
+    let tensor = at("unicorrn-tensor", "kernels", 0);
+    let rope = at("unicorrn-rope", "kernels", 0);
+    let attention = at("unicorrn-attention", "kernels", 0);
+    let geometry = at("unicorrn-geometry", "geometry", 1);
+    let nn = at("unicorrn-nn", "backbones", 2);
+    let vit = at("unicorrn-vit", "backbones", 2);
+    let ptv3 = at("unicorrn-ptv3", "backbones", 2);
+    let decoder = at("unicorrn-decoder", "decoder", 3);
+    let protocol = at("unicorrn-protocol", "runtime", 4);
+    let model = at("unicorrn-model", "runtime", 4);
+    let pipeline = at("unicorrn-pipeline", "runtime", 4);
+    let cli = at("unicorrn-cli", "runtime", 4);
+    let tests = at("unicorrn-tests", "tests", 5);
+    for (from, to) in [
+        (attention, tensor),
+        (geometry, tensor),
+        (ptv3, nn),
+        (decoder, ptv3),
+        (model, protocol),
+        (pipeline, model),
+        (cli, pipeline),
+        (tests, cli),
+    ] {
+        for kind in ["normal", "dev"] {
+            assert_eq!(check_edge(from, to, kind), Ok(()), "{from:?} -> {to:?}");
+        }
+    }
+    for (from, to) in [
+        (decoder, model),
+        (ptv3, decoder),
+        (tensor, geometry),
+        (attention, rope),
+        (tensor, attention),
+        (vit, ptv3),
+        (nn, vit),
+        (protocol, model),
+        (model, pipeline),
+        (pipeline, cli),
+        (cli, tests),
+    ] {
+        for kind in ["normal", "dev"] {
+            assert!(check_edge(from, to, kind).is_err(), "{from:?} -> {to:?}");
+        }
+    }
+    // The message names the edge and its kind.
+    let e = check_edge(decoder, model, "dev").expect_err("up the layers");
+    assert!(
+        e.contains("`unicorrn-decoder`")
+            && e.contains("dev dependency")
+            && e.contains("`unicorrn-model`"),
+        "{e}"
+    );
+    // A runtime crate the order does not know fails instead of passing unchecked.
+    let new = at("unicorrn-new", "runtime", 4);
+    assert!(check_edge(new, protocol, "normal").is_err());
 }
 
 #[test]
@@ -167,8 +301,8 @@ fn shared_memory_stays_in_the_runtime() {
     let root = repo_root();
     for m in members() {
         let (_, folder) = layer_of(&root, &m.dir);
-        for (dep, _) in &m.deps {
-            if dep == "iceoryx2" {
+        for dep in &m.deps {
+            if dep.name == "iceoryx2" {
                 assert_eq!(
                     folder, "runtime",
                     "`{}` uses iceoryx2 outside runtime/",
