@@ -14,7 +14,10 @@ mod side;
 use alloc::format;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, NoProbe, Probe, WeightPath};
+// The side-by-side updates (std only: they need threads) run without a probe.
+#[cfg(feature = "std")]
+use unicorrn_nn::NoProbe;
+use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, Probe, WeightPath};
 use unicorrn_ptv3::EncodedCloud;
 use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
 

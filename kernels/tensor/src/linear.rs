@@ -278,6 +278,10 @@ pub fn matmul_packed(
     b: &PackedMat,
     depth: Range<usize>,
     cols: Range<usize>,
+    #[cfg_attr(
+        not(feature = "std"),
+        allow(unused_mut, reason = "only the std panel path writes through `out`")
+    )]
     mut out: MatMut<'_>,
     accumulate: bool,
 ) -> Result<(), TensorError> {
