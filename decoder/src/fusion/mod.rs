@@ -14,7 +14,10 @@ mod side;
 use alloc::format;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, NoProbe, Probe, WeightPath};
+// The side-by-side updates (std only: they need threads) run without a probe.
+#[cfg(feature = "std")]
+use unicorrn_nn::NoProbe;
+use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Linear, Probe, WeightPath};
 use unicorrn_ptv3::EncodedCloud;
 use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
 
@@ -52,6 +55,21 @@ pub struct FusionConfig {
 }
 
 impl FusionConfig {
+    /// The released LARGE stage-2 fusion encoder (12 blocks of width 768); the model's LARGE
+    /// preset is built from it.
+    pub const LARGE: Self = Self {
+        image_channels: 1024,
+        point_channels: 512,
+        dim: 768,
+        depth: 12,
+        heads: 16,
+        mlp_hidden: 3072,
+        qkv_bias: true,
+        order_rows: 4,
+        patch_size: 1024,
+        image_patch: 16,
+    };
+
     /// Checks sizes the layers cannot check themselves.
     ///
     /// # Errors
