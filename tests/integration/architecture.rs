@@ -5,7 +5,8 @@
 //! or dev, points only to a lower layer, or to a sibling in the same folder where that
 //! folder's README allows it: kernels use only the two GEMM crates (`unicorrn-tensor`,
 //! `unicorrn-bf16-gemm`), backbones only `unicorrn-nn`, and a runtime crate only those
-//! before it in [`RUNTIME_ORDER`].
+//! before it in [`RUNTIME_ORDER`]. The front ends (the server and the CLI) reach the network
+//! only through `unicorrn-model` and `unicorrn-pipeline`: no kernel, backbone or decoder crate.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -43,6 +44,10 @@ const RUNTIME_ORDER: &[&str] = &[
     "unicorrn-serve",
     "unicorrn-cli",
 ];
+
+/// The front ends: they reach the network only through `unicorrn-model` and
+/// `unicorrn-pipeline` (one request path), never through the kernels, backbones or decoder.
+const FRONT_ENDS: &[&str] = &["unicorrn-serve", "unicorrn-cli"];
 
 /// A dependency as `cargo metadata` lists it.
 struct Dep {
@@ -136,6 +141,13 @@ struct Place<'a> {
 /// Whether `from` may depend on `to` (any kind of dependency); `Err` says why not, naming
 /// the edge.
 fn check_edge(from: Place<'_>, to: Place<'_>, kind: &str) -> Result<(), String> {
+    if FRONT_ENDS.contains(&from.name) && matches!(to.folder, "kernels" | "backbones" | "decoder") {
+        return Err(format!(
+            "`{}` has a {kind} dependency on `{}` ({}/): the front ends reach the network \
+             through unicorrn-model and unicorrn-pipeline only",
+            from.name, to.name, to.folder
+        ));
+    }
     let sibling = from.folder == to.folder;
     let ok = if from.folder == "tests" {
         // The integration tests use everything.
@@ -250,6 +262,7 @@ fn the_edge_rule_rejects_what_it_should() {
     let protocol = at("unicorrn-protocol", "runtime", 4);
     let model = at("unicorrn-model", "runtime", 4);
     let pipeline = at("unicorrn-pipeline", "runtime", 4);
+    let serve = at("unicorrn-serve", "runtime", 4);
     let cli = at("unicorrn-cli", "runtime", 4);
     let tests = at("unicorrn-tests", "tests", 5);
     for (from, to) in [
@@ -260,6 +273,9 @@ fn the_edge_rule_rejects_what_it_should() {
         (model, protocol),
         (pipeline, model),
         (cli, pipeline),
+        (cli, serve),
+        (serve, model),
+        (cli, geometry),
         (tests, cli),
     ] {
         for kind in ["normal", "dev"] {
@@ -278,6 +294,10 @@ fn the_edge_rule_rejects_what_it_should() {
         (model, pipeline),
         (pipeline, cli),
         (cli, tests),
+        (cli, tensor),
+        (cli, ptv3),
+        (serve, decoder),
+        (serve, nn),
     ] {
         for kind in ["normal", "dev"] {
             assert!(check_edge(from, to, kind).is_err(), "{from:?} -> {to:?}");
