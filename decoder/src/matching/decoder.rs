@@ -194,19 +194,102 @@ impl QueryDecoder {
             chunk: scratch,
             hidden,
         } = scratch;
-        let (src, tgt) = (source.modality(), memory.modality());
         self.check_inputs(&source, &memory, queries, options)?;
         let cfg = &self.config;
-        let (nq, d, r) = (queries.rows(), cfg.query_dim, cfg.pos_dim);
-        let record = probe.enabled();
+        let (nq, r) = (queries.rows(), cfg.pos_dim);
+        let (src, tgt) = (source.modality(), memory.modality());
+        let mut q = self.sample_queries(&source, queries, options, probe, par)?;
+        let mem = self.descriptor(tgt).apply(memory.feat(), par)?;
+        if probe.enabled() {
+            probe.record("dec.desc_proj.tgt", mem.as_ref());
+        }
+        let positions = MemoryPositions::new(
+            memory.coord(),
+            self.encoding(tgt),
+            r,
+            cfg.heads,
+            options.position_stream,
+            probe,
+        )?;
+        let key_rope = self.rope_table(tgt, memory.coord(), par)?;
+        if probe.enabled() {
+            probe.record("out.desc_src", q.as_ref());
+        }
 
-        // Descriptors: the source is projected before it is sampled.
-        let projected = self.descriptor(src).apply(source.feat(), par)?;
-        if record {
+        // The block stack: memory work once per layer, query work chunk by chunk.
+        let src_encoding = self.encoding(src);
+        let pooled = positions.values(self.encoding(tgt), options.position_stream);
+        let mut h = Mat::zeros(nq, r);
+        let mut gm = Mat::zeros(nq, GM_WIDTH);
+        let mut qpos = Mat::zeros(nq, src.coord_dim());
+        let chunk = options.query_chunk;
+        for (l, block) in self.blocks.iter().enumerate() {
+            let appearance_only = l == 0;
+            let rope = (!appearance_only).then_some(&key_rope);
+            block.prepare_memory(mem.as_ref(), rope, cfg.heads, side, par)?;
+            // Keys and values validated and packed once per layer, for every chunk.
+            let prepared = side.prepare(
+                &pooled,
+                positions.gm_values.as_ref(),
+                &mut scratch.attention,
+                par,
+            )?;
+            if !appearance_only {
+                // The query position is decoded with the *source* modality's embedding,
+                // whatever space the hidden state lives in (spec §10.3).
+                src_encoding.decode(h.as_ref(), qpos.as_mut())?;
+            }
+            for start in (0..nq).step_by(chunk) {
+                let c = chunk.min(nq - start);
+                let table = if appearance_only {
+                    None
+                } else {
+                    Some(self.rope_table(src, qpos.as_ref().row_block(start, c)?, par)?)
+                };
+                let (mut q_all, mut h_all, mut gm_all) = (q.as_mut(), h.as_mut(), gm.as_mut());
+                let state = ChunkState {
+                    q: q_all.row_block_mut(start, c)?,
+                    h: h_all.row_block_mut(start, c)?,
+                    gm: gm_all.row_block_mut(start, c)?,
+                    rope: table.as_ref(),
+                };
+                block.forward_chunk(state, &prepared, cfg.heads, &pooled, scratch, par)?;
+            }
+            if probe.enabled() {
+                probe.record(&format!("dec.layer{l}.q"), q.as_ref());
+                probe.record(&format!("dec.layer{l}.hidden_state"), h.as_ref());
+                probe.record(&format!("dec.layer{l}.gm_raw"), gm.as_ref());
+                if !appearance_only {
+                    probe.record(&format!("dec.layer{l}.qpos"), qpos.as_ref());
+                }
+                let pooled = gm.as_ref().columns(0, tgt.coord_dim())?;
+                probe.record(&format!("out.gm_intermediates.{l}"), pooled);
+            }
+        }
+        self.heads(&memory, &q, &h, hidden, probe, par)
+    }
+
+    /// The query stream's start: the source's descriptors (projected before they are
+    /// sampled), sampled at the queries: bilinearly on an image, by Gaussian kNN pooling in
+    /// a cloud.
+    fn sample_queries(
+        &self,
+        source: &Source<'_>,
+        queries: MatRef<'_>,
+        options: &RunOptions,
+        probe: &mut dyn Probe,
+        par: Par,
+    ) -> Result<Mat, MatchingError> {
+        let cfg = &self.config;
+        let nq = queries.rows();
+        let projected = self
+            .descriptor(source.modality())
+            .apply(source.feat(), par)?;
+        if probe.enabled() {
             probe.record("dec.desc_proj.src", projected.as_ref());
         }
-        let mut q = Mat::zeros(nq, d);
-        match source {
+        let mut q = Mat::zeros(nq, cfg.query_dim);
+        match *source {
             Source::Image { height, width, .. } => sample_image(
                 projected.as_ref(),
                 height,
@@ -228,120 +311,40 @@ impl QueryDecoder {
                     Some(&mut indices),
                     par,
                 )?;
-                if record {
+                if probe.enabled() {
                     let as_f32: Vec<f32> = indices.iter().map(|&i| i as f32).collect();
                     probe.record("dec.src_desc_knn_idx", MatRef::new(&as_f32, nq, k)?);
                 }
             }
         }
-        drop(projected);
-        let mem = self.descriptor(tgt).apply(memory.feat(), par)?;
-        if record {
-            probe.record("dec.desc_proj.tgt", mem.as_ref());
-        }
+        Ok(q)
+    }
 
-        // Memory positions: embedded (`res`), raw (`gm = [pos, 0…]`), and the keys' RoPE.
-        let coord = memory.coord();
-        let (n, cd) = (coord.rows(), tgt.coord_dim());
-        let tgt_encoding = self.encoding(tgt);
-        let res = if record || options.position_stream == PositionStream::Values {
-            let mut res = Mat::zeros(n, r);
-            tgt_encoding.encode(coord, res.as_mut())?;
-            if record {
-                probe.record("dec.mem_pos_embed", res.as_ref());
-            }
-            Some(res)
-        } else {
-            None
-        };
-        let mut gm_values = Mat::zeros(n, GM_WIDTH);
-        for (row, p) in coord.iter_rows().enumerate() {
-            gm_values.row_mut(row)[..cd].copy_from_slice(p);
-        }
-        // Each head pools only its share of `gm`'s columns: with several heads, every head
-        // needs its own copy of the coordinates (built once, shared by layers and chunks).
-        let head_coords = (options.position_stream == PositionStream::FromCoordinates
-            && cfg.heads > 1)
-            .then(|| {
-                let mut m = Mat::zeros(n, cfg.heads * cd);
-                for (row, p) in coord.iter_rows().enumerate() {
-                    for block in m.row_mut(row).chunks_exact_mut(cd) {
-                        block.copy_from_slice(p);
-                    }
-                }
-                m
-            });
-        let positions = match (&res, &head_coords, options.position_stream) {
-            (Some(res), _, PositionStream::Values) => PositionValues::Codes(res.as_ref()),
-            (_, Some(coords), _) => PositionValues::PooledPerHead {
-                encoding: tgt_encoding,
-                coords: coords.as_ref(),
-            },
-            _ => PositionValues::Pooled(tgt_encoding),
-        };
-        let key_rope = self.rope_table(tgt, coord, par)?;
-        if record {
-            probe.record("out.desc_src", q.as_ref());
-        }
-
-        // The block stack: memory work once per layer, query work chunk by chunk.
-        let src_encoding = self.encoding(src);
-        let mut h = Mat::zeros(nq, r);
-        let mut gm = Mat::zeros(nq, GM_WIDTH);
-        let mut qpos = Mat::zeros(nq, src.coord_dim());
-        let chunk = options.query_chunk;
-        for (l, block) in self.blocks.iter().enumerate() {
-            let appearance_only = l == 0;
-            let rope = (!appearance_only).then_some(&key_rope);
-            block.prepare_memory(mem.as_ref(), rope, cfg.heads, side, par)?;
-            // Keys and values validated and packed once per layer, for every chunk.
-            let memory =
-                side.prepare(&positions, gm_values.as_ref(), &mut scratch.attention, par)?;
-            if !appearance_only {
-                // The query position is decoded with the *source* modality's embedding,
-                // whatever space the hidden state lives in (spec §10.3).
-                src_encoding.decode(h.as_ref(), qpos.as_mut())?;
-            }
-            for start in (0..nq).step_by(chunk) {
-                let c = chunk.min(nq - start);
-                let table = if appearance_only {
-                    None
-                } else {
-                    Some(self.rope_table(src, qpos.as_ref().row_block(start, c)?, par)?)
-                };
-                let (mut q_all, mut h_all, mut gm_all) = (q.as_mut(), h.as_mut(), gm.as_mut());
-                let state = ChunkState {
-                    q: q_all.row_block_mut(start, c)?,
-                    h: h_all.row_block_mut(start, c)?,
-                    gm: gm_all.row_block_mut(start, c)?,
-                    rope: table.as_ref(),
-                };
-                block.forward_chunk(state, &memory, cfg.heads, &positions, scratch, par)?;
-            }
-            if record {
-                probe.record(&format!("dec.layer{l}.q"), q.as_ref());
-                probe.record(&format!("dec.layer{l}.hidden_state"), h.as_ref());
-                probe.record(&format!("dec.layer{l}.gm_raw"), gm.as_ref());
-                if !appearance_only {
-                    probe.record(&format!("dec.layer{l}.qpos"), qpos.as_ref());
-                }
-                let pooled = gm.as_ref().columns(0, cd)?;
-                probe.record(&format!("out.gm_intermediates.{l}"), pooled);
-            }
-        }
-
-        // Heads: the final position is decoded with the *target* modality's embedding.
-        let mut corr = Mat::zeros(nq, cd);
-        tgt_encoding.decode(h.as_ref(), corr.as_mut())?;
+    /// The output heads: the final position decoded with the *target* modality's
+    /// embedding, the confidence from the query stream.
+    fn heads(
+        &self,
+        memory: &Memory<'_>,
+        q: &Mat,
+        h: &Mat,
+        hidden: &mut Vec<f32>,
+        probe: &mut dyn Probe,
+        par: Par,
+    ) -> Result<Matches, MatchingError> {
+        let cfg = &self.config;
+        let tgt = memory.modality();
+        let nq = q.rows();
+        let mut corr = Mat::zeros(nq, tgt.coord_dim());
+        self.encoding(tgt).decode(h.as_ref(), corr.as_mut())?;
         let mut info = Mat::zeros(nq, 1);
         self.info_embed
             .forward(q.as_ref(), info.as_mut(), hidden, par)?;
-        if record {
+        if probe.enabled() {
             probe.record("out.corr_predictions", corr.as_ref());
             probe.record("out.info_predictions", info.as_ref());
             probe.record("out.qfeat_src", q.as_ref());
             probe.record("derived.confidence", info.as_ref());
-            if let Memory::Image { height, width, .. } = memory {
+            if let Memory::Image { height, width, .. } = *memory {
                 let (w, h) = (
                     cfg.cell_size.saturating_mul(width),
                     cfg.cell_size.saturating_mul(height),
@@ -443,6 +446,78 @@ impl QueryDecoder {
             );
         }
         Ok(())
+    }
+}
+
+/// The memory side's positions, built once per call for every layer and chunk: the raw
+/// coordinates `gm = [pos, 0…]` pooled by every layer, and what the position stream pools
+/// (the embedded `res` in reference mode, else the coordinates, repeated per head when
+/// there are several).
+struct MemoryPositions {
+    /// `res = E(memory positions)`: built in reference mode, or for a probe.
+    res: Option<Mat>,
+    /// `(N, H·c)`: every head's own copy of the coordinates (`H > 1`, pooled mode).
+    head_coords: Option<Mat>,
+    /// `(N, 4)`: the coordinates, zero-padded.
+    gm_values: Mat,
+}
+
+impl MemoryPositions {
+    fn new(
+        coord: MatRef<'_>,
+        encoding: &BijectivePosEncoding,
+        pos_dim: usize,
+        heads: usize,
+        stream: PositionStream,
+        probe: &mut dyn Probe,
+    ) -> Result<Self, MatchingError> {
+        let n = coord.rows();
+        let res = if probe.enabled() || stream == PositionStream::Values {
+            let mut res = Mat::zeros(n, pos_dim);
+            encoding.encode(coord, res.as_mut())?;
+            if probe.enabled() {
+                probe.record("dec.mem_pos_embed", res.as_ref());
+            }
+            Some(res)
+        } else {
+            None
+        };
+        let mut gm_values = Mat::zeros(n, GM_WIDTH);
+        for (row, p) in coord.iter_rows().enumerate() {
+            gm_values.row_mut(row)[..p.len()].copy_from_slice(p);
+        }
+        // Each head pools only its share of `gm`'s columns: with several heads, every head
+        // needs its own copy of the coordinates.
+        let head_coords = (stream == PositionStream::FromCoordinates && heads > 1).then(|| {
+            let mut m = Mat::zeros(n, heads * coord.cols());
+            for (row, p) in coord.iter_rows().enumerate() {
+                for block in m.row_mut(row).chunks_exact_mut(coord.cols()) {
+                    block.copy_from_slice(p);
+                }
+            }
+            m
+        });
+        Ok(Self {
+            res,
+            head_coords,
+            gm_values,
+        })
+    }
+
+    /// What the position stream pools.
+    fn values<'a>(
+        &'a self,
+        encoding: &'a BijectivePosEncoding,
+        stream: PositionStream,
+    ) -> PositionValues<'a> {
+        match (&self.res, &self.head_coords, stream) {
+            (Some(res), _, PositionStream::Values) => PositionValues::Codes(res.as_ref()),
+            (_, Some(coords), _) => PositionValues::PooledPerHead {
+                encoding,
+                coords: coords.as_ref(),
+            },
+            _ => PositionValues::Pooled(encoding),
+        }
     }
 }
 

@@ -2,7 +2,8 @@
 
 use std::fmt;
 
-use unicorrn_nn::LoadError;
+use unicorrn_decoder::matching::MatchingError;
+use unicorrn_nn::{ForwardError, LoadError};
 
 use crate::ConfigError;
 
@@ -20,7 +21,7 @@ pub enum ModelError {
         /// The module (`"img_encoder"`, `"pcd_encoder"`, `"feat_encoder"`, `"decoder"`, …).
         module: &'static str,
         /// Its error.
-        problem: String,
+        error: ModuleError,
     },
     /// bf16 was asked for and its kernel cannot run: the backend named (by the load options
     /// or `UNICORRN_BF16_BACKEND`) is unknown or this CPU lacks it.
@@ -34,12 +35,58 @@ pub enum ModelError {
     },
 }
 
+/// The error of a module that refused its inputs, as the module returned it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModuleError {
+    /// The encoders, the fusion encoder and the upsamplers (their layers' and attention's
+    /// errors).
+    Layers(ForwardError),
+    /// The matching decoder.
+    Matching(MatchingError),
+}
+
+impl fmt::Display for ModuleError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Layers(e) => e.fmt(f),
+            Self::Matching(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for ModuleError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Layers(e) => Some(e),
+            Self::Matching(e) => Some(e),
+        }
+    }
+}
+
+impl From<ForwardError> for ModuleError {
+    fn from(e: ForwardError) -> Self {
+        Self::Layers(e)
+    }
+}
+
+impl From<unicorrn_tensor::TensorError> for ModuleError {
+    fn from(e: unicorrn_tensor::TensorError) -> Self {
+        Self::Layers(ForwardError::Tensor(e))
+    }
+}
+
+impl From<MatchingError> for ModuleError {
+    fn from(e: MatchingError) -> Self {
+        Self::Matching(e)
+    }
+}
+
 impl ModelError {
     /// `module` refused its inputs with `error`.
-    pub(crate) fn forward(module: &'static str, error: &dyn fmt::Display) -> Self {
+    pub(crate) fn forward(module: &'static str, error: impl Into<ModuleError>) -> Self {
         Self::Forward {
             module,
-            problem: error.to_string(),
+            error: error.into(),
         }
     }
 }
@@ -50,13 +97,22 @@ impl fmt::Display for ModelError {
             Self::Config(e) => e.fmt(f),
             Self::Load(e) => e.fmt(f),
             Self::Bf16(e) => write!(f, "bf16: {e}"),
-            Self::Forward { module, problem } => write!(f, "`{module}` forward: {problem}"),
+            Self::Forward { module, error } => write!(f, "`{module}` forward: {error}"),
             Self::Input { input, problem } => write!(f, "input `{input}`: {problem}"),
         }
     }
 }
 
-impl std::error::Error for ModelError {}
+impl std::error::Error for ModelError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Config(e) => Some(e),
+            Self::Load(e) => Some(e),
+            Self::Forward { error, .. } => Some(error),
+            Self::Bf16(_) | Self::Input { .. } => None,
+        }
+    }
+}
 
 impl From<ConfigError> for ModelError {
     fn from(e: ConfigError) -> Self {

@@ -54,7 +54,7 @@ mod workspace;
 pub mod yaml;
 
 pub use config::{ConfigError, ModelConfig, bounds as config_bounds};
-pub use error::ModelError;
+pub use error::{ModelError, ModuleError};
 pub use files::{
     FileError, FileProblem, MAX_CLOUD_FILE_BYTES, MAX_CONFIG_FILE_BYTES, MAX_IMAGE_FILE_BYTES,
     MAX_TABLE_FILE_BYTES, SNIFF_BYTES, read_file_bounded, read_file_sniffed, read_text_bounded,

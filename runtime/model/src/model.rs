@@ -412,7 +412,7 @@ impl UniCorrn {
                     }
                     None => self.image_encoder.forward_pair([a, b], vit_a, par),
                 })
-                .map_err(|e| ModelError::forward("img_encoder", &e))?;
+                .map_err(|e| ModelError::forward("img_encoder", e))?;
             return self.fuse_upsample(
                 ws,
                 Encoded::Image(enc_src),
@@ -522,7 +522,7 @@ impl UniCorrn {
                     probe,
                 )
             })
-            .map_err(|e| ModelError::forward("feat_encoder", &e))?;
+            .map_err(|e| ModelError::forward("feat_encoder", e))?;
 
         // Two images, or two clouds of about one size: one upsampler each on half the
         // threads, as in the backbones.
@@ -642,7 +642,7 @@ impl UniCorrn {
                 probe,
                 par,
             )
-            .map_err(|e| ModelError::forward("decoder", &e))?;
+            .map_err(|e| ModelError::forward("decoder", e))?;
         Ok(Correspondences {
             corr: matches.corr,
             info: matches.info,
@@ -673,13 +673,13 @@ impl UniCorrn {
                 .image_encoder
                 .forward(image, vit_scratch, par, &mut probe)
                 .map(Encoded::Image)
-                .map_err(|e| ModelError::forward("img_encoder", &e)),
+                .map_err(|e| ModelError::forward("img_encoder", e)),
             Input::Cloud(cloud) => {
                 one_cloud(cloud, side)?;
                 self.point_encoder
                     .forward(cloud, schedule, pt_scratch, par, &mut probe)
                     .map(|c| Encoded::Cloud(Box::new(c)))
-                    .map_err(|e| ModelError::forward("pcd_encoder", &e))
+                    .map_err(|e| ModelError::forward("pcd_encoder", e))
             }
         }
     }
@@ -714,7 +714,7 @@ impl UniCorrn {
                         probe,
                         &format!("fenc.img_up.{side}"),
                     )
-                    .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", &e))?;
+                    .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", e))?;
                 Ok(Upsampled {
                     feat: up.feat,
                     coord: None,
@@ -729,7 +729,7 @@ impl UniCorrn {
                 let feat = self
                     .point_upsampler
                     .forward(fused.as_ref(), cloud, points, par, &mut probe)
-                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", &e))?;
+                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", e))?;
                 // The upsampler wrote the parent level (level 1 of the official model).
                 let parent = cloud.levels.len().saturating_sub(2);
                 let coords: Vec<f32> = cloud
@@ -738,7 +738,7 @@ impl UniCorrn {
                     .map(|l| l.coord.iter().flatten().copied().collect())
                     .unwrap_or_default();
                 let coord = Mat::from_vec(coords, feat.rows(), 3)
-                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", &e))?;
+                    .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", e))?;
                 Ok(Upsampled {
                     feat,
                     coord: Some(coord),
@@ -755,7 +755,7 @@ impl UniCorrn {
             .flatten()
             .collect();
         Mat::from_vec(data, height * width, 2)
-            .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", &e))
+            .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", e))
     }
 }
 

@@ -108,8 +108,8 @@ impl ModelHandler {
     ///
     /// # Errors
     /// [`HandlerError::Invalid`] for a value rule met while reading the request (a
-    /// non-finite point or query, a query outside the image); [`HandlerError::Failed`] with
-    /// the pipeline's message otherwise (a cloud of one point, a model refusal…).
+    /// non-finite point or query, a query outside the image); [`HandlerError::Pipeline`] with
+    /// the pipeline's error otherwise (a cloud of one point, a model refusal…).
     pub fn handle(&self, request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), HandlerError> {
         let (source, target) = (side(&request.source)?, side(&request.target)?);
         let options = request.options;
@@ -170,7 +170,7 @@ fn refused(request: &ValidRequest<'_>, e: PipelineError) -> HandlerError {
             return Violation::new(ErrorCode::NonFinitePoint, field, i).into();
         }
     }
-    HandlerError::Failed(e.to_string())
+    HandlerError::Pipeline(e)
 }
 
 /// The request's queries as the pipeline's: pixel queries as the local commands build them

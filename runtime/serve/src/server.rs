@@ -17,6 +17,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server as ServerPort;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use unicorrn_pipeline::PipelineError;
 use unicorrn_protocol::{
     Direction, ErrorCode, Field, RequestHeader, ResponseHeader, Status, ValidRequest, Violation,
     validate_request,
@@ -79,9 +80,17 @@ pub enum HandlerError {
     /// A value rule (a non-finite point or query, a query outside the image) met while
     /// reading the request: answered `invalid` with the rule's code, field and detail.
     Invalid(Violation),
-    /// The model refused a valid request: answered `failed` / `model_failed`; the message
-    /// goes to the log.
+    /// The pipeline refused a valid request (the model handler): answered `failed` /
+    /// `model_failed`; the error goes to the log.
+    Pipeline(PipelineError),
+    /// Any other failure of a handler, in its own words: answered as `Pipeline` is.
     Failed(String),
+}
+
+impl From<PipelineError> for HandlerError {
+    fn from(e: PipelineError) -> Self {
+        Self::Pipeline(e)
+    }
 }
 
 impl From<Violation> for HandlerError {
@@ -100,6 +109,7 @@ impl core::fmt::Display for HandlerError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::Invalid(v) => v.fmt(f),
+            Self::Pipeline(e) => e.fmt(f),
             Self::Failed(message) => f.write_str(message),
         }
     }
@@ -378,6 +388,7 @@ impl Server {
         let started = Instant::now();
         handler(valid, response.payload_mut()).map_err(|e| match e {
             HandlerError::Invalid(v) => Refused::Invalid(v),
+            HandlerError::Pipeline(e) => Refused::Failed(ErrorCode::ModelFailed, e.to_string()),
             HandlerError::Failed(message) => Refused::Failed(ErrorCode::ModelFailed, message),
         })?;
         let rows = u32::try_from(valid.row_count).unwrap_or(u32::MAX);
