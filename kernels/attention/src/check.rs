@@ -243,7 +243,7 @@ impl math::SimdLoop for FirstBadRow<'_> {
     type Output = Option<usize>;
 
     #[inline(always)]
-    fn run(self) -> Option<usize> {
+    fn run<const FMA: bool>(self) -> Option<usize> {
         for (i, x) in iter_rows(self.m).enumerate() {
             if row_fails(x, self.test) {
                 return Some(i);

@@ -549,12 +549,16 @@ impl math::SimdLoop for SoftmaxRows<'_, '_> {
     type Output = ();
 
     #[inline(always)]
-    fn run(mut self) {
+    fn run<const FMA: bool>(mut self) {
         let m = self.weights.cols();
         for i in 0..self.weights.rows() {
             let row = self.weights.row_mut(i);
             self.logits.finish_row(row, self.norms);
-            let rescale = softmax_step(row, &mut self.max[i], &mut self.sum[i]);
+            let (max, sum) = (&mut self.max[i], &mut self.sum[i]);
+            let new_max = max.max(lane_max(row));
+            let rescale = math::exp(*max - new_max);
+            *max = new_max;
+            *sum = *sum * rescale + exp_shifted_sum::<FMA>(row, new_max);
             let acc_row = self.acc.row_mut(i);
             if rescale < 1.0 {
                 acc_row.iter_mut().for_each(|a| *a *= rescale);
@@ -569,6 +573,54 @@ impl math::SimdLoop for SoftmaxRows<'_, '_> {
             }
         }
     }
+}
+
+/// Turns one row of finished logits into weights `e^(s − max)` (0 below [`FLUSH_BELOW`])
+/// and returns their sum, in [`LANES`] lanes added pairwise at the end: what
+/// [`math::exp_shifted_sum`] computes, bit for bit, with the cheaper exponential of a
+/// non-positive argument ([`math::exp_shifted`]).
+#[inline(always)]
+fn exp_shifted_sum<const FMA: bool>(row: &mut [f32], max: f32) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let (body, tail) = row.as_chunks_mut::<LANES>();
+    for chunk in body.iter_mut() {
+        for (w, s) in chunk.iter_mut().zip(&mut lanes) {
+            *w = math::exp_shifted::<FMA>(*w, max, FLUSH_BELOW);
+            *s += *w;
+        }
+    }
+    let mut tail_sum = 0.0f32;
+    for v in tail.iter_mut() {
+        *v = math::exp_shifted::<FMA>(*v, max, FLUSH_BELOW);
+        tail_sum += *v;
+    }
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
+        }
+    }
+    lanes[0] + tail_sum
+}
+
+/// The largest value (`−∞` for none), kept in `LANES` running maxima so that the compiler
+/// can vectorise it (the maximum does not depend on the order).
+#[inline(always)]
+fn lane_max(values: &[f32]) -> f32 {
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    let mut chunks = values.chunks_exact(LANES);
+    for chunk in &mut chunks {
+        for (m, &v) in lanes.iter_mut().zip(chunk) {
+            *m = if v > *m { v } else { *m };
+        }
+    }
+    let tail = chunks
+        .remainder()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    lanes.iter().copied().fold(tail, f32::max)
 }
 
 /// Where each value stream's columns are, worked out once per call.
@@ -639,45 +691,12 @@ fn bf16_view_mut<'b>(m: &'b mut MatMut<'_>) -> Result<F32ViewMut<'b>, AttentionE
     )?)
 }
 
-/// One online-softmax step for one query: turns `logits` (finite) into `exp(s − m_new)`,
-/// updates the running `max` and `sum`, and returns the factor `exp(m_old − m_new) ≤ 1`
-/// by which the accumulators must be rescaled (0 on the first block, where they are 0).
+/// Weights below e^-64 (1.6e-28 of the largest) are dropped: they cannot change an f32
+/// result, and as subnormal numbers they would slow every later multiply.
 const FLUSH_BELOW: f32 = -64.0;
 
-#[inline(always)]
-fn softmax_step(logits: &mut [f32], max: &mut f32, sum: &mut f32) -> f32 {
-    let block_max = lane_max(logits);
-    let new_max = max.max(block_max);
-    let rescale = math::exp(*max - new_max);
-    // Weights below e^-64 (1.6e-28 of the largest) are dropped: they cannot change an f32
-    // result, and as subnormal numbers they would slow every later multiply.
-    let block_sum = math::exp_shifted_sum(logits, new_max, FLUSH_BELOW);
-    *sum = *sum * rescale + block_sum;
-    *max = new_max;
-    rescale
-}
-
-/// Lanes of the running maxima below: one AVX-512 register of f32.
+/// Lanes of the running sums: one AVX-512 register of f32.
 const LANES: usize = 16;
-
-/// The largest value (`−∞` for none), kept in `LANES` running maxima so that the compiler
-/// can vectorise it (the maximum does not depend on the order).
-#[inline(always)]
-fn lane_max(values: &[f32]) -> f32 {
-    let mut lanes = [f32::NEG_INFINITY; LANES];
-    let mut chunks = values.chunks_exact(LANES);
-    for chunk in &mut chunks {
-        for (m, &v) in lanes.iter_mut().zip(chunk) {
-            *m = if v > *m { v } else { *m };
-        }
-    }
-    let tail = chunks
-        .remainder()
-        .iter()
-        .copied()
-        .fold(f32::NEG_INFINITY, f32::max);
-    lanes.iter().copied().fold(tail, f32::max)
-}
 
 #[cfg(test)]
 mod tests {

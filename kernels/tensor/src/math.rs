@@ -205,8 +205,9 @@ pub(crate) fn vectorized<A, R>(
 pub trait SimdLoop {
     /// What the loop returns.
     type Output;
-    /// The loop itself.
-    fn run(self) -> Self::Output;
+    /// The loop itself. `FMA` says whether it is compiled with fused multiply-add (AVX-512
+    /// or AVX2 + FMA): pass it on to [`exp_shifted`] and the like.
+    fn run<const FMA: bool>(self) -> Self::Output;
 }
 
 /// Runs `lp` compiled for AVX-512, else AVX2 + FMA, else the baseline, whichever the CPU
@@ -221,8 +222,54 @@ pub fn vectorize<L: SimdLoop>(lp: L) -> L::Output {
     }
     #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
     {
-        lp.run()
+        lp.run::<false>()
     }
+}
+
+/// `e^(v − max)` for `v ≤ max`, or exactly 0 where `v − max < flush_below`: one lane of an
+/// online-softmax loop run by [`vectorize`] (pass it the loop's `FMA`). Equal, bit for bit,
+/// to what [`exp_shifted_sum`] writes (same polynomial, same roundings). `flush_below` must
+/// lie in `[−87, 0]`: the exponential then needs neither its range clamps nor its overflow
+/// step, which makes it a third cheaper than [`exp_inplace`]'s.
+#[inline(always)]
+pub fn exp_shifted<const FMA: bool>(v: f32, max: f32, flush_below: f32) -> f32 {
+    debug_assert!((-87.0..=0.0).contains(&flush_below));
+    let d = v - max;
+    if d < flush_below {
+        0.0
+    } else {
+        exp_nonpositive::<FMA>(d)
+    }
+}
+
+/// [`exp_fast`] for `x ∈ [−87, 0]`, where its clamps and its overflow step do nothing.
+#[inline(always)]
+fn exp_nonpositive<const FMA: bool>(x: f32) -> f32 {
+    let t = x * EXP_LOG2E + EXP_ROUND;
+    let n = t - EXP_ROUND;
+    let r = (x - n * EXP_LN2_HI) - n * EXP_LN2_LO;
+    let e = exp_polynomial::<FMA>(r);
+    // n ∈ [−126, 0]: 2^n is a normal number, built from its exponent bits.
+    let n = t.to_bits() as i32 - EXP_ROUND.to_bits() as i32;
+    e * f32::from_bits(((n + 127) as u32) << 23)
+}
+
+const EXP_LOG2E: f32 = core::f32::consts::LOG2_E;
+const EXP_LN2_HI: f32 = 0.693_359_4;
+const EXP_LN2_LO: f32 = -2.121_944_4e-4;
+/// Adding 1.5·2²³ rounds to the nearest integer without a libm call (|x·log2 e| < 2²²).
+const EXP_ROUND: f32 = 12_582_912.0;
+
+/// `e^r` for the reduced argument `|r| ≤ ln2 / 2`.
+#[inline(always)]
+fn exp_polynomial<const FMA: bool>(r: f32) -> f32 {
+    let mut p = 1.987_569_1e-4f32;
+    p = mul_add::<FMA>(p, r, 1.398_199_9e-3);
+    p = mul_add::<FMA>(p, r, 8.333_452e-3);
+    p = mul_add::<FMA>(p, r, 4.166_579_6e-2);
+    p = mul_add::<FMA>(p, r, 1.666_666_5e-1);
+    p = mul_add::<FMA>(p, r, 0.5);
+    mul_add::<FMA>(p * r, r, r) + 1.0
 }
 
 /// `a·b + c`, fused into one instruction (one rounding) when `FMA`: only kernels run by
@@ -239,28 +286,17 @@ pub(crate) fn mul_add<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 /// One lane of [`exp_inplace`]; the GELU kernel reuses it for `e^(−z²)`.
 #[inline(always)]
 pub(crate) fn exp_fast<const FMA: bool>(x: f32) -> f32 {
-    const LOG2E: f32 = core::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
     const MIN_X: f32 = -87.336_55;
     const MAX_X: f32 = 88.722_83;
-    // Adding 1.5·2²³ rounds to the nearest integer without a libm call (|x·log2 e| < 2²²).
-    const ROUND: f32 = 12_582_912.0;
     let c = x.clamp(MIN_X, MAX_X);
-    let t = c * LOG2E + ROUND;
-    let n = t - ROUND;
-    let r = (c - n * LN2_HI) - n * LN2_LO;
-    let mut p = 1.987_569_1e-4f32;
-    p = mul_add::<FMA>(p, r, 1.398_199_9e-3);
-    p = mul_add::<FMA>(p, r, 8.333_452e-3);
-    p = mul_add::<FMA>(p, r, 4.166_579_6e-2);
-    p = mul_add::<FMA>(p, r, 1.666_666_5e-1);
-    p = mul_add::<FMA>(p, r, 0.5);
-    let e = mul_add::<FMA>(p * r, r, r) + 1.0;
+    let t = c * EXP_LOG2E + EXP_ROUND;
+    let n = t - EXP_ROUND;
+    let r = (c - n * EXP_LN2_HI) - n * EXP_LN2_LO;
+    let e = exp_polynomial::<FMA>(r);
     // 2^n by building the exponent bits; n ∈ [−126, 128] after the clamp. The integer n
     // sits in the low mantissa bits of `t` (it is ROUND + n exactly): reading it there
     // instead of `n as i32` (which saturates, one lane at a time) keeps the loop vectorised.
-    let n = t.to_bits() as i32 - ROUND.to_bits() as i32;
+    let n = t.to_bits() as i32 - EXP_ROUND.to_bits() as i32;
     let scale = f32::from_bits(((n.min(127) + 127) as u32) << 23);
     let y = e * scale * if n > 127 { 2.0 } else { 1.0 };
     if x < MIN_X { 0.0 } else { y }

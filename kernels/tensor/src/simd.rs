@@ -63,17 +63,17 @@ pub(crate) fn run_loop<L: crate::math::SimdLoop>(lp: L) -> L::Output {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         return unsafe { run_loop_avx2(lp) };
     }
-    lp.run()
+    lp.run::<false>()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
 unsafe fn run_loop_avx512<L: crate::math::SimdLoop>(lp: L) -> L::Output {
-    lp.run()
+    lp.run::<true>()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_loop_avx2<L: crate::math::SimdLoop>(lp: L) -> L::Output {
-    lp.run()
+    lp.run::<true>()
 }
