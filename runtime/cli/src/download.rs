@@ -361,94 +361,147 @@ struct Plan {
     total: Option<u64>,
 }
 
+/// A response to a `GET`, its body not read yet.
+type Response = ureq::http::Response<ureq::Body>;
+
+/// What one response means for the `.part`.
+enum Answer {
+    /// Stream the body as planned.
+    Body(Plan),
+    /// Not the rest of the file that was asked for: ask again for all of it.
+    Restart,
+    /// A 416 to a range from the `.part`'s end, which has the file's size: nothing to fetch.
+    Complete,
+}
+
 /// Streams `opts.url` into `part` until it is complete and of the right size.
 fn fetch(opts: &DownloadOptions, part: &Path) -> Result<Fetched, DownloadError> {
-    let url = opts.url.as_str();
-    let agent = http_agent();
-    let mut have = if part.is_file() { file_size(part)? } else { 0 };
-    let resumed_from = have;
-    // Each pass either proceeds or sets `have` to 0, and a request from 0 never loops: at most
-    // two requests.
-    let (mut response, plan) = loop {
-        let mut request = agent.get(url);
-        if have > 0 {
-            request = request.header("Range", format!("bytes={have}-"));
-        }
-        let response = request.call().map_err(|error| DownloadError::Network {
-            url: url.to_owned(),
-            error,
-        })?;
-        let status = response.status().as_u16();
-        let header = |name: &str| {
-            response
-                .headers()
-                .get(name)
-                .and_then(|v| v.to_str().ok())
-                .map(str::to_owned)
-        };
-        let content_length = header("content-length").and_then(|v| v.trim().parse::<u64>().ok());
-        let content_range = header("content-range");
-        match status {
-            200 => {
-                // A full body: either a fresh download or a server that ignores ranges.
-                break (
-                    response,
-                    Plan {
-                        start: 0,
-                        total: content_length,
-                    },
-                );
-            }
-            206 if have > 0 => match content_range.as_deref().and_then(parse_content_range) {
-                Some(ContentRange::Bytes { start, end, total })
-                    if start == have && end.checked_add(1) == Some(total) =>
-                {
-                    break (
-                        response,
-                        Plan {
-                            start,
-                            total: Some(total),
-                        },
-                    );
-                }
-                // Not the rest of the file we asked for: start again from nothing.
-                _ => have = 0,
-            },
-            206 => {
-                return Err(DownloadError::BadResponse {
-                    url: url.to_owned(),
-                    problem: "HTTP 206 (partial content) to a request without a range".into(),
-                });
-            }
-            416 if have > 0 => {
-                // Nothing lies past `have`: the part is complete if the sizes agree.
-                let total = match content_range.as_deref().and_then(parse_content_range) {
-                    Some(ContentRange::Unsatisfied { total }) => Some(total),
-                    _ => opts.expected_size,
-                };
-                if total == Some(have) {
-                    check_expected(part, opts.expected_size, have)?;
-                    return Ok(Fetched {
-                        downloaded: 0,
-                        resumed_from,
-                        total: have,
-                    });
-                }
-                have = 0;
-            }
-            _ => {
-                return Err(DownloadError::Http {
-                    url: url.to_owned(),
-                    status,
-                });
-            }
-        }
+    let have = if part.is_file() { file_size(part)? } else { 0 };
+    let Some((response, plan)) = start_body(opts, part, have)? else {
+        // The `.part` already held the whole file.
+        return Ok(Fetched {
+            downloaded: 0,
+            resumed_from: have,
+            total: have,
+        });
     };
     if let Some(total) = plan.total {
         check_expected(part, opts.expected_size, total)?;
     }
-    let resumed_from = plan.start;
+    let received = stream_body(opts, part, response, &plan)?;
+    check_received(opts, part, &plan, received)?;
+    Ok(Fetched {
+        downloaded: received - plan.start,
+        resumed_from: plan.start,
+        total: received,
+    })
+}
 
+/// Asks for the file from `have` on (all of it when `have` is 0) until a response has a body
+/// to stream, returned with its plan; `None` when the `.part` turns out to be complete.
+fn start_body(
+    opts: &DownloadOptions,
+    part: &Path,
+    mut have: u64,
+) -> Result<Option<(Response, Plan)>, DownloadError> {
+    let agent = http_agent();
+    // Each pass either proceeds or sets `have` to 0, and a request from 0 never loops: at most
+    // two requests.
+    loop {
+        let response = request(&agent, &opts.url, have)?;
+        match answer(opts, part, &response, have)? {
+            Answer::Body(plan) => return Ok(Some((response, plan))),
+            Answer::Complete => return Ok(None),
+            Answer::Restart => have = 0,
+        }
+    }
+}
+
+/// `GET url`, with `Range: bytes=<have>-` when `have` bytes are already on disk.
+fn request(agent: &ureq::Agent, url: &str, have: u64) -> Result<Response, DownloadError> {
+    let mut request = agent.get(url);
+    if have > 0 {
+        request = request.header("Range", format!("bytes={have}-"));
+    }
+    request.call().map_err(|error| DownloadError::Network {
+        url: url.to_owned(),
+        error,
+    })
+}
+
+/// Reads the status and the `Content-Length` / `Content-Range` headers of a response to a
+/// request from `have`: where its body goes, a restart, a complete `.part`, or an error.
+fn answer(
+    opts: &DownloadOptions,
+    part: &Path,
+    response: &Response,
+    have: u64,
+) -> Result<Answer, DownloadError> {
+    let url = opts.url.as_str();
+    let status = response.status().as_u16();
+    let header = |name: &str| {
+        response
+            .headers()
+            .get(name)
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_owned)
+    };
+    let content_length = header("content-length").and_then(|v| v.trim().parse::<u64>().ok());
+    let content_range = header("content-range");
+    match status {
+        // A full body: either a fresh download or a server that ignores ranges.
+        200 => Ok(Answer::Body(Plan {
+            start: 0,
+            total: content_length,
+        })),
+        206 if have > 0 => match content_range.as_deref().and_then(parse_content_range) {
+            Some(ContentRange::Bytes { start, end, total })
+                if start == have && end.checked_add(1) == Some(total) =>
+            {
+                Ok(Answer::Body(Plan {
+                    start,
+                    total: Some(total),
+                }))
+            }
+            // Not the rest of the file we asked for: start again from nothing.
+            _ => Ok(Answer::Restart),
+        },
+        206 => Err(DownloadError::BadResponse {
+            url: url.to_owned(),
+            problem: "HTTP 206 (partial content) to a request without a range".into(),
+        }),
+        416 if have > 0 => {
+            // Nothing lies past `have`: the part is complete if the sizes agree.
+            let total = match content_range.as_deref().and_then(parse_content_range) {
+                Some(ContentRange::Unsatisfied { total }) => Some(total),
+                _ => opts.expected_size,
+            };
+            if total == Some(have) {
+                check_expected(part, opts.expected_size, have)?;
+                Ok(Answer::Complete)
+            } else {
+                Ok(Answer::Restart)
+            }
+        }
+        _ => Err(DownloadError::Http {
+            url: url.to_owned(),
+            status,
+        }),
+    }
+}
+
+/// Writes the body into `part` (created when the plan starts at 0, appended to otherwise),
+/// advancing the progress bar; returns the bytes `part` then holds.
+///
+/// # Errors
+/// A failed read is [`DownloadError::Interrupted`]: what was written is flushed and stays
+/// for the next run to resume.
+fn stream_body(
+    opts: &DownloadOptions,
+    part: &Path,
+    mut response: Response,
+    plan: &Plan,
+) -> Result<u64, DownloadError> {
     let mut file = if plan.start == 0 {
         File::create(part)
     } else {
@@ -459,13 +512,6 @@ fn fetch(opts: &DownloadOptions, part: &Path) -> Result<Fetched, DownloadError> 
     let mut have = plan.start;
     let mut reader = response.body_mut().as_reader();
     let mut buf = vec![0u8; CHUNK];
-    let interrupted = |have, error| DownloadError::Interrupted {
-        url: url.to_owned(),
-        part: part.to_path_buf(),
-        have,
-        total: plan.total,
-        error,
-    };
     loop {
         let n = match reader.read(&mut buf) {
             Ok(0) => break,
@@ -475,7 +521,7 @@ fn fetch(opts: &DownloadOptions, part: &Path) -> Result<Fetched, DownloadError> 
                 bar.abandon();
                 // Whatever was written stays for the next run; a failing flush is the bigger news.
                 file.sync_all().map_err(|error| io_error(part, error))?;
-                return Err(interrupted(have, e));
+                return Err(interrupted(opts, part, plan, have, e));
             }
         };
         file.write_all(&buf[..n])
@@ -485,14 +531,25 @@ fn fetch(opts: &DownloadOptions, part: &Path) -> Result<Fetched, DownloadError> 
     }
     file.sync_all().map_err(|error| io_error(part, error))?;
     bar.finish();
+    Ok(have)
+}
 
+/// The sizes of a body read to its end (`have` bytes in `part`): short of the server's total
+/// is an interruption (the `.part` stays to resume); longer, or complete but not
+/// `expected_size`, is a wrong file, deleted.
+fn check_received(
+    opts: &DownloadOptions,
+    part: &Path,
+    plan: &Plan,
+    have: u64,
+) -> Result<(), DownloadError> {
     match plan.total {
         Some(total) if have < total => {
             let error = io::Error::new(
                 io::ErrorKind::UnexpectedEof,
                 "the server closed the connection early",
             );
-            return Err(interrupted(have, error));
+            return Err(interrupted(opts, part, plan, have, error));
         }
         Some(total) if have > total => {
             remove(part)?;
@@ -513,11 +570,24 @@ fn fetch(opts: &DownloadOptions, part: &Path) -> Result<Fetched, DownloadError> 
             actual: have,
         });
     }
-    Ok(Fetched {
-        downloaded: have - plan.start,
-        resumed_from,
-        total: have,
-    })
+    Ok(())
+}
+
+/// The body stopped at `have` bytes: the `.part` is kept for the next run to resume.
+fn interrupted(
+    opts: &DownloadOptions,
+    part: &Path,
+    plan: &Plan,
+    have: u64,
+    error: io::Error,
+) -> DownloadError {
+    DownloadError::Interrupted {
+        url: opts.url.clone(),
+        part: part.to_path_buf(),
+        have,
+        total: plan.total,
+        error,
+    }
 }
 
 /// A blocking HTTP client on rustls with the ring provider and the bundled web roots; HTTP
