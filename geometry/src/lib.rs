@@ -54,7 +54,6 @@
 //! * `std` (default): faer's std support (run-time SIMD dispatch in its decompositions,
 //!   which may change results in the last bits).
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

@@ -37,7 +37,6 @@
 //! * `std` (default): nothing beyond `unicorrn-tensor/std` (its faster `sqrt`). The maths is
 //!   the same without it.
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

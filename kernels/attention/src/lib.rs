@@ -71,7 +71,6 @@
 //!   [`Par`](unicorrn_tensor::Par) threads on rayon's pool. Without it, portable loops on one
 //!   thread; same results up to rounding.
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

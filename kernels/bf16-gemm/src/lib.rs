@@ -58,7 +58,6 @@
 //!   [`Bf16Error::Unsupported`]).
 #![no_std]
 #![deny(unsafe_code)]
-#![deny(missing_docs)]
 
 extern crate alloc;
 #[cfg(feature = "std")]

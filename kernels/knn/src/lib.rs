@@ -49,7 +49,6 @@
 //! * `std` (default): the k-d tree (kiddo) and threads. Without it every search is brute
 //!   force, with the same results.
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

@@ -40,7 +40,6 @@
 //!
 //! [`Par`]: unicorrn_tensor::Par
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

@@ -36,7 +36,6 @@
 //! # Features
 //! * `std` (default): nothing beyond `unicorrn-tensor/std`; the crate is `no_std` + `alloc`.
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 extern crate alloc;

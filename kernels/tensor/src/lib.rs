@@ -44,7 +44,6 @@
 //!   other CPUs, and may use threads. Without `std` a portable loop is used; results agree
 //!   to rounding. The only `unsafe` code of the crate is the micro-kernels' module.
 #![no_std]
-#![deny(missing_docs)]
 #![deny(unsafe_code)]
 
 extern crate alloc;

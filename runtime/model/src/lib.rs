@@ -27,7 +27,7 @@
 //! * Pre-processing as the official inference code (spec §8): [`decode_image`] (PNG/JPEG),
 //!   [`normalize_imagenet`], [`resize_bilinear`] (torch's bilinear, no antialias), query
 //!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
-//!   from [`read_ply`] (ASCII / binary LE), [`read_npy`], [`read_xyz`];
+//!   from [`read_ply`] (ASCII, binary LE or BE), [`read_npy`], [`read_xyz`];
 //!   [`PreprocessError`] names what was refused.
 #![deny(unsafe_code)]
 #![allow(

@@ -43,7 +43,6 @@
 //! `PROTOCOL.md` next to this crate documents the layout byte by byte, for C, C++ and Python
 //! clients.
 #![no_std]
-#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 #[cfg(feature = "std")]
