@@ -19,7 +19,7 @@ use crate::point::Point3;
 /// [`GeometryError::InvalidParameter`] if `voxel_size` is not finite and positive;
 /// [`GeometryError::GridOverflow`] if a cell index (before or after the shift) does not fit
 /// in an `i32`.
-pub fn grid_sample<P: Point3>(points: &[P], voxel_size: f64) -> Result<Vec<[i32; 3]>> {
+pub fn voxel_coords<P: Point3>(points: &[P], voxel_size: f64) -> Result<Vec<[i32; 3]>> {
     if !(voxel_size.is_finite() && is_positive(voxel_size)) {
         return Err(GeometryError::InvalidParameter {
             name: "voxel_size",
@@ -80,7 +80,7 @@ mod tests {
             [0.041, 0.0, 0.0],
             [0.019, 0.0, 0.0],
         ];
-        let g = grid_sample(&pts, 0.02).expect("grid");
+        let g = voxel_coords(&pts, 0.02).expect("grid");
         // Before the shift: −1, 0, 2, 0; the minimum −1 is subtracted.
         assert_eq!(g.iter().map(|c| c[0]).collect::<Vec<_>>(), [0, 1, 3, 1]);
         assert!(g.iter().all(|c| c[1] == 0 && c[2] == 0));
@@ -89,7 +89,7 @@ mod tests {
     #[test]
     fn keeps_duplicates_and_input_order() {
         let pts = [[0.5f32, 0.5, 0.5], [0.51, 0.5, 0.5], [0.0, 0.0, 0.0]];
-        let g = grid_sample(&pts, 0.1).expect("grid");
+        let g = voxel_coords(&pts, 0.1).expect("grid");
         assert_eq!(g, [[5, 5, 5], [5, 5, 5], [0, 0, 0]]);
     }
 
@@ -97,12 +97,12 @@ mod tests {
     fn named_errors() {
         let none: [[f64; 3]; 0] = [];
         assert!(matches!(
-            grid_sample(&none, 0.02),
+            voxel_coords(&none, 0.02),
             Err(GeometryError::TooFewCorrespondences { .. })
         ));
         for bad in [0.0, -0.02, f64::NAN, f64::INFINITY] {
             assert!(matches!(
-                grid_sample(&[[0.0f64; 3]], bad),
+                voxel_coords(&[[0.0f64; 3]], bad),
                 Err(GeometryError::InvalidParameter {
                     name: "voxel_size",
                     ..
@@ -110,20 +110,20 @@ mod tests {
             ));
         }
         assert_eq!(
-            grid_sample(&[[0.0, 0.0, 0.0], [0.0, f64::NAN, 0.0]], 0.02),
+            voxel_coords(&[[0.0, 0.0, 0.0], [0.0, f64::NAN, 0.0]], 0.02),
             Err(GeometryError::NonFinite {
                 input: "points",
                 index: 1
             })
         );
         assert_eq!(
-            grid_sample(&[[1e300, 0.0, 0.0]], 1e-3),
+            voxel_coords(&[[1e300, 0.0, 0.0]], 1e-3),
             Err(GeometryError::GridOverflow { index: 0 })
         );
         // Each cell fits in i32 but the span after the shift does not.
         let wide = [[-2.0e9, 0.0, 0.0], [2.0e9, 0.0, 0.0]];
         assert_eq!(
-            grid_sample(&wide, 1.0),
+            voxel_coords(&wide, 1.0),
             Err(GeometryError::GridOverflow { index: 1 })
         );
     }

@@ -14,7 +14,7 @@
 //!   [`essential_ransac`], [`recover_pose`] by cheirality, [`refine_relative_pose`] on the
 //!   Sampson error ([`sampson_distance`]), and [`homography_dlt`] / [`homography_ransac`]
 //!   for planar scenes.
-//! * Pre-processing: [`grid_sample`] (the official `GridSample`), [`normalize_coord`] /
+//! * Pre-processing: [`voxel_coords`] (the official `GridSample`), [`normalize_coord`] /
 //!   [`denormalize`] (unit-sphere normalisation).
 //! * Metrics: [`metrics`] (IR, FMR, RR, RRE/RTE, pose AUC, the per-scene 2D-3D recall).
 //! * Building blocks: [`RigidTransform`], [`Similarity`], [`Intrinsics`], [`RansacOptions`]
@@ -90,7 +90,7 @@ pub use glam;
 pub use error::{GeometryError, Result};
 pub use essential::{essential_five_point, sampson_distance};
 pub use fundamental::{fundamental_eight_point, fundamental_ransac};
-pub use grid::grid_sample;
+pub use grid::voxel_coords;
 pub use homography::{apply_homography, homography_dlt, homography_ransac};
 pub use intrinsics::Intrinsics;
 pub use kabsch::{kabsch, umeyama};

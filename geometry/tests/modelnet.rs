@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use glam::DVec3;
 use unicorrn_geometry::metrics::{rotation_error_deg, translation_error};
 use unicorrn_geometry::{
-    RansacOptions, RigidTransform, denormalize, grid_sample, kabsch, normalize_coord, rigid_ransac,
+    RansacOptions, RigidTransform, denormalize, kabsch, normalize_coord, rigid_ransac, voxel_coords,
 };
 
 fn data(name: &str) -> Vec<u8> {
@@ -215,7 +215,7 @@ fn grid_sample_reproduces_the_stored_grid_coords() {
         let points = npy_points_f32(pcd);
         let (shape, expected) = npy(grid);
         assert_eq!(shape, [points.len(), 3]);
-        let got = grid_sample(&points, 0.02).expect("grid");
+        let got = voxel_coords(&points, 0.02).expect("grid");
         let mismatches = got
             .iter()
             .flatten()

@@ -15,8 +15,8 @@ use unicorrn_geometry::metrics::{
 use unicorrn_geometry::{
     GeometryError, Intrinsics, RansacOptions, RigidTransform, SplitMix64, apply_homography,
     essential_five_point, essential_ransac, fundamental_eight_point, fundamental_ransac,
-    grid_sample, homography_dlt, homography_ransac, kabsch, normalize_coord, p3p, pnp_ransac,
-    recover_pose, rigid_ransac, sampson_distance, umeyama,
+    homography_dlt, homography_ransac, kabsch, normalize_coord, p3p, pnp_ransac, recover_pose,
+    rigid_ransac, sampson_distance, umeyama, voxel_coords,
 };
 
 // ---------------------------------------------------------------------------------------
@@ -638,7 +638,7 @@ fn degenerate_inputs_return_named_errors() {
         })
     );
     assert!(matches!(
-        grid_sample(&[[f64::NAN, 0.0, 0.0]], 0.02),
+        voxel_coords(&[[f64::NAN, 0.0, 0.0]], 0.02),
         Err(NonFinite { .. })
     ));
 }
@@ -682,7 +682,7 @@ proptest! {
 
     #[test]
     fn grid_sample_is_truncation_then_min_shift(points in prop::collection::vec(prop::array::uniform3(-5.0f64..5.0), 1..80), voxel in 0.005f64..0.5) {
-        let got = grid_sample(&points, voxel).expect("grid");
+        let got = voxel_coords(&points, voxel).expect("grid");
         let trunc: Vec<[i64; 3]> = points.iter().map(|p| p.map(|x| (x / voxel).trunc() as i64)).collect();
         for axis in 0..3 {
             let min = trunc.iter().map(|c| c[axis]).min().expect("non-empty");

@@ -32,9 +32,10 @@ pub struct SerializedAttention {
     rope: Rope3d,
 }
 
-/// Working memory of [`SerializedAttention::forward`].
+/// Working memory of [`SerializedAttention::forward`] (the serialized patch attention; the
+/// dense layers' own are `unicorrn_nn::AttentionBuffers`).
 #[derive(Clone, Default)]
-pub struct AttentionBuffers {
+pub struct PatchAttentionBuffers {
     qkv: Vec<f32>,
     sequence: Vec<f32>,
     attended: Vec<f32>,
@@ -42,9 +43,10 @@ pub struct AttentionBuffers {
     kernel: AttentionScratch,
 }
 
-impl core::fmt::Debug for AttentionBuffers {
+impl core::fmt::Debug for PatchAttentionBuffers {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("AttentionBuffers").finish_non_exhaustive()
+        f.debug_struct("PatchAttentionBuffers")
+            .finish_non_exhaustive()
     }
 }
 
@@ -145,7 +147,7 @@ impl SerializedAttention {
         patches: &Patches,
         rope: &RopeTable,
         out: MatMut<'_>,
-        buffers: &mut AttentionBuffers,
+        buffers: &mut PatchAttentionBuffers,
         par: Par,
     ) -> Result<(), ForwardError> {
         let (n, c) = (x.rows(), self.channels());

@@ -135,7 +135,7 @@ impl core::error::Error for PointBatchError {}
 ///
 /// * `coord (N, 3)` f32: the (normalised) point positions; pooled levels average them.
 /// * `grid (N, 3)` i32: voxel indices from the minimum (the official `grid_coord`, e.g.
-///   `unicorrn_geometry::grid_sample`), in `0..=65535`.
+///   `unicorrn_geometry::voxel_coords`), in `0..=65535`.
 /// * `offsets (B)`: cumulative end index of every cloud, strictly increasing, ending at `N`.
 /// * `feat (N, C_in)`: input features (the model uses the coordinates, `C_in = 3`).
 ///

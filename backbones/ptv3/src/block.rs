@@ -7,7 +7,7 @@ use unicorrn_nn::{ForwardError, LayerNorm, Linear, Mlp, Probe, WeightPath, scrat
 use unicorrn_rope::RopeTable;
 use unicorrn_tensor::{MatMut, MatRef, Par, TensorError};
 
-use crate::attention::{AttentionBuffers, Serialized};
+use crate::attention::{PatchAttentionBuffers, Serialized};
 use crate::conv::ConvScratch;
 use crate::{NeighbourMap, Patches, SerializedAttention, SparseConv3d};
 
@@ -58,7 +58,7 @@ pub struct BlockScratch {
     conv_out: Vec<f32>,
     hidden: Vec<f32>,
     conv: ConvScratch,
-    attention: AttentionBuffers,
+    attention: PatchAttentionBuffers,
 }
 
 impl BlockScratch {

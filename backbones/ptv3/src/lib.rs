@@ -59,7 +59,7 @@ mod patches;
 mod pooling;
 mod schedule;
 
-pub use attention::{AttentionBuffers, Serialized, SerializedAttention, slot_positions};
+pub use attention::{PatchAttentionBuffers, Serialized, SerializedAttention, slot_positions};
 pub use batch::{MAX_GRID_COORDINATE, MIN_POINTS_PER_CLOUD, PointBatch, PointBatchError};
 pub use block::{BlockContext, BlockScratch, CPE_KERNEL, ENCODER_EPS, PtBlock};
 pub use cache::{PositionCache, Positions};

@@ -154,7 +154,7 @@ pub struct FusionScratch {
 #[derive(Debug, Default)]
 struct SideScratch {
     attention: AttentionBuffers,
-    serialized: unicorrn_ptv3::AttentionBuffers,
+    serialized: unicorrn_ptv3::PatchAttentionBuffers,
     hidden: Vec<f32>,
 }
 

@@ -2,7 +2,7 @@
 //! (spec §8.1, §8.6): images normalised then resized to the network size, clouds
 //! normalised to the unit sphere and put on the 2 cm grid.
 
-use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, grid_sample, normalize_coord};
+use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
 use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
 
 use crate::PipelineError;
@@ -160,8 +160,8 @@ pub fn prepare_cloud(
         return Err(PipelineError::input(what, "all points coincide"));
     }
     let grid = match role {
-        CloudRole::Registration => grid_sample(&normalised, grid_size),
-        CloudRole::Localisation => grid_sample(points, grid_size),
+        CloudRole::Registration => voxel_coords(&normalised, grid_size),
+        CloudRole::Localisation => voxel_coords(points, grid_size),
     }
     .map_err(PipelineError::geometry("gridding the cloud"))?;
     let n = normalised.len();

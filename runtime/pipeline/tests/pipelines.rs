@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use unicorrn_geometry::grid_sample;
+use unicorrn_geometry::voxel_coords;
 use unicorrn_model::{
     ForwardOptions, Input, ModelConfig, SafetensorsFile, UniCorrn, read_npy, read_ply,
 };
@@ -97,7 +97,7 @@ fn localisation_clouds_are_gridded_raw_then_normalised() {
     let cloud = prepare_cloud("cloud", &raw, CloudRole::Localisation, VOXEL_SIZE).unwrap();
     assert_eq!(
         cloud.batch.grid(),
-        grid_sample(&raw, VOXEL_SIZE).unwrap().as_slice()
+        voxel_coords(&raw, VOXEL_SIZE).unwrap().as_slice()
     );
     let reg = prepare_cloud("cloud", &raw, CloudRole::Registration, VOXEL_SIZE).unwrap();
     assert_eq!(cloud.batch.coord(), reg.batch.coord());

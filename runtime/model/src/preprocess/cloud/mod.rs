@@ -144,7 +144,7 @@ mod asset_tests {
                     assert!((f64::from(a[k]) - b[k]).abs() <= 4.0 * f64::from(f32::EPSILON));
                 }
             }
-            let grid = unicorrn_geometry::grid_sample(&normed, 0.02).unwrap();
+            let grid = unicorrn_geometry::voxel_coords(&normed, 0.02).unwrap();
             // Stored as float64 with integral values.
             let want = read_npy(&asset(&std::format!("{side}_grid_coord.npy"))).unwrap();
             let ints: Vec<f64> = want.iter().flatten().copied().collect();
