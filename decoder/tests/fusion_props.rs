@@ -120,6 +120,15 @@ fn cells(max: usize) -> impl Strategy<Value = Vec<[i32; 3]>> {
         .prop_map(|s| s.into_iter().map(|(x, y, z)| [x, y, z]).collect())
 }
 
+/// An image side: `m`'s rows as `height × width` tokens.
+fn image(m: &Mat, height: usize, width: usize) -> FusionSide<'_> {
+    FusionSide::Image {
+        tokens: m.as_ref(),
+        height,
+        width,
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(12))]
 
@@ -131,9 +140,6 @@ proptest! {
     ) {
         let enc = encoder(seed);
         let (x, y) = (mat(&a, h * w, 8), mat(&b, h * w, 8));
-        fn image(m: &Mat, height: usize, width: usize) -> FusionSide<'_> {
-            FusionSide::Image { tokens: m.as_ref(), height, width }
-        }
         let xy = fuse(&enc, image(&x, h, w), image(&y, h, w));
         let yx = fuse(&enc, image(&y, h, w), image(&x, h, w));
         prop_assert_eq!(&xy.src, &yx.tgt);
@@ -211,31 +217,15 @@ proptest! {
 fn mismatched_inputs_are_named_errors() {
     let enc = encoder(1);
     let t = Mat::zeros(4, 8);
-    let bad = FusionSide::Image {
-        tokens: t.as_ref(),
-        height: 3,
-        width: 2,
-    };
-    let ok = FusionSide::Image {
-        tokens: t.as_ref(),
-        height: 2,
-        width: 2,
-    };
+    let bad = image(&t, 3, 2);
+    let ok = image(&t, 2, 2);
     assert!(
         enc.forward(bad, ok, &mut FusionScratch::new(), Par::Seq, &mut NoProbe)
             .is_err()
     );
     let wide = Mat::zeros(4, 9);
-    let wrong_width = FusionSide::Image {
-        tokens: wide.as_ref(),
-        height: 2,
-        width: 2,
-    };
-    let ok = FusionSide::Image {
-        tokens: t.as_ref(),
-        height: 2,
-        width: 2,
-    };
+    let wrong_width = image(&wide, 2, 2);
+    let ok = image(&t, 2, 2);
     assert!(
         enc.forward(
             ok,
@@ -256,11 +246,7 @@ fn mismatched_inputs_are_named_errors() {
         levels: Vec::new(),
         positions: PositionCache::new(),
     };
-    let ok = FusionSide::Image {
-        tokens: t.as_ref(),
-        height: 2,
-        width: 2,
-    };
+    let ok = image(&t, 2, 2);
     assert!(
         enc.forward(
             ok,

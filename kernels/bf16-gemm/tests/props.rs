@@ -443,14 +443,12 @@ fn shape_errors_are_named() {
     let mut out = [7.0f32; 6];
     let backend = Backend::Portable;
     let xv = |cols| F32View::new(&x[..2 * cols], 2, cols).expect("x");
-    let err = linear_bf16(
-        xv(3),
-        &w,
-        None,
-        F32ViewMut::new(&mut out, 2, 3).expect("o"),
-        false,
-        backend,
-    );
+    // `x` with `x_cols` columns into `out` viewed as `rows × cols`.
+    let linear = |x_cols, bias: Option<&[f32]>, out: &mut [f32], rows, cols| {
+        let out = F32ViewMut::new(out, rows, cols).expect("o");
+        linear_bf16(xv(x_cols), &w, bias, out, false, backend)
+    };
+    let err = linear(3, None, &mut out, 2, 3);
     assert!(
         matches!(
             err,
@@ -463,14 +461,7 @@ fn shape_errors_are_named() {
         ),
         "{err:?}"
     );
-    let err = linear_bf16(
-        xv(4),
-        &w,
-        None,
-        F32ViewMut::new(&mut out[..3], 1, 3).expect("o"),
-        false,
-        backend,
-    );
+    let err = linear(4, None, &mut out[..3], 1, 3);
     assert!(
         matches!(
             err,
@@ -482,14 +473,7 @@ fn shape_errors_are_named() {
         ),
         "{err:?}"
     );
-    let err = linear_bf16(
-        xv(4),
-        &w,
-        None,
-        F32ViewMut::new(&mut out[..4], 2, 2).expect("o"),
-        false,
-        backend,
-    );
+    let err = linear(4, None, &mut out[..4], 2, 2);
     assert!(
         matches!(
             err,
@@ -500,14 +484,7 @@ fn shape_errors_are_named() {
         ),
         "{err:?}"
     );
-    let err = linear_bf16(
-        xv(4),
-        &w,
-        Some(&[1.0; 2]),
-        F32ViewMut::new(&mut out, 2, 3).expect("o"),
-        false,
-        backend,
-    );
+    let err = linear(4, Some(&[1.0; 2]), &mut out, 2, 3);
     assert!(
         matches!(err, Err(Bf16Error::Dim { tensor: "bias", .. })),
         "{err:?}"

@@ -278,28 +278,19 @@ fn k_above_n_is_clamped_and_bad_input_is_named() {
     assert_eq!(ri, [1, 0]);
     let index = KnnIndex::new(rows3(&points)).unwrap();
     let (mut i, mut d) = ([0u32; 4], [0f32; 4]);
-    assert!(matches!(
+    // The query at the origin, its `k` nearest into `i` and `d`.
+    let mut nearest = |k| {
         index.nearest(
             rows3(&[0.0, 0.0, 0.0]),
-            4,
+            k,
             Distance::Direct,
             &mut i,
             &mut d,
-            Par::Seq
-        ),
-        Err(KnnError::Tensor(_))
-    ));
-    assert_eq!(
-        index.nearest(
-            rows3(&[0.0, 0.0, 0.0]),
-            0,
-            Distance::Direct,
-            &mut i,
-            &mut d,
-            Par::Seq
-        ),
-        Err(KnnError::ZeroK)
-    );
+            Par::Seq,
+        )
+    };
+    assert!(matches!(nearest(4), Err(KnnError::Tensor(_))));
+    assert_eq!(nearest(0), Err(KnnError::ZeroK));
     let bad = [0.0f32, 0.0, 0.0, f32::INFINITY, 0.0, 0.0];
     assert_eq!(
         KnnIndex::new(rows3(&bad)).unwrap_err(),
