@@ -18,7 +18,6 @@ use std::io::{Read as _, Write as _};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::Value;
 use unicorrn_model::OrderSchedule;
@@ -32,6 +31,9 @@ use unicorrn_pipeline::{
     CloudRole, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse, prepare_cloud,
     prepare_image, register,
 };
+
+mod support;
+use support::{TempDir, s};
 
 /// The tiny model's parameter count (fixtures README).
 const TINY_PARAMETERS: u64 = 509_642;
@@ -86,33 +88,6 @@ fn assets_dir() -> PathBuf {
 
 fn weights() -> PathBuf {
     fixture_dir().join("weights.safetensors")
-}
-
-/// A directory under the system temp dir, unique per process and call, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(label: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "unicorrn-cli-test-{}-{n}-{label}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 /// Runs the binary with `args` (and extra environment variables).
@@ -170,10 +145,6 @@ fn assert_fails(args: &[&str], out: &Output, code: i32, needles: &[&str]) {
 fn fails(args: &[&str], code: i32, needles: &[&str]) {
     let out = unicorrn(args);
     assert_fails(args, &out, code, needles);
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("test paths are UTF-8")
 }
 
 /// The flags of the tiny model with the fixture weights.
@@ -608,12 +579,17 @@ fn convert_refuses_truncated_and_corrupt_checkpoints() {
         let output = tmp.path(&format!("{name}.safetensors"));
         let args = ["--quiet", "convert", s(&input), s(&output)];
         fails(&args, 1, needles);
-        assert!(
-            !output.exists() || SafetensorsFile::open(&output).is_err(),
-            "{name}: a valid {} was left behind",
-            output.display()
-        );
+        assert_no_checkpoint_left(&output, &format!("{name}: "));
     }
+}
+
+/// A refused `convert` left no valid checkpoint at `output` (`what` begins the message).
+fn assert_no_checkpoint_left(output: &Path, what: &str) {
+    assert!(
+        !output.exists() || SafetensorsFile::open(output).is_err(),
+        "{what}a valid {} was left behind",
+        output.display()
+    );
 }
 
 /// A flipped bit inside a tensor's storage keeps the zip and the pickle intact; only the
@@ -647,11 +623,7 @@ fn convert_refuses_a_bit_flip_inside_a_tensor_storage() {
         );
     }
     assert_fails(&args, &out, 1, &["flipped_storage.pth"]);
-    assert!(
-        !output.exists() || SafetensorsFile::open(&output).is_err(),
-        "a valid {} was left behind",
-        output.display()
-    );
+    assert_no_checkpoint_left(&output, "");
 }
 
 // ---------------------------------------------------------------------------------------
@@ -821,6 +793,24 @@ fn locate_and_register_write_well_formed_results() {
     assert!(reg["pose"].is_object(), "{}", reg["pose"]);
 }
 
+/// `doc`, a coarse `match` of the images `a` and `b` on the 64-pixel grid, holds what
+/// `match_coarse` of the library's `model` gives.
+fn assert_grid_match_as_library(
+    doc: &Value,
+    [a, b]: [&Path; 2],
+    model: &UniCorrn,
+    net: (usize, usize),
+    options: &ForwardOptions,
+) {
+    let (ia, ib) = (decode(a), decode(b));
+    let pa = prepare_image(ia.width, ia.height, &ia.data, net).unwrap();
+    let pb = prepare_image(ib.width, ib.height, &ib.data, net).unwrap();
+    let queries = Queries2d::Integer(grid_queries(ia.width, ia.height, 64).unwrap());
+    let set = match_coarse(model, &pa, &pb, &queries, options).unwrap();
+    let rows = check_doc(doc, 2, 2, queries.len());
+    assert_same_as_library(&rows, &set);
+}
+
 #[test]
 fn match_coarse_equals_the_library_call() {
     let (a, b) = photos();
@@ -830,13 +820,7 @@ fn match_coarse_equals_the_library_call() {
         &with(&tiny(&w), &["--mode", "coarse", "--grid", "64"]),
     ));
     let (model, net, options) = library_model();
-    let (ia, ib) = (decode(&a), decode(&b));
-    let pa = prepare_image(ia.width, ia.height, &ia.data, net).unwrap();
-    let pb = prepare_image(ib.width, ib.height, &ib.data, net).unwrap();
-    let queries = Queries2d::Integer(grid_queries(ia.width, ia.height, 64).unwrap());
-    let set = match_coarse(&model, &pa, &pb, &queries, &options).unwrap();
-    let rows = check_doc(&doc, 2, 2, queries.len());
-    assert_same_as_library(&rows, &set);
+    assert_grid_match_as_library(&doc, [&a, &b], &model, net, &options);
 }
 
 #[test]
@@ -852,13 +836,7 @@ fn precision_bf16_runs_every_model_command_as_the_library_does() {
     assert_eq!(doc["model"]["precision"], "bf16", "{}", doc["model"]);
     let backend = model.bf16_backend().unwrap().name();
     assert_eq!(doc["model"]["bf16_backend"], backend);
-    let (ia, ib) = (decode(&a), decode(&b));
-    let pa = prepare_image(ia.width, ia.height, &ia.data, net).unwrap();
-    let pb = prepare_image(ib.width, ib.height, &ib.data, net).unwrap();
-    let queries = Queries2d::Integer(grid_queries(ia.width, ia.height, 64).unwrap());
-    let set = match_coarse(&model, &pa, &pb, &queries, &options).unwrap();
-    let rows = check_doc(&doc, 2, 2, queries.len());
-    assert_same_as_library(&rows, &set);
+    assert_grid_match_as_library(&doc, [&a, &b], &model, net, &options);
     // The f32 default is untouched, and differs from bf16.
     let f32_doc = ok_json(&with(
         &["--quiet", "--threads", "1", "match", s(&a), s(&b)],
@@ -1480,6 +1458,15 @@ fn random_pixel(rng: &mut Rng) -> [f64; 2] {
     [rng.uniform(0.0, 640.0), rng.uniform(0.0, 480.0)]
 }
 
+/// Where camera point `p` is seen: a random pixel for an outlier, else its projection.
+fn seen(rng: &mut Rng, outlier: bool, p: [f64; 3]) -> [f64; 2] {
+    if outlier {
+        random_pixel(rng)
+    } else {
+        project(p)
+    }
+}
+
 #[test]
 fn solve_pnp_recovers_a_synthetic_camera_pose() {
     let mut rng = Rng(12);
@@ -1490,11 +1477,7 @@ fn solve_pnp_recovers_a_synthetic_camera_pose() {
         .map(|&o| {
             let cam = camera_point(&mut rng);
             let world = apply_inverse(&r, t, cam);
-            let px = if o {
-                random_pixel(&mut rng)
-            } else {
-                project(cam)
-            };
+            let px = seen(&mut rng, o, cam);
             px.iter().chain(&world).copied().collect()
         })
         .collect();
@@ -1517,11 +1500,7 @@ fn solve_essential_recovers_a_synthetic_relative_pose() {
             let x1 = camera_point(&mut rng);
             let x2 = apply(&r, t, x1);
             assert!(x2[2] > 0.5, "the synthetic point is in front of camera 2");
-            let p2 = if o {
-                random_pixel(&mut rng)
-            } else {
-                project(x2)
-            };
+            let p2 = seen(&mut rng, o, x2);
             project(x1).iter().chain(&p2).copied().collect()
         })
         .collect();

@@ -12,68 +12,11 @@
     reason = "a test binary: a panic is a failed test, and files are what it checks"
 )]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn hostile(name: &str) -> PathBuf {
-    let p = repo().join("tests/hostile").join(name);
-    assert!(p.is_file(), "{} is missing", p.display());
-    p
-}
-
-fn asset(name: &str) -> PathBuf {
-    let p = repo().join("tests/assets").join(name);
-    assert!(p.is_file(), "{} is missing", p.display());
-    p
-}
-
-fn fixture(name: &str) -> PathBuf {
-    let dir = std::env::var_os("UNICORRN_FIXTURE_DIR")
-        .map_or_else(|| repo().join("../shared/fixtures/tiny"), PathBuf::from);
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} is missing (set UNICORRN_FIXTURE_DIR)",
-        p.display()
-    );
-    p
-}
-
-/// A directory under the system temp dir, unique per process and call, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(label: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "unicorrn-cli-hostile-{}-{n}-{label}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("test paths are UTF-8")
-}
+mod support;
+use support::{TempDir, asset, fixture, hostile, s};
 
 fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_unicorrn"))

@@ -17,71 +17,16 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::{Value, json};
 
+mod support;
+use support::{TempDir, asset, fixture, hostile, s};
+
 const MIB: u64 = 1 << 20;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn hostile(name: &str) -> PathBuf {
-    let p = repo().join("tests/hostile").join(name);
-    assert!(p.is_file(), "{} is missing", p.display());
-    p
-}
-
-fn asset(name: &str) -> PathBuf {
-    let p = repo().join("tests/assets").join(name);
-    assert!(p.is_file(), "{} is missing", p.display());
-    p
-}
-
 fn weights() -> PathBuf {
-    let dir = std::env::var_os("UNICORRN_FIXTURE_DIR")
-        .map_or_else(|| repo().join("../shared/fixtures/tiny"), PathBuf::from);
-    let p = dir.join("weights.safetensors");
-    assert!(
-        p.is_file(),
-        "{} is missing (set UNICORRN_FIXTURE_DIR)",
-        p.display()
-    );
-    p
-}
-
-/// A directory under the system temp dir, unique per process and call, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(label: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "unicorrn-hostile-readers-{}-{n}-{label}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-
-    fn write(&self, name: &str, bytes: &[u8]) -> PathBuf {
-        let p = self.path(name);
-        std::fs::write(&p, bytes).unwrap();
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+    fixture("weights.safetensors")
 }
 
 /// What a run of the binary left: exit code, stderr, peak resident memory in bytes.
@@ -157,10 +102,6 @@ fn run(args: &[&str]) -> Run {
         // Linux reports kilobytes.
         peak_rss: u64::try_from(usage.ru_maxrss).unwrap_or(0) * 1024,
     }
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("test paths are UTF-8")
 }
 
 /// What a failing run of the tiny model may use: the binary, the model and its threads.
