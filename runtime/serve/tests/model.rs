@@ -11,17 +11,17 @@
 
 mod common;
 
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use common::{TESTKIT, scratch, unique_service};
 use unicorrn_model::OrderSchedule;
 use unicorrn_model::Par;
-use unicorrn_model::{ForwardOptions, LoadOptions, Precision};
+use unicorrn_model::{ForwardOptions, LoadOptions, Precision, UniCorrn};
 use unicorrn_pipeline::{
-    CloudRole, Coords, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, locate, locate_reverse,
-    match_coarse, match_cycle, prepare_cloud, prepare_image, register,
+    CloudRole, Coords, MatchSet, PreparedImage, Queries2d, VOXEL_SIZE, grid_queries, locate,
+    locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image, register,
 };
 use unicorrn_serve::protocol::{ErrorCode, Field, Status};
 use unicorrn_serve::{
@@ -34,6 +34,30 @@ fn fixture_dir() -> PathBuf {
         .unwrap_or_else(|| {
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/tiny")
         })
+}
+
+/// The testkit's model server on `service` (`more` after the config and weights, the
+/// server's log in the service's scratch directory), once it has said that it is ready.
+fn model_server(service: &str, config: &Path, weights: &Path, more: &[&str]) -> Child {
+    let log = scratch(service).join("server.log");
+    let mut child = Command::new(TESTKIT)
+        .args(["model-server", service])
+        .arg(config)
+        .arg(weights)
+        .args(more)
+        .env("UNICORRN_SERVE_THREADS", THREADS.to_string())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("testkit runs");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().expect("piped")),
+        &mut line,
+    )
+    .expect("ready");
+    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+    child
 }
 
 /// Two cores on the test machine: the server and the local run use the same thread count,
@@ -50,20 +74,93 @@ fn local_options(seed: u64) -> ForwardOptions {
     }
 }
 
+/// A client of `service` asking with `seed`, and the local options of that seed.
+fn connect(service: &str, seed: u64) -> (Client, ForwardOptions) {
+    let mut client = Client::connect(service).expect("connect");
+    client.set_options(PipelineOptions {
+        seed,
+        ..PipelineOptions::default()
+    });
+    (client, local_options(seed))
+}
+
+/// img2img on the official grid (every 32 pixels), served and then locally: the reply and
+/// `match_coarse`'s match set.
+fn img2img_grid(
+    client: &mut Client,
+    [image_a, image_b]: [Image<'_>; 2],
+    timeout: Duration,
+    model: &UniCorrn,
+    [pa, pb]: [&PreparedImage; 2],
+    o: &ForwardOptions,
+) -> (Reply, MatchSet) {
+    let reply = client
+        .match_images(image_a, image_b, QuerySpec::Grid(32), timeout)
+        .expect("img2img");
+    let (w, h) = (image_a.width as usize, image_a.height as usize);
+    let grid = Queries2d::Integer(grid_queries(w, h, 32).expect("grid"));
+    let local = match_coarse(model, pa, pb, &grid, o).expect("local");
+    (reply, local)
+}
+
+/// Row `k` of `coords` as the wire's `f32`s.
+fn row_f32(coords: &Coords, k: usize) -> Vec<f32> {
+    match coords {
+        Coords::Pixels(p) => p[k].iter().map(|&v| v as f32).collect(),
+        Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
+    }
+}
+
+/// What both tests send: two 160 × 120 images and two 300-point clouds, the second a
+/// shifted and stretched copy of the first.
+struct Inputs {
+    w: u32,
+    h: u32,
+    rgb_a: Vec<u8>,
+    rgb_b: Vec<u8>,
+    cloud_a: Vec<[f32; 3]>,
+    cloud_b: Vec<[f32; 3]>,
+}
+
+impl Inputs {
+    fn new() -> Self {
+        let (w, h) = (160u32, 120u32);
+        let rgb_a: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37) % 251) as u8).collect();
+        let rgb_b: Vec<u8> = (0..w * h * 3).map(|i| ((i * 11 + 5) % 253) as u8).collect();
+        let cloud_a: Vec<[f32; 3]> = (0..300)
+            .map(|i| {
+                let t = i as f32 * 0.05;
+                [t.sin(), t.cos(), 0.01 * i as f32]
+            })
+            .collect();
+        let cloud_b: Vec<[f32; 3]> = cloud_a
+            .iter()
+            .map(|p| [p[0] + 0.1, p[1] - 0.05, p[2] * 1.1])
+            .collect();
+        Self {
+            w,
+            h,
+            rgb_a,
+            rgb_b,
+            cloud_a,
+            cloud_b,
+        }
+    }
+}
+
+/// A `w × h` image of `rgb`, as the client sends it.
+fn image(w: u32, h: u32, rgb: &[u8]) -> Image<'_> {
+    Image {
+        width: w,
+        height: h,
+        rgb,
+    }
+}
+
 /// Every kept row of the reply equals the local match set (dropped rows are NaN).
 fn assert_same(reply: &Reply, local: &MatchSet, what: &str) {
-    let matched = |k: usize| -> Vec<f32> {
-        match &local.matches {
-            Coords::Pixels(p) => p[k].iter().map(|&v| v as f32).collect(),
-            Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
-        }
-    };
-    let query = |k: usize| -> Vec<f32> {
-        match &local.queries {
-            Coords::Pixels(p) => p[k].iter().map(|&v| v as f32).collect(),
-            Coords::Points(p) => p[k].iter().map(|&v| v as f32).collect(),
-        }
-    };
+    let matched = |k: usize| row_f32(&local.matches, k);
+    let query = |k: usize| row_f32(&local.queries, k);
     let kept: Vec<usize> = (0..reply.len())
         .filter(|&i| reply.row(i).is_some_and(|(_, _, c)| !c.is_nan()))
         .collect();
@@ -81,51 +178,20 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let dir = fixture_dir();
     let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
     let service = unique_service("model");
-    let scratch_dir = scratch(&service);
-    let log = scratch_dir.join("server.log");
-    let mut child = Command::new(TESTKIT)
-        .args(["model-server", &service])
-        .arg(&config)
-        .arg(&weights)
-        .env("UNICORRN_SERVE_THREADS", THREADS.to_string())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("testkit runs");
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(child.stdout.take().expect("piped")),
-        &mut line,
-    )
-    .expect("ready");
-    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+    let mut child = model_server(&service, &config, &weights, &[]);
 
     let local = ModelHandler::load(&config, &weights, THREADS, 1024).expect("tiny model");
     let net = (128, 96);
     let model = local.model();
-    let (w, h) = (160u32, 120u32);
-    let rgb_a: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37) % 251) as u8).collect();
-    let rgb_b: Vec<u8> = (0..w * h * 3).map(|i| ((i * 11 + 5) % 253) as u8).collect();
-    let cloud_a: Vec<[f32; 3]> = (0..300)
-        .map(|i| {
-            let t = i as f32 * 0.05;
-            [t.sin(), t.cos(), 0.01 * i as f32]
-        })
-        .collect();
-    let cloud_b: Vec<[f32; 3]> = cloud_a
-        .iter()
-        .map(|p| [p[0] + 0.1, p[1] - 0.05, p[2] * 1.1])
-        .collect();
-    let image_a = Image {
-        width: w,
-        height: h,
-        rgb: &rgb_a,
-    };
-    let image_b = Image {
-        width: w,
-        height: h,
-        rgb: &rgb_b,
-    };
+    let Inputs {
+        w,
+        h,
+        rgb_a,
+        rgb_b,
+        cloud_a,
+        cloud_b,
+    } = Inputs::new();
+    let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
     let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
     let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
     let ca = prepare_cloud("a", &cloud_a, CloudRole::Localisation, VOXEL_SIZE).expect("cloud a");
@@ -135,25 +201,19 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
     let timeout = Duration::from_secs(120);
-    let mut client = Client::connect(&service).expect("connect");
-
     let seed = 5;
-    client.set_options(PipelineOptions {
-        seed,
-        ..PipelineOptions::default()
-    });
-    let o = local_options(seed);
+    let (mut client, o) = connect(&service, seed);
 
     // img2img on the official grid.
-    let reply = client
-        .match_images(image_a, image_b, QuerySpec::Grid(32), timeout)
-        .expect("img2img");
-    let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
-    assert_same(
-        &reply,
-        &match_coarse(model, &pa, &pb, &grid, &o).expect("local"),
-        "img2img",
+    let (reply, local_set) = img2img_grid(
+        &mut client,
+        [image_a, image_b],
+        timeout,
+        model,
+        [&pa, &pb],
+        &o,
     );
+    assert_same(&reply, &local_set, "img2img");
 
     // img2pcd with explicit pixels.
     let reply = client
@@ -330,79 +390,41 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
     let dir = fixture_dir();
     let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
     let service = unique_service("model-bf16");
-    let scratch_dir = scratch(&service);
-    let log = scratch_dir.join("server.log");
-    let mut child = Command::new(TESTKIT)
-        .args(["model-server", &service])
-        .arg(&config)
-        .arg(&weights)
-        .arg("--bf16")
-        .env("UNICORRN_SERVE_THREADS", THREADS.to_string())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("testkit runs");
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(child.stdout.take().expect("piped")),
-        &mut line,
-    )
-    .expect("ready");
-    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+    let mut child = model_server(&service, &config, &weights, &["--bf16"]);
 
     let bf16 = LoadOptions::with_precision(Precision::Bf16);
     let local = ModelHandler::load_with(&config, &weights, THREADS, 1024, &bf16).expect("tiny");
     let model = local.model();
     assert_eq!(model.precision(), Precision::Bf16);
     let net = (128, 96);
-    let (w, h) = (160u32, 120u32);
-    let rgb_a: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37) % 251) as u8).collect();
-    let rgb_b: Vec<u8> = (0..w * h * 3).map(|i| ((i * 11 + 5) % 253) as u8).collect();
-    let cloud_a: Vec<[f32; 3]> = (0..300)
-        .map(|i| {
-            let t = i as f32 * 0.05;
-            [t.sin(), t.cos(), 0.01 * i as f32]
-        })
-        .collect();
-    let cloud_b: Vec<[f32; 3]> = cloud_a
-        .iter()
-        .map(|p| [p[0] + 0.1, p[1] - 0.05, p[2] * 1.1])
-        .collect();
-    let (image_a, image_b) = (
-        Image {
-            width: w,
-            height: h,
-            rgb: &rgb_a,
-        },
-        Image {
-            width: w,
-            height: h,
-            rgb: &rgb_b,
-        },
-    );
+    let Inputs {
+        w,
+        h,
+        rgb_a,
+        rgb_b,
+        cloud_a,
+        cloud_b,
+    } = Inputs::new();
+    let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
     let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
     let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
     let ra = prepare_cloud("a", &cloud_a, CloudRole::Registration, VOXEL_SIZE).expect("cloud a");
     let rb = prepare_cloud("b", &cloud_b, CloudRole::Registration, VOXEL_SIZE).expect("cloud b");
     let cb = prepare_cloud("b", &cloud_b, CloudRole::Localisation, VOXEL_SIZE).expect("cloud b");
     let timeout = Duration::from_secs(120);
-    let mut client = Client::connect(&service).expect("connect");
     let seed = 5;
-    client.set_options(PipelineOptions {
-        seed,
-        ..PipelineOptions::default()
-    });
-    let o = local_options(seed);
+    let (mut client, o) = connect(&service, seed);
 
-    let reply = client
-        .match_images(image_a, image_b, QuerySpec::Grid(32), timeout)
-        .expect("img2img");
-    let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
-    assert_same(
-        &reply,
-        &match_coarse(model, &pa, &pb, &grid, &o).expect("local"),
-        "bf16 img2img",
+    let (reply, local_set) = img2img_grid(
+        &mut client,
+        [image_a, image_b],
+        timeout,
+        model,
+        [&pa, &pb],
+        &o,
     );
+    assert_same(&reply, &local_set, "bf16 img2img");
+    let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
     let reply = client
         .locate(image_a, &cloud_b, QuerySpec::Grid(32), timeout)
         .expect("img2pcd");
