@@ -8,9 +8,7 @@ use unicorrn_model::{
 };
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Par;
-use unicorrn_tests::parity::{Fixture, FixtureDir};
-
-const DIRECTIONS: [&str; 4] = ["img2img", "img2pcd", "pcd2img", "pcd2pcd"];
+use unicorrn_tests::parity::{DIRECTIONS, Fixture, FixtureDir};
 
 /// Bounds of a bf16 forward against the f32 one on the tiny fixtures (the figures each run
 /// prints; see the bounds' derivation at `BOUNDS`).
@@ -133,13 +131,7 @@ fn bf16_model_agrees_with_f32_on_every_backend() {
     let image = cfg.image_size().expect("image size");
     let (f32_model, _) = UniCorrn::load(&cfg, &weights).expect("f32 load");
     assert_eq!(f32_model.precision(), Precision::F32);
-    let fixtures: Vec<Fixture> = DIRECTIONS
-        .iter()
-        .map(|d| {
-            dir.direction(d)
-                .unwrap_or_else(|| panic!("fixture `{d}` missing"))
-        })
-        .collect();
+    let fixtures = dir.directions(&DIRECTIONS);
     let reference: Vec<Correspondences> =
         fixtures.iter().map(|fx| forward(&f32_model, fx)).collect();
 

@@ -14,6 +14,7 @@ use unicorrn_model::{
     SafetensorsFile, UniCorrn, decode_image, normalize_imagenet_rgb8, normalize_resize_rgb8,
     parse_npy, read_cloud_file, read_file_bounded, read_npy, read_pcd, read_ply, resize_bilinear,
 };
+use unicorrn_tests::crc32;
 
 fn hostile(name: &str) -> PathBuf {
     let p = unicorrn_tests::repo_root().join("tests/hostile").join(name);
@@ -50,22 +51,6 @@ fn temp_dir(label: &str) -> PathBuf {
 
 // ---------------------------------------------------------------------------------------
 // Images.
-
-/// CRC-32 (ISO-HDLC), as PNG chunks carry it.
-fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
 
 fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
     out.extend((data.len() as u32).to_be_bytes());

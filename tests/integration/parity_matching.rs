@@ -9,17 +9,9 @@ use unicorrn_decoder::matching::{
 };
 use unicorrn_nn::Loader;
 use unicorrn_tensor::Par;
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass};
-
-const FILES: [&str; 7] = [
-    "img2img",
-    "img2pcd",
-    "pcd2img",
-    "pcd2pcd",
-    "img2pcd_noshuffle",
-    "pcd2img_noshuffle",
-    "pcd2pcd_noshuffle",
-];
+use unicorrn_tests::parity::{
+    FIXTURE_FILES, Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass,
+};
 
 fn load_decoder(dir: &FixtureDir) -> QueryDecoder {
     let config = dir.model_config("config.json");
@@ -177,7 +169,7 @@ fn matching_decoder_matches_the_official_fixtures() {
     let decoder = load_decoder(&dir);
     let mut table = ParityTable::new();
     let mut ran = 0;
-    for file in FILES {
+    for file in FIXTURE_FILES {
         let Some(fx) = dir.direction(file) else {
             println!("note: fixture `{file}` absent, skipped");
             continue;

@@ -11,20 +11,12 @@ use unicorrn_model::{ForwardOptions, Input, ModelConfig, ModelError, SideTrace, 
 use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::{PointBatch, Positions};
 use unicorrn_tensor::{Mat, Par};
-use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass};
+use unicorrn_tests::parity::{
+    FIXTURE_FILES, Fixture, FixtureDir, ParityTable, Recorder, assert_all_pass,
+};
 use unicorrn_vit::PatchEmbed;
 
 use crate::parity_ptv3::compare_levels;
-
-const FILES: [&str; 7] = [
-    "img2img",
-    "img2pcd",
-    "pcd2img",
-    "pcd2pcd",
-    "img2pcd_noshuffle",
-    "pcd2img_noshuffle",
-    "pcd2pcd_noshuffle",
-];
 
 fn run(
     model: &UniCorrn,
@@ -260,7 +252,7 @@ fn model_matches_the_official_fixtures_end_to_end() {
         let encoder_blocks: Vec<(usize, String)> = (0..pt.stages())
             .flat_map(|s| (0..pt.depths[s]).map(move |i| (s, format!("enc.enc{s}.block{i}"))))
             .collect();
-        for file in FILES
+        for file in FIXTURE_FILES
             .iter()
             .filter(|f| f.ends_with("_noshuffle") == suffix.ends_with("_noshuffle"))
         {

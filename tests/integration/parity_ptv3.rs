@@ -8,10 +8,10 @@ use unicorrn_ptv3::{EncodedCloud, OrderSchedule, Positions, PtEncoder, PtScratch
 use unicorrn_tensor::{MatRef, Par};
 use unicorrn_tests::parity::{Fixture, FixtureDir, ParityTable, assert_all_pass};
 
-/// Collects every intermediate under its fixture name.
-struct Recorder {
-    prefix: String,
-    tensors: Vec<(String, Vec<f32>)>,
+/// Collects every intermediate under its fixture name (`prefix.name`); the ViT parity uses it too.
+pub(crate) struct Recorder {
+    pub(crate) prefix: String,
+    pub(crate) tensors: Vec<(String, Vec<f32>)>,
 }
 
 impl Probe for Recorder {

@@ -2,41 +2,37 @@
 //! positions, every block, `enc.out`, for every image of every direction that has one.
 
 use unicorrn_model::ModelConfig;
-use unicorrn_nn::{Loader, Probe};
-use unicorrn_tensor::{MatRef, Par};
+use unicorrn_nn::Loader;
+use unicorrn_tensor::Par;
 use unicorrn_tests::parity::{FixtureDir, ParityTable, assert_all_pass};
-use unicorrn_vit::{Image, ImageEncoder, PatchEmbed, VitScratch};
+use unicorrn_vit::{Image, ImageEncoder, PatchEmbed, VitConfig, VitScratch};
 
-/// Collects every intermediate under its fixture name.
-struct Recorder {
-    prefix: String,
-    tensors: Vec<(String, Vec<f32>)>,
+use crate::parity_ptv3::Recorder;
+
+/// The image encoder's part of the fixture directory's `config.json`.
+fn fixture_vit(dir: &FixtureDir) -> VitConfig {
+    let text = std::fs::read_to_string(dir.path().join("config.json")).expect("config.json");
+    let config = ModelConfig::from_json(&text).expect("config.json parses");
+    config.vit().expect("config.json has an image encoder")
 }
 
-impl Probe for Recorder {
-    fn record(&mut self, name: &str, tensor: MatRef<'_>) {
-        self.tensors.push((
-            format!("{}.{name}", self.prefix),
-            tensor.to_mat().into_vec(),
-        ));
-    }
+/// The image encoder, from `patch_embed` and `img_encoder` of `loader`.
+fn load_encoder(loader: &Loader<'_>, vit: &VitConfig) -> ImageEncoder {
+    ImageEncoder::load(
+        &loader.root().at("patch_embed"),
+        &loader.root().at("img_encoder"),
+        vit,
+    )
+    .expect("image encoder weights")
 }
 
 #[test]
 fn image_encoder_matches_the_official_fixtures() {
     let dir = FixtureDir::from_env();
-    let config =
-        ModelConfig::from_json(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
-            .unwrap();
-    let vit = config.vit().unwrap();
+    let vit = fixture_vit(&dir);
     let weights = dir.weights();
     let loader = Loader::new(&weights);
-    let encoder = ImageEncoder::load(
-        &loader.root().at("patch_embed"),
-        &loader.root().at("img_encoder"),
-        &vit,
-    )
-    .unwrap();
+    let encoder = load_encoder(&loader, &vit);
     let report = loader
         .finish(&["patch_embed", "img_encoder"])
         .expect("image encoder weights load cleanly");
@@ -89,17 +85,10 @@ fn image_encoder_matches_the_official_fixtures() {
 #[test]
 fn two_threads_give_the_same_tokens() {
     let dir = FixtureDir::from_env();
-    let config =
-        ModelConfig::from_json(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
-            .unwrap();
+    let vit = fixture_vit(&dir);
     let weights = dir.weights();
     let loader = Loader::new(&weights);
-    let encoder = ImageEncoder::load(
-        &loader.root().at("patch_embed"),
-        &loader.root().at("img_encoder"),
-        &config.vit().unwrap(),
-    )
-    .unwrap();
+    let encoder = load_encoder(&loader, &vit);
     let fx = dir.direction("img2img").expect("img2img fixture");
     let input = fx.f32("input.src_img");
     let image = Image::new(input.data.clone(), input.shape[2], input.shape[3]).unwrap();
@@ -137,18 +126,10 @@ fn bad_images_are_named_errors() {
 #[test]
 fn the_pair_batch_encodes_each_image_as_alone() {
     let dir = FixtureDir::from_env();
-    let config =
-        ModelConfig::from_json(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
-            .unwrap();
-    let vit = config.vit().unwrap();
+    let vit = fixture_vit(&dir);
     let weights = dir.weights();
     let loader = Loader::new(&weights);
-    let encoder = ImageEncoder::load(
-        &loader.root().at("patch_embed"),
-        &loader.root().at("img_encoder"),
-        &vit,
-    )
-    .unwrap();
+    let encoder = load_encoder(&loader, &vit);
     let fx = dir
         .direction("img2img")
         .expect("every fixture set has img2img");

@@ -8,6 +8,7 @@ use unicorrn_model::{
     ModelConfig, PthCheckpoint, PthError, SafetensorsFile, UniCorrn, convert_pth_to_safetensors,
 };
 use unicorrn_nn::{LoadKind, WeightSource};
+use unicorrn_tests::crc32;
 use unicorrn_tests::parity::FixtureDir;
 
 fn fixture(name: &str) -> (PathBuf, Vec<u8>) {
@@ -114,21 +115,6 @@ fn the_model_loads_cleanly_from_a_pth() {
     let (_, report) = UniCorrn::load(&cfg, &ckpt).expect("a clean load of every key");
     assert!(report.problems.is_empty(), "{report}");
     assert_eq!(report.loaded(), ckpt.len());
-}
-
-/// The zip CRC-32, bit by bit (the reader's own is table-driven).
-fn crc32(data: &[u8]) -> u32 {
-    !data.iter().fold(!0u32, |mut c, &b| {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
-        c
-    })
 }
 
 /// Rewrites the CRC-32 of entry `name` (central directory and local header) after an edit,

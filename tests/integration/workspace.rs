@@ -7,9 +7,7 @@ use unicorrn_model::{
 };
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Par;
-use unicorrn_tests::parity::{Fixture, FixtureDir};
-
-const DIRECTIONS: [&str; 4] = ["img2img", "img2pcd", "pcd2img", "pcd2pcd"];
+use unicorrn_tests::parity::{DIRECTIONS, Fixture, FixtureDir};
 
 fn run(model: &UniCorrn, ws: Option<&mut Workspace>, fx: &Fixture, par: Par) -> Correspondences {
     let (src, tgt) = (fx.side("src"), fx.side("tgt"));
@@ -32,13 +30,7 @@ fn a_reused_workspace_changes_no_result() {
     let text = std::fs::read_to_string(dir.path().join("config.json")).expect("fixture config");
     let cfg = ModelConfig::from_json(&text).expect("fixture config parses");
     let weights = dir.weights();
-    let fixtures: Vec<Fixture> = DIRECTIONS
-        .iter()
-        .map(|d| {
-            dir.direction(d)
-                .unwrap_or_else(|| panic!("fixture `{d}` missing"))
-        })
-        .collect();
+    let fixtures = dir.directions(&DIRECTIONS);
     for precision in [Precision::F32, Precision::Bf16] {
         let options = LoadOptions::with_precision(precision);
         let (model, _) = UniCorrn::load_with(&cfg, &weights, &options).expect("load");

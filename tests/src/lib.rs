@@ -2,6 +2,7 @@
 //!
 //! * [`repo_root`]: where the workspace lives, so tests can find files by path.
 //! * [`parity`]: the official fixtures, read by tensor name, and the parity table.
+//! * [`crc32`]: the checksum of zip entries and PNG chunks, for tests that write them.
 #![forbid(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -17,4 +18,21 @@ use std::path::PathBuf;
 pub fn repo_root() -> PathBuf {
     let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     here.parent().map(PathBuf::from).unwrap_or(here)
+}
+
+/// CRC-32 (ISO-HDLC), as zip entries and PNG chunks carry it, bit by bit (the model's zip
+/// reader has its own, table-driven).
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in data {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
 }

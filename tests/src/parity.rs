@@ -14,6 +14,21 @@ pub use unicorrn_model::parity::{ParityTable, Recorded, Recorder, Row, Side, TOL
 /// Environment variable naming the fixture directory.
 pub const FIXTURE_ENV: &str = "UNICORRN_FIXTURE_DIR";
 
+/// The four directions, each with a fixture file of its own.
+pub const DIRECTIONS: [&str; 4] = ["img2img", "img2pcd", "pcd2img", "pcd2pcd"];
+
+/// Every fixture file: the four directions, then the three with a point cloud recorded again
+/// without shuffling.
+pub const FIXTURE_FILES: [&str; 7] = [
+    "img2img",
+    "img2pcd",
+    "pcd2img",
+    "pcd2pcd",
+    "img2pcd_noshuffle",
+    "pcd2img_noshuffle",
+    "pcd2pcd_noshuffle",
+];
+
 /// A fixture directory: `config.json`, `weights.safetensors` and one file per direction.
 pub struct FixtureDir {
     inner: parity::FixtureDir,
@@ -86,6 +101,20 @@ impl FixtureDir {
     pub fn direction(&self, name: &str) -> Option<Fixture> {
         let fixture = self.inner.direction(name).unwrap_or_else(|e| panic!("{e}"));
         fixture.map(Fixture)
+    }
+
+    /// The fixtures of the directions `names`, in that order.
+    ///
+    /// # Panics
+    /// When one is missing or malformed.
+    pub fn directions(&self, names: &[&str]) -> Vec<Fixture> {
+        names
+            .iter()
+            .map(|d| {
+                self.direction(d)
+                    .unwrap_or_else(|| panic!("fixture `{d}` missing"))
+            })
+            .collect()
     }
 }
 
