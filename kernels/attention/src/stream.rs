@@ -558,7 +558,7 @@ impl math::SimdLoop for SoftmaxRows<'_, '_> {
             let new_max = max.max(lane_max(row));
             let rescale = math::exp(*max - new_max);
             *max = new_max;
-            *sum = *sum * rescale + exp_shifted_sum::<FMA>(row, new_max);
+            *sum = *sum * rescale + math::exp_shifted_sum_in::<FMA>(row, new_max, FLUSH_BELOW);
             let acc_row = self.acc.row_mut(i);
             if rescale < 1.0 {
                 acc_row.iter_mut().for_each(|a| *a *= rescale);
@@ -573,35 +573,6 @@ impl math::SimdLoop for SoftmaxRows<'_, '_> {
             }
         }
     }
-}
-
-/// Turns one row of finished logits into weights `e^(s − max)` (0 below [`FLUSH_BELOW`])
-/// and returns their sum, in [`LANES`] lanes added pairwise at the end: what
-/// [`math::exp_shifted_sum`] computes, bit for bit, with the cheaper exponential of a
-/// non-positive argument ([`math::exp_shifted`]).
-#[inline(always)]
-fn exp_shifted_sum<const FMA: bool>(row: &mut [f32], max: f32) -> f32 {
-    let mut lanes = [0.0f32; LANES];
-    let (body, tail) = row.as_chunks_mut::<LANES>();
-    for chunk in body.iter_mut() {
-        for (w, s) in chunk.iter_mut().zip(&mut lanes) {
-            *w = math::exp_shifted::<FMA>(*w, max, FLUSH_BELOW);
-            *s += *w;
-        }
-    }
-    let mut tail_sum = 0.0f32;
-    for v in tail.iter_mut() {
-        *v = math::exp_shifted::<FMA>(*v, max, FLUSH_BELOW);
-        tail_sum += *v;
-    }
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for l in 0..width {
-            lanes[l] += lanes[l + width];
-        }
-    }
-    lanes[0] + tail_sum
 }
 
 /// The largest value (`−∞` for none), kept in `LANES` running maxima so that the compiler

@@ -114,42 +114,37 @@ pub fn exp_inplace(values: &mut [f32]) {
     vectorized(values, exp_slice::<true>, exp_slice::<false>);
 }
 
-/// One online-softmax step over a row, in one pass: `v ← e^(v − max)` for every element,
-/// with differences below `flush_below` giving exactly 0, and returns the sum of the new
-/// values (added in 16 lanes, then pairwise). Vectorised as [`exp_inplace`], whose
-/// exponential it uses.
+/// One online-softmax step over a row, in one pass: `v ← e^(v − max)` for every element
+/// (`max` at least every value), with differences below `flush_below` giving exactly 0, and
+/// returns the sum of the new values (added in 16 lanes, then pairwise). `flush_below` is
+/// taken within `[−87, 0]` (see [`exp_shifted`]). Vectorised as [`exp_inplace`].
 pub fn exp_shifted_sum(values: &mut [f32], max: f32, flush_below: f32) -> f32 {
     vectorized(
         (values, max, flush_below),
-        |(v, m, f)| exp_shifted_sum_slice::<true>(v, m, f),
-        |(v, m, f)| exp_shifted_sum_slice::<false>(v, m, f),
+        |(v, m, f)| exp_shifted_sum_in::<true>(v, m, f),
+        |(v, m, f)| exp_shifted_sum_in::<false>(v, m, f),
     )
 }
 
 /// Lanes of the sums of [`exp_shifted_sum`]: one AVX-512 register of f32.
 const SUM_LANES: usize = 16;
 
+/// [`exp_shifted_sum`] for a loop that [`vectorize`] already runs (pass it the loop's `FMA`).
 #[inline(always)]
-fn exp_shifted_sum_slice<const FMA: bool>(values: &mut [f32], max: f32, flush_below: f32) -> f32 {
-    let one = |v: &mut f32| {
-        let d = *v - max;
-        *v = if d < flush_below {
-            0.0
-        } else {
-            exp_fast::<FMA>(d)
-        };
-        *v
-    };
+pub fn exp_shifted_sum_in<const FMA: bool>(values: &mut [f32], max: f32, flush_below: f32) -> f32 {
+    let flush_below = flush_below.clamp(-87.0, 0.0);
     let mut lanes = [0.0f32; SUM_LANES];
-    let mut chunks = values.chunks_exact_mut(SUM_LANES);
-    for chunk in &mut chunks {
-        for (s, v) in lanes.iter_mut().zip(chunk.iter_mut()) {
-            *s += one(v);
+    let (body, tail) = values.as_chunks_mut::<SUM_LANES>();
+    for chunk in body.iter_mut() {
+        for (v, s) in chunk.iter_mut().zip(&mut lanes) {
+            *v = exp_shifted::<FMA>(*v, max, flush_below);
+            *s += *v;
         }
     }
-    let mut tail = 0.0;
-    for v in chunks.into_remainder() {
-        tail += one(v);
+    let mut tail_sum = 0.0f32;
+    for v in tail.iter_mut() {
+        *v = exp_shifted::<FMA>(*v, max, flush_below);
+        tail_sum += *v;
     }
     let mut width = SUM_LANES;
     while width > 1 {
@@ -158,7 +153,7 @@ fn exp_shifted_sum_slice<const FMA: bool>(values: &mut [f32], max: f32, flush_be
             lanes[l] += lanes[l + width];
         }
     }
-    lanes[0] + tail
+    lanes[0] + tail_sum
 }
 
 #[inline(always)]
@@ -228,9 +223,10 @@ pub fn vectorize<L: SimdLoop>(lp: L) -> L::Output {
 
 /// `e^(v − max)` for `v ≤ max`, or exactly 0 where `v − max < flush_below`: one lane of an
 /// online-softmax loop run by [`vectorize`] (pass it the loop's `FMA`). Equal, bit for bit,
-/// to what [`exp_shifted_sum`] writes (same polynomial, same roundings). `flush_below` must
-/// lie in `[−87, 0]`: the exponential then needs neither its range clamps nor its overflow
-/// step, which makes it a third cheaper than [`exp_inplace`]'s.
+/// to [`exp_inplace`] of `v − max` wherever it does not flush (same polynomial, same
+/// roundings). `flush_below` must lie in `[−87, 0]`: the exponential then needs neither its
+/// range clamps nor its overflow step, which makes it a third cheaper than
+/// [`exp_inplace`]'s.
 #[inline(always)]
 pub fn exp_shifted<const FMA: bool>(v: f32, max: f32, flush_below: f32) -> f32 {
     debug_assert!((-87.0..=0.0).contains(&flush_below));
@@ -305,6 +301,39 @@ pub(crate) fn exp_fast<const FMA: bool>(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shifted_exponential_is_the_full_one_on_its_range() {
+        // Every difference from 0 down past the flush point, in both instantiations: equal,
+        // bit for bit, to the clamped exponential, and exactly 0 below the flush point.
+        let max = 3.5f32;
+        let values: alloc::vec::Vec<f32> = (0..=7000).map(|i| max - i as f32 / 100.0).collect();
+        for (v, d) in values.iter().map(|&v| (v, v - max)) {
+            let (plain, fused) = (
+                exp_shifted::<false>(v, max, -64.0),
+                exp_shifted::<true>(v, max, -64.0),
+            );
+            if d < -64.0 {
+                assert_eq!((plain.to_bits(), fused.to_bits()), (0, 0), "{d}");
+            } else {
+                assert_eq!(plain.to_bits(), exp_fast::<false>(d).to_bits(), "{d}");
+                assert_eq!(fused.to_bits(), exp_fast::<true>(d).to_bits(), "{d}");
+            }
+        }
+        // The row sum: the same weights, summed in 16 lanes then pairwise.
+        let mut row = values.clone();
+        let sum = exp_shifted_sum(&mut row, max, -64.0);
+        let expected: f32 = row.iter().sum();
+        assert!(
+            (sum - expected).abs() <= 1e-5 * expected,
+            "{sum} {expected}"
+        );
+        assert!(
+            row.iter()
+                .zip(&values)
+                .all(|(w, v)| *w == 0.0 || v - max >= -64.0)
+        );
+    }
 
     #[test]
     fn exp_inplace_agrees_with_expf() {
