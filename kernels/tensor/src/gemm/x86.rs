@@ -380,6 +380,12 @@ mod avx2 {
                 }
             }
         }
+        if cols == NR {
+            // SAFETY: a full-width tile: rows `< rows` hold `NR` writable floats each at
+            // stride `ldc`, and `bias` (when not null) `NR` floats (caller's contract).
+            unsafe { store_full(&acc, c, ldc, rows, load_c, bias) };
+            return;
+        }
         let (m0, m1) = (mask(cols), mask(cols.saturating_sub(8)));
         // SAFETY: as the AVX-512 kernel: masked accesses touch only the tile's columns
         // `< cols` in rows `< rows`, and `bias`'s first `cols` floats.
@@ -407,6 +413,46 @@ mod avx2 {
                     _mm256_maskstore_ps(row, m0, v0);
                     _mm256_maskstore_ps(row.wrapping_add(8), m1, v1);
                 }
+            }
+        }
+    }
+
+    /// The epilogue of a full-width tile with plain loads and stores: the masked ones
+    /// (`vmaskmovps`) are several times slower on the AVX2-only EPYCs, and a tile is only
+    /// `2·KC` multiply-adds per row long.
+    ///
+    /// # Safety
+    /// AVX2 present; rows `< rows` of `c` (stride `ldc`) hold `NR` writable floats, and
+    /// `bias` is null or holds `NR` floats.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn store_full(
+        acc: &[__m256; 2 * MR],
+        c: *mut f32,
+        ldc: usize,
+        rows: usize,
+        load_c: bool,
+        bias: *const f32,
+    ) {
+        // SAFETY: every access is within the rows and columns of the contract.
+        unsafe {
+            let (bias0, bias1) = if bias.is_null() {
+                (_mm256_setzero_ps(), _mm256_setzero_ps())
+            } else {
+                (_mm256_loadu_ps(bias), _mm256_loadu_ps(bias.add(8)))
+            };
+            for r in 0..MR.min(rows) {
+                let row = c.add(r * ldc);
+                let (mut v0, mut v1) = (acc[2 * r], acc[2 * r + 1]);
+                if load_c {
+                    v0 = _mm256_add_ps(_mm256_loadu_ps(row), v0);
+                    v1 = _mm256_add_ps(_mm256_loadu_ps(row.add(8)), v1);
+                }
+                if !bias.is_null() {
+                    v0 = _mm256_add_ps(v0, bias0);
+                    v1 = _mm256_add_ps(v1, bias1);
+                }
+                _mm256_storeu_ps(row, v0);
+                _mm256_storeu_ps(row.add(8), v1);
             }
         }
     }
