@@ -83,12 +83,8 @@ fn peak_extra_bytes(f: impl FnOnce()) -> usize {
 }
 
 fn filled(rows: usize, cols: usize, seed: u32, amplitude: f32) -> Mat {
-    let mut m = Mat::zeros(rows, cols);
-    let mut s = seed;
-    for v in m.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = ((s >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * amplitude;
-    }
+    let mut m = Mat::pseudo_random(rows, cols, seed);
+    m.data_mut().iter_mut().for_each(|v| *v *= amplitude);
     m
 }
 

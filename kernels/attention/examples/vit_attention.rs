@@ -21,12 +21,8 @@ fn main() {
     });
     let (n, heads, dh) = (768, 16, 64);
     let width = heads * dh;
-    let mut qkv = Mat::zeros(n, 3 * width);
-    let mut s = 1u32;
-    for v in qkv.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = 2.0 * ((s >> 8) as f32 / (1u32 << 24) as f32 - 0.5);
-    }
+    let mut qkv = Mat::pseudo_random(n, 3 * width, 1);
+    qkv.data_mut().iter_mut().for_each(|v| *v *= 2.0);
     let qkv = qkv.as_ref();
     let (q, k, v) = (
         qkv.columns(0, width).expect("q"),

@@ -430,14 +430,7 @@ mod tests {
         );
         assert_eq!(o.data(), &[7.0, 7.0]);
         k.row_mut(2)[1] = 1e30;
-        let err = gaussian_attention_reference(
-            q.as_ref(),
-            k.as_ref(),
-            &[v.as_ref()],
-            &mut [o.as_mut()],
-            params,
-        )
-        .unwrap_err();
+        let err = refused_by_reference(&q, &k, &v, &mut o, params);
         assert!(matches!(
             err,
             AttentionError::TooLarge {
@@ -449,14 +442,7 @@ mod tests {
         let k = Mat::zeros(3, 2);
         let mut v = Mat::zeros(3, 1);
         v.row_mut(1)[0] = f32::NEG_INFINITY;
-        let err = gaussian_attention_reference(
-            q.as_ref(),
-            k.as_ref(),
-            &[v.as_ref()],
-            &mut [o.as_mut()],
-            params,
-        )
-        .unwrap_err();
+        let err = refused_by_reference(&q, &k, &v, &mut o, params);
         assert!(matches!(
             err,
             AttentionError::NonFinite {
@@ -490,26 +476,30 @@ mod tests {
         let k = Mat::zeros(4, 0);
         let v = Mat::zeros(4, 1);
         let mut o = Mat::zeros(2, 1);
-        let err = gaussian_attention_reference(
+        let err = refused_by_reference(&q, &k, &v, &mut o, GaussianParams::for_head_dim(1, 1));
+        assert_eq!(err, AttentionError::ZeroHeadDim);
+    }
+
+    /// The reference's error for one value stream (the test expects a refusal).
+    fn refused_by_reference(
+        q: &Mat,
+        k: &Mat,
+        v: &Mat,
+        o: &mut Mat,
+        params: GaussianParams,
+    ) -> AttentionError {
+        gaussian_attention_reference(
             q.as_ref(),
             k.as_ref(),
             &[v.as_ref()],
             &mut [o.as_mut()],
-            GaussianParams::for_head_dim(1, 1),
+            params,
         )
-        .unwrap_err();
-        assert_eq!(err, AttentionError::ZeroHeadDim);
+        .expect_err("the reference refuses these operands")
     }
 
     fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-        let mut state = seed;
-        let data: Vec<f32> = (0..rows * cols)
-            .map(|_| {
-                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect();
-        mat(rows, cols, &data)
+        Mat::pseudo_random(rows, cols, seed)
     }
 
     /// A prepared memory met by query chunks gives, chunk by chunk, exactly what one call

@@ -377,16 +377,7 @@ mod tests {
     #[test]
     fn default_blocks_take_short_sequences_whole() {
         use crate::{SdpaParams, sdpa, sdpa_reference};
-        let filled = |rows: usize, cols: usize, seed: u32| {
-            let mut s = seed;
-            let data = (0..rows * cols)
-                .map(|_| {
-                    s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                    (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-                })
-                .collect();
-            Mat::from_vec(data, rows, cols).unwrap()
-        };
+        let filled = Mat::pseudo_random;
         for (keys, block) in [(300, 300), (1024, 1024), (1025, 256), (2000, 256)] {
             let q = filled(40, 8, 1);
             let k = filled(keys, 8, 2);

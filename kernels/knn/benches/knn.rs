@@ -6,20 +6,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use unicorrn_knn::{GaussianKnn, KnnIndex, pool_reference};
 use unicorrn_tensor::{Mat, Par};
 
-fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-    let mut m = Mat::zeros(rows, cols);
-    let mut s = seed;
-    for v in m.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
-    }
-    m
-}
-
 fn bench(c: &mut Criterion) {
-    let points = filled(20_000, 3, 1);
-    let features = filled(20_000, 256, 2);
-    let queries = filled(5_000, 3, 3);
+    let points = Mat::pseudo_random(20_000, 3, 1);
+    let features = Mat::pseudo_random(20_000, 256, 2);
+    let queries = Mat::pseudo_random(5_000, 3, 3);
     let sampler = GaussianKnn::new(4, 0.05).expect("valid parameters");
     let mut out = Mat::zeros(5_000, 256);
 

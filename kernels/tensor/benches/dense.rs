@@ -4,20 +4,10 @@ use core::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use unicorrn_tensor::{Mat, Par, layer_norm_inplace, linear};
 
-fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-    let mut m = Mat::zeros(rows, cols);
-    let mut s = seed;
-    for v in m.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
-    }
-    m
-}
-
 fn bench(c: &mut Criterion) {
     // ViT-L qkv projection on one 512×384 image: 768 tokens, 1024 → 3072.
-    let x = filled(768, 1024, 1);
-    let w = filled(3072, 1024, 2);
+    let x = Mat::pseudo_random(768, 1024, 1);
+    let w = Mat::pseudo_random(3072, 1024, 2);
     let b = vec![0.1; 3072];
     let mut out = Mat::zeros(768, 3072);
     let flops = 2.0 * 768.0 * 1024.0 * 3072.0;
@@ -46,7 +36,7 @@ fn bench(c: &mut Criterion) {
         flops / secs / 1e9
     );
 
-    let mut tokens = filled(768, 1024, 3);
+    let mut tokens = Mat::pseudo_random(768, 1024, 3);
     let (lw, lb) = (vec![1.0; 1024], vec![0.0; 1024]);
     c.bench_function("layer_norm 768x1024", |bench| {
         bench.iter(|| {

@@ -15,16 +15,6 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef};
 use unicorrn_tensor::{Mat, Par, gelu_inplace, layer_norm_inplace, linear, math, matmul_packed};
 
-fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-    let mut m = Mat::zeros(rows, cols);
-    let mut s = seed;
-    for v in m.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
-    }
-    m
-}
-
 /// Fastest of the runs of `f` filling about `secs` seconds.
 fn best_secs(secs: f64, mut f: impl FnMut()) -> f64 {
     f();
@@ -77,7 +67,7 @@ fn main() {
     // The element-wise work of one ViT-L block on one image, one thread (as the block runs it).
     // In-place ops start from the same input every run (repeated GELU would drift to zero and
     // repeated exp saturate); the copy is part of the time, as it is small next to the op.
-    let hidden_input = filled(768, 4096, 7);
+    let hidden_input = Mat::pseudo_random(768, 4096, 7);
     let mut hidden = hidden_input.clone();
     let gelu = best_secs(secs, || {
         hidden.data_mut().copy_from_slice(hidden_input.data());
@@ -85,13 +75,13 @@ fn main() {
             gelu_inplace(hidden.row_mut(i));
         }
     });
-    let logits_input = filled(768, 768, 8);
+    let logits_input = Mat::pseudo_random(768, 768, 8);
     let mut logits = logits_input.clone();
     let exp = best_secs(secs, || {
         logits.data_mut().copy_from_slice(logits_input.data());
         math::exp_inplace(logits.data_mut())
     });
-    let mut tokens = filled(768, 1024, 9);
+    let mut tokens = Mat::pseudo_random(768, 1024, 9);
     let (lw, lb) = (vec![1.0; 1024], vec![0.0; 1024]);
     let norm = best_secs(secs, || {
         layer_norm_inplace(tokens.as_mut(), &lw, &lb, 1e-6).expect("shapes agree")
@@ -136,8 +126,8 @@ fn main() {
     }
     for (name, n, k, m) in cases {
         {
-            let x = filled(n, k, 1);
-            let w = filled(m, k, 2);
+            let x = Mat::pseudo_random(n, k, 1);
+            let w = Mat::pseudo_random(m, k, 2);
             let packed = unicorrn_tensor::PackedMat::transposed(w.as_ref());
             let b = vec![0.1; m];
             let mut out = Mat::zeros(n, m);

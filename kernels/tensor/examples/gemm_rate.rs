@@ -4,16 +4,6 @@ use std::time::Instant;
 
 use unicorrn_tensor::{Mat, Par, linear};
 
-fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-    let mut m = Mat::zeros(rows, cols);
-    let mut s = seed;
-    for v in m.data_mut() {
-        s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        *v = (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
-    }
-    m
-}
-
 fn main() {
     let args: Vec<f64> = std::env::args()
         .skip(1)
@@ -27,7 +17,11 @@ fn main() {
     );
     let threads = arg(3, 1.0) as usize;
     let secs = arg(4, 1.0);
-    let (x, w, b) = (filled(n, k, 1), filled(m, k, 2), vec![0.1; m]);
+    let (x, w, b) = (
+        Mat::pseudo_random(n, k, 1),
+        Mat::pseudo_random(m, k, 2),
+        vec![0.1; m],
+    );
     let mut out = Mat::zeros(n, m);
     let par = if threads > 1 {
         Par::threads(threads)

@@ -639,14 +639,7 @@ mod tests {
     }
 
     fn filled(rows: usize, cols: usize, seed: u32) -> Mat {
-        let mut s = seed;
-        let data = (0..rows * cols)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect();
-        Mat::from_vec(data, rows, cols).unwrap()
+        Mat::pseudo_random(rows, cols, seed)
     }
 
     /// Above the parallel threshold the product is split into per-thread slabs — by output

@@ -468,6 +468,23 @@ impl Mat {
         }
     }
 
+    /// A `rows × cols` matrix of deterministic values in `[−0.5, 0.5)`, row-major, from a
+    /// 32-bit linear congruential generator (Numerical Recipes' constants) started at `seed`:
+    /// the same matrix on every machine, for tests, examples and benchmarks.
+    ///
+    /// # Panics
+    /// If `rows * cols` overflows `usize`.
+    #[track_caller]
+    pub fn pseudo_random(rows: usize, cols: usize, seed: u32) -> Self {
+        let mut m = Self::zeros(rows, cols);
+        let mut state = seed;
+        for v in &mut m.data {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *v = (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5;
+        }
+        m
+    }
+
     /// Takes ownership of a row-major buffer.
     ///
     /// # Errors

@@ -578,13 +578,7 @@ mod tests {
     use super::*;
 
     fn filled(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed;
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect()
+        crate::Mat::pseudo_random(1, len, seed).data().to_vec()
     }
 
     /// The products in f64, from the definition.
