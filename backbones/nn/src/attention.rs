@@ -79,36 +79,8 @@ impl SelfAttention {
         buffers: &mut AttentionBuffers,
         par: Par,
     ) -> Result<(), ForwardError> {
-        let dim = self.dim();
-        let n = x.rows();
-        let AttentionBuffers {
-            projected,
-            attended,
-            kernel,
-            ..
-        } = buffers;
-        let mut qkv = scratch_mat(projected, n, 3 * dim)?;
-        self.qkv.forward(x, qkv.reborrow(), par)?;
-        if let Some(table) = rope {
-            table.apply(qkv.columns_mut(0, dim)?, self.heads, par)?;
-            table.apply(qkv.columns_mut(dim, dim)?, self.heads, par)?;
-        }
-        let qkv = qkv.as_ref();
-        let mut o = scratch_mat(attended, n, dim)?;
-        // In a bf16 model the attention's products run in bf16 too (softmax in f32).
-        let params = SdpaParams::for_head_dim(self.heads, head_dim(dim, self.heads)?)
-            .with_bf16(self.qkv.bf16_backend());
-        sdpa(
-            qkv.columns(0, dim)?,
-            qkv.columns(dim, dim)?,
-            qkv.columns(2 * dim, dim)?,
-            o.reborrow(),
-            params,
-            kernel,
-            par,
-        )?;
-        self.proj.forward_add(o.as_ref(), out, par)?;
-        Ok(())
+        // One sequence of all the rows (at least 1 long, so that no rows is no work).
+        self.forward_add_batched(x, x.rows().max(1), rope, out, buffers, par)
     }
 }
 

@@ -38,20 +38,16 @@ impl VitBlock {
     /// [`ForwardError`] on a shape mismatch.
     pub fn forward(
         &self,
-        mut x: MatMut<'_>,
+        x: MatMut<'_>,
         rope: &RopeTable,
         normed: &mut Vec<f32>,
         hidden: &mut Vec<f32>,
         attention: &mut AttentionBuffers,
         par: Par,
     ) -> Result<(), ForwardError> {
-        let mut n = scratch_mat(normed, x.rows(), x.cols())?;
-        self.norm1.forward(x.as_ref(), n.reborrow())?;
-        self.attn
-            .forward_add(n.as_ref(), Some(rope), x.reborrow(), attention, par)?;
-        self.norm2.forward(x.as_ref(), n.reborrow())?;
-        self.mlp.forward_add(n.as_ref(), x, hidden, par)?;
-        Ok(())
+        // One image of all the rows (at least 1 long, so that no rows is no work).
+        let tokens = x.rows().max(1);
+        self.forward_batched(x, tokens, rope, normed, hidden, attention, par)
     }
 
     /// [`forward`](Self::forward) for several images of `tokens` tokens each, stacked in `x`:

@@ -88,108 +88,74 @@ impl FusionBlock {
         let (n, d) = (a.rows(), a.cols());
         let memory = self.norm_tgt.apply(m)?;
         let mut branch = Mat::zeros(n, d);
-        let mut x = match &a_side.kind {
-            LayerKind::Image { rope } => {
-                let mut x = a.to_mat();
-                let normed = self.norm1.apply(a)?;
-                self.self_attn.forward_add(
-                    normed.as_ref(),
-                    Some(rope),
-                    branch.as_mut(),
-                    &mut scratch.attention,
-                    par,
-                )?;
-                record(probe, name, ".self_attn", branch.as_ref());
-                add(x.as_mut(), branch.as_ref());
-                self.cross(
-                    &mut x,
-                    a_side,
-                    a_side.cross,
-                    &memory,
-                    m_side,
-                    &mut branch,
-                    scratch,
-                    par,
-                )?;
-                record(probe, name, ".cross_attn", branch.as_ref());
-                add(x.as_mut(), branch.as_ref());
-                x
-            }
+        // The reference sorts pcd2pcd's point features along the curve *and* serialises them
+        // again inside the attention; the positions are sorted once (§4.4.1, pitfall 1).
+        let sorted = match &a_side.kind {
             LayerKind::Points {
                 order,
                 inverse,
-                patches,
-                self_rope,
                 cross_sorted,
-            } if pcd2pcd => {
-                // The reference sorts the features along the curve *and* serialises them again
-                // inside the attention; the positions are sorted once (§4.4.1, pitfall 1).
-                let mut y = gather(a, order)?;
-                let normed = self.norm1.apply(y.as_ref())?;
-                self.serialized.forward(
-                    normed.as_ref(),
-                    Serialized { order, inverse },
-                    patches,
-                    self_rope,
-                    branch.as_mut(),
-                    &mut scratch.serialized,
-                    par,
-                )?;
-                record(probe, name, ".self_attn", branch.as_ref());
-                add(y.as_mut(), branch.as_ref());
-                self.cross(
-                    &mut y,
-                    a_side,
-                    cross_sorted,
-                    &memory,
-                    m_side,
-                    &mut branch,
-                    scratch,
-                    par,
-                )?;
-                record(probe, name, ".cross_attn", branch.as_ref());
-                add(y.as_mut(), branch.as_ref());
-                gather(y.as_ref(), inverse)?
-            }
+                ..
+            } if pcd2pcd => Some((*order, *inverse, cross_sorted.as_slice())),
+            _ => None,
+        };
+        let mut x = match sorted {
+            Some((order, ..)) => gather(a, order)?,
+            None => a.to_mat(),
+        };
+        let normed = self.norm1.apply(x.as_ref())?;
+        match &a_side.kind {
+            LayerKind::Image { rope } => self.self_attn.forward_add(
+                normed.as_ref(),
+                Some(rope),
+                branch.as_mut(),
+                &mut scratch.attention,
+                par,
+            )?,
             LayerKind::Points {
                 order,
                 inverse,
                 patches,
                 self_rope,
                 ..
-            } => {
-                let mut x = a.to_mat();
-                let normed = self.norm1.apply(a)?;
-                self.serialized.forward(
-                    normed.as_ref(),
-                    Serialized { order, inverse },
-                    patches,
-                    self_rope,
-                    branch.as_mut(),
-                    &mut scratch.serialized,
-                    par,
-                )?;
-                record(probe, name, ".self_attn", branch.as_ref());
-                add(x.as_mut(), branch.as_ref());
-                self.cross(
-                    &mut x,
-                    a_side,
-                    a_side.cross,
-                    &memory,
-                    m_side,
-                    &mut branch,
-                    scratch,
-                    par,
-                )?;
-                // The reference computes this branch in curve order and records it so.
+            } => self.serialized.forward(
+                normed.as_ref(),
+                Serialized { order, inverse },
+                patches,
+                self_rope,
+                branch.as_mut(),
+                &mut scratch.serialized,
+                par,
+            )?,
+        }
+        record(probe, name, ".self_attn", branch.as_ref());
+        add(x.as_mut(), branch.as_ref());
+        let q_rope = sorted.map_or(a_side.cross, |(.., cross)| cross);
+        self.cross(
+            &mut x,
+            a_side,
+            q_rope,
+            &memory,
+            m_side,
+            &mut branch,
+            scratch,
+            par,
+        )?;
+        match &a_side.kind {
+            // The reference computes the other point update's cross branch in curve order
+            // and records it so.
+            LayerKind::Points { order, .. } if sorted.is_none() => {
                 if probe.enabled() {
-                    let sorted = gather(branch.as_ref(), order)?;
-                    record(probe, name, ".cross_attn", sorted.as_ref());
+                    let in_curve_order = gather(branch.as_ref(), order)?;
+                    record(probe, name, ".cross_attn", in_curve_order.as_ref());
                 }
-                add(x.as_mut(), branch.as_ref());
-                x
             }
-        };
+            _ => record(probe, name, ".cross_attn", branch.as_ref()),
+        }
+        add(x.as_mut(), branch.as_ref());
+        if let Some((_, inverse, _)) = sorted {
+            x = gather(x.as_ref(), inverse)?;
+        }
         let normed = self.norm3.apply(x.as_ref())?;
         self.mlp
             .forward_add(normed.as_ref(), x.as_mut(), &mut scratch.hidden, par)?;

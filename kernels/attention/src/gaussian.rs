@@ -255,16 +255,7 @@ mod tests {
         let mut fast = Mat::zeros(q.rows(), v.cols());
         let mut slow = Mat::zeros(q.rows(), v.cols());
         let mut scratch = AttentionScratch::with_block_sizes(2, 2).unwrap();
-        gaussian_attention(
-            q.as_ref(),
-            k.as_ref(),
-            &[v.as_ref()],
-            &mut [fast.as_mut()],
-            params,
-            &mut scratch,
-            Par::Seq,
-        )
-        .unwrap();
+        one_stream(q, k, v, &mut fast, params, &mut scratch, Par::Seq).unwrap();
         gaussian_attention_reference(
             q.as_ref(),
             k.as_ref(),
@@ -410,16 +401,7 @@ mod tests {
         let mut k = Mat::zeros(3, 2);
         k.row_mut(2)[1] = f32::NAN;
         let mut o = Mat::from_vec(alloc::vec![7.0; 2], 2, 1).unwrap();
-        let err = gaussian_attention(
-            q.as_ref(),
-            k.as_ref(),
-            &[v.as_ref()],
-            &mut [o.as_mut()],
-            params,
-            &mut scratch,
-            Par::Seq,
-        )
-        .unwrap_err();
+        let err = one_stream(&q, &k, &v, &mut o, params, &mut scratch, Par::Seq).unwrap_err();
         assert_eq!(
             err,
             AttentionError::NonFinite {
@@ -461,16 +443,7 @@ mod tests {
         let mut o = Mat::zeros(0, 0);
         let mut scratch = AttentionScratch::new();
         let params = GaussianParams::for_head_dim(2, 2);
-        gaussian_attention(
-            q.as_ref(),
-            k.as_ref(),
-            &[v.as_ref()],
-            &mut [o.as_mut()],
-            params,
-            &mut scratch,
-            Par::threads(2),
-        )
-        .unwrap();
+        one_stream(&q, &k, &v, &mut o, params, &mut scratch, Par::threads(2)).unwrap();
         // Zero-width query and key rows are refused: a head needs a dimension.
         let q = Mat::zeros(2, 0);
         let k = Mat::zeros(4, 0);
@@ -478,6 +451,27 @@ mod tests {
         let mut o = Mat::zeros(2, 1);
         let err = refused_by_reference(&q, &k, &v, &mut o, GaussianParams::for_head_dim(1, 1));
         assert_eq!(err, AttentionError::ZeroHeadDim);
+    }
+
+    /// The streaming attention on one value stream.
+    fn one_stream(
+        q: &Mat,
+        k: &Mat,
+        v: &Mat,
+        o: &mut Mat,
+        params: GaussianParams,
+        scratch: &mut AttentionScratch,
+        par: Par,
+    ) -> Result<(), AttentionError> {
+        gaussian_attention(
+            q.as_ref(),
+            k.as_ref(),
+            &[v.as_ref()],
+            &mut [o.as_mut()],
+            params,
+            scratch,
+            par,
+        )
     }
 
     /// The reference's error for one value stream (the test expects a refusal).

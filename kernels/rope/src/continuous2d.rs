@@ -68,20 +68,7 @@ mod tests {
         let rope = RopeContinuous2d::new(4).unwrap();
         assert_eq!(rope.frequencies(), &[1.0]);
         let table = rope.table(&[[0.7, -1.9]], Par::Seq).unwrap();
-        let pairs = [
-            Pair {
-                first: 0,
-                second: 1,
-                axis: X,
-                freq: 1.0,
-            },
-            Pair {
-                first: 2,
-                second: 3,
-                axis: Y,
-                freq: 1.0,
-            },
-        ];
+        let pairs = [Pair::new(0, 1, X, 1.0), Pair::new(2, 3, Y, 1.0)];
         assert_pairs(&table, 0, &[0.7, -1.9], &pairs);
     }
 
@@ -92,30 +79,10 @@ mod tests {
         let rope = RopeContinuous2d::new(8).unwrap();
         let table = rope.table(&[[2.5, 0.25], [-3.0, 4.0]], Par::Seq).unwrap();
         let pairs = [
-            Pair {
-                first: 0,
-                second: 1,
-                axis: X,
-                freq: 1.0,
-            },
-            Pair {
-                first: 2,
-                second: 3,
-                axis: X,
-                freq: 0.01,
-            },
-            Pair {
-                first: 4,
-                second: 5,
-                axis: Y,
-                freq: 1.0,
-            },
-            Pair {
-                first: 6,
-                second: 7,
-                axis: Y,
-                freq: 0.01,
-            },
+            Pair::new(0, 1, X, 1.0),
+            Pair::new(2, 3, X, 0.01),
+            Pair::new(4, 5, Y, 1.0),
+            Pair::new(6, 7, Y, 0.01),
         ];
         assert_pairs(&table, 0, &[2.5, 0.25], &pairs);
         assert_pairs(&table, 1, &[-3.0, 4.0], &pairs);

@@ -121,54 +121,14 @@ mod tests {
         assert_eq!(rope.axis_dims(), [0..6, 6..12, 12..16]);
         let phi = [1.0, 10000f64.powf(-1.0 / 3.0), 10000f64.powf(-2.0 / 3.0)];
         let pairs = [
-            Pair {
-                first: 0,
-                second: 1,
-                axis: X,
-                freq: phi[0],
-            },
-            Pair {
-                first: 2,
-                second: 3,
-                axis: X,
-                freq: phi[1],
-            },
-            Pair {
-                first: 4,
-                second: 5,
-                axis: X,
-                freq: phi[2],
-            },
-            Pair {
-                first: 6,
-                second: 7,
-                axis: Y,
-                freq: phi[0],
-            },
-            Pair {
-                first: 8,
-                second: 9,
-                axis: Y,
-                freq: phi[1],
-            },
-            Pair {
-                first: 10,
-                second: 11,
-                axis: Y,
-                freq: phi[2],
-            },
-            Pair {
-                first: 12,
-                second: 13,
-                axis: Z,
-                freq: phi[0],
-            },
-            Pair {
-                first: 14,
-                second: 15,
-                axis: Z,
-                freq: phi[1],
-            },
+            Pair::new(0, 1, X, phi[0]),
+            Pair::new(2, 3, X, phi[1]),
+            Pair::new(4, 5, X, phi[2]),
+            Pair::new(6, 7, Y, phi[0]),
+            Pair::new(8, 9, Y, phi[1]),
+            Pair::new(10, 11, Y, phi[2]),
+            Pair::new(12, 13, Z, phi[0]),
+            Pair::new(14, 15, Z, phi[1]),
         ];
         let table = rope.table(&[[1.5, -2.0, 3.25]], Par::Seq).unwrap();
         assert_pairs(&table, 0, &[1.5, -2.0, 3.25], &pairs);
@@ -182,30 +142,10 @@ mod tests {
         let rope = Rope3d::new(8).unwrap();
         assert_eq!(rope.axis_dims(), [0..4, 4..8, 8..8]);
         let pairs = [
-            Pair {
-                first: 0,
-                second: 1,
-                axis: X,
-                freq: 1.0,
-            },
-            Pair {
-                first: 2,
-                second: 3,
-                axis: X,
-                freq: 10000f64.powf(-2.0 / 3.0),
-            },
-            Pair {
-                first: 4,
-                second: 5,
-                axis: Y,
-                freq: 1.0,
-            },
-            Pair {
-                first: 6,
-                second: 7,
-                axis: Y,
-                freq: 10000f64.powf(-2.0 / 3.0),
-            },
+            Pair::new(0, 1, X, 1.0),
+            Pair::new(2, 3, X, 10000f64.powf(-2.0 / 3.0)),
+            Pair::new(4, 5, Y, 1.0),
+            Pair::new(6, 7, Y, 10000f64.powf(-2.0 / 3.0)),
         ];
         let table = rope.table(&[[0.5, 2.0, 9.0]], Par::Seq).unwrap();
         assert_pairs(&table, 0, &[0.5, 2.0, 9.0], &pairs);

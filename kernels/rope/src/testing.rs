@@ -13,6 +13,18 @@ pub(crate) struct Pair {
     pub(crate) freq: f64,
 }
 
+impl Pair {
+    /// Dims `first` and `second` turned together by `freq` times coordinate `axis`.
+    pub(crate) const fn new(first: usize, second: usize, axis: usize, freq: f64) -> Self {
+        Self {
+            first,
+            second,
+            axis,
+            freq,
+        }
+    }
+}
+
 /// Rotates every basis vector of the head by token `token` of `table` and compares with the
 /// rotation the pairs describe: `e_first → cos·e_first + sin·e_second`,
 /// `e_second → −sin·e_first + cos·e_second`, dims outside every pair unchanged.

@@ -94,30 +94,10 @@ mod tests {
         let table = rope.table(&[[0, 0], [3, 5]], Par::Seq).unwrap();
         let (row, col) = (0, 1);
         let pairs = [
-            Pair {
-                first: 0,
-                second: 2,
-                axis: row,
-                freq: 1.0,
-            },
-            Pair {
-                first: 1,
-                second: 3,
-                axis: row,
-                freq: 0.1,
-            },
-            Pair {
-                first: 4,
-                second: 6,
-                axis: col,
-                freq: 1.0,
-            },
-            Pair {
-                first: 5,
-                second: 7,
-                axis: col,
-                freq: 0.1,
-            },
+            Pair::new(0, 2, row, 1.0),
+            Pair::new(1, 3, row, 0.1),
+            Pair::new(4, 6, col, 1.0),
+            Pair::new(5, 7, col, 0.1),
         ];
         assert_pairs(&table, 1, &[3.0, 5.0], &pairs);
         assert_pairs(&table, 0, &[0.0, 0.0], &pairs);
