@@ -319,7 +319,7 @@ fn tensor_error(e: Bf16Error) -> TensorError {
         },
         _ => TensorError::Invalid {
             param: "bf16 backend",
-            requirement: "one of amx, avx512bf16, portable",
+            requirement: "one of amx, avx512bf16, avx2, portable",
         },
     }
 }

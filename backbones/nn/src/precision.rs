@@ -16,7 +16,7 @@ pub enum Precision {
     #[default]
     F32,
     /// bf16 weights, the layer's input rounded to bf16, f32 accumulation and output
-    /// (`unicorrn-bf16-gemm`: AMX, AVX512-BF16 or a portable f32 kernel).
+    /// (`unicorrn-bf16-gemm`: AMX, AVX512-BF16, AVX2 or a portable f32 kernel).
     Bf16,
 }
 

@@ -3,7 +3,7 @@
 //! position stream pooled from coordinates, and prints GFLOP/s.
 //!
 //! `cargo run --release -p unicorrn-attention --example decoder_attention [threads] [reps]
-//! [--queries N] [--keys N] [--blocks QUERY_BLOCK KEY_BLOCK] [--bf16 amx|avx512bf16|portable]`
+//! [--queries N] [--keys N] [--blocks QUERY_BLOCK KEY_BLOCK] [--bf16 amx|avx512bf16|avx2|portable]`
 //!
 //! Defaults: 2 threads, best of 3, 5000 queries, 12288 keys, the default blocks, f32. With
 //! `--bf16` it also prints how far the outputs moved from the f32 ones.

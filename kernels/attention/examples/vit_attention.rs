@@ -2,7 +2,7 @@
 //! sliced from one fused `qkv` matrix) and prints GFLOP/s.
 //!
 //! `cargo run --release -p unicorrn-attention --example vit_attention [threads] [reps]
-//! [--bf16 amx|avx512bf16|portable]`
+//! [--bf16 amx|avx512bf16|avx2|portable]`
 use std::time::Instant;
 
 use unicorrn_attention::{AttentionScratch, Bf16Backend, SdpaParams, sdpa};

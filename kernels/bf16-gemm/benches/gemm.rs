@@ -1,10 +1,13 @@
 //! GFLOP/s of `linear_bf16` at the model's shapes, for every backend this machine supports,
 //! on one and two threads.
 //!
-//! `cargo bench -p unicorrn-bf16-gemm` runs everything; a word after `--` keeps only the
-//! lines containing it (`cargo bench -p unicorrn-bf16-gemm -- amx`). Each figure is the
-//! best of several timed calls (the machines are shared; the best is the least noisy),
-//! counting `2 · rows · in · out` flops.
+//! `cargo bench -p unicorrn-bf16-gemm` runs everything (AMX, AVX512-BF16, AVX2 and the
+//! portable backend, those this CPU has); a word after `--` keeps only the lines containing
+//! it (`cargo bench -p unicorrn-bf16-gemm -- amx`, `-- 5000×`). Each figure is the best of
+//! several timed calls (the machines are shared; the best is the least noisy), counting
+//! `2 · rows · in · out` flops: GFLOP/s of wall time, and GFLOP per CPU-second of the
+//! process's threads (Linux; `-` elsewhere), which other load on the machine disturbs less.
+//! On two threads the CPU-seconds add up, so a perfect split shows the one-thread figure.
 
 use core::hint::black_box;
 use core::time::Duration;
@@ -40,19 +43,39 @@ fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// The best time of repeated calls: at least 3 calls and 0.4 s (at most 50 calls).
-fn best_time(mut f: impl FnMut()) -> Duration {
+/// CPU seconds used so far by this process's live threads, from
+/// `/proc/self/task/*/schedstat` (nanoseconds on a CPU; rayon's workers live for the whole
+/// process). `None` where there is no such file.
+fn cpu_seconds() -> Option<f64> {
+    let tasks = std::fs::read_dir("/proc/self/task").ok()?;
+    let mut ns = 0u64;
+    for task in tasks.flatten() {
+        let stat = std::fs::read_to_string(task.path().join("schedstat")).ok()?;
+        ns += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(ns as f64 * 1e-9)
+}
+
+/// The best wall time and the least CPU time of repeated calls: at least 3 calls and
+/// 0.4 s (at most 50 calls).
+fn best_time(mut f: impl FnMut()) -> (Duration, Option<f64>) {
     f(); // warm-up: page faults, caches, the AMX permission
     let start = Instant::now();
     let mut best = Duration::MAX;
+    let mut best_cpu: Option<f64> = None;
     let mut calls = 0;
     while calls < 3 || (start.elapsed() < Duration::from_millis(400) && calls < 50) {
+        let cpu = cpu_seconds();
         let t = Instant::now();
         f();
         best = best.min(t.elapsed());
+        if let (Some(before), Some(after)) = (cpu, cpu_seconds()) {
+            let used = after - before;
+            best_cpu = Some(best_cpu.map_or(used, |b| b.min(used)));
+        }
         calls += 1;
     }
-    best
+    (best, best_cpu.filter(|&c| c > 0.0))
 }
 
 fn main() {
@@ -71,8 +94,8 @@ fn main() {
         })
         .collect();
     println!(
-        "{:<22} {:<11} {:>7} {:>10} {:>9}",
-        "shape (rows×in→out)", "backend", "threads", "time", "GFLOP/s"
+        "{:<22} {:<11} {:>7} {:>10} {:>9} {:>11}",
+        "shape (rows×in→out)", "backend", "threads", "time", "GFLOP/s", "GFLOP/CPU-s"
     );
     for &(rows, k, n) in &SHAPES {
         let x = pseudo_random(rows * k, 1);
@@ -88,7 +111,7 @@ fn main() {
                     continue;
                 }
                 let xv = F32View::new(&x, rows, k).expect("x");
-                let time = best_time(|| {
+                let (time, cpu) = best_time(|| {
                     let o = F32ViewMut::new(&mut out, rows, n).expect("out");
                     if threads == 1 {
                         linear_bf16(black_box(xv), &w, Some(&bias), o, false, backend)
@@ -98,8 +121,10 @@ fn main() {
                     .expect("linear");
                     black_box(&mut out);
                 });
+                let per_cpu =
+                    cpu.map_or_else(|| "-".to_string(), |c| format!("{:.1}", flops / c / 1e9));
                 println!(
-                    "{line} {:>8.2}ms {:>9.1}",
+                    "{line} {:>8.2}ms {:>9.1} {per_cpu:>11}",
                     time.as_secs_f64() * 1e3,
                     flops / time.as_secs_f64() / 1e9
                 );

@@ -18,7 +18,7 @@ fn main() -> Result<(), Bf16Error> {
         "x {rows}x{inputs}, W {outputs}x{inputs} (out, in); fastest backend here: {}",
         Backend::detect()
     );
-    for backend in [Backend::Amx, Backend::Avx512Bf16, Backend::Portable] {
+    for backend in Backend::ALL {
         if let Err(e) = backend.check() {
             println!("{backend}: not on this CPU ({e})");
             continue;

@@ -5,10 +5,10 @@ use core::str::FromStr;
 use crate::Bf16Error;
 
 /// The environment variable that overrides the backend [`Backend::selected`] returns:
-/// `amx`, `avx512bf16`, `portable` (or `auto`, the same as unset).
+/// `amx`, `avx512bf16`, `avx2`, `portable` (or `auto`, the same as unset).
 pub const BACKEND_ENV: &str = "UNICORRN_BF16_BACKEND";
 
-/// Which kernel computes the product. All three read the same [`PackedBf16`], round `x`
+/// Which kernel computes the product. All four read the same [`PackedBf16`], round `x`
 /// the same way and accumulate in f32, so their results differ only by the order of the
 /// f32 additions.
 ///
@@ -21,6 +21,9 @@ pub enum Backend {
     Amx,
     /// AVX-512 `VDPBF16PS` (AVX512F and AVX512-BF16).
     Avx512Bf16,
+    /// AVX2 and FMA: bf16 widened to f32 (exactly) as the weight is used, f32 fused
+    /// multiply-adds (for CPUs without AVX-512, such as AMD's Zen 3).
+    Avx2,
     /// Portable Rust: bf16 inputs widened to f32, f32 multiply-adds. Runs everywhere,
     /// including without the `std` feature.
     Portable,
@@ -28,14 +31,16 @@ pub enum Backend {
 
 impl Backend {
     /// Every backend, fastest first.
-    pub const ALL: [Self; 3] = [Self::Amx, Self::Avx512Bf16, Self::Portable];
+    pub const ALL: [Self; 4] = [Self::Amx, Self::Avx512Bf16, Self::Avx2, Self::Portable];
 
-    /// The name [`FromStr`] and [`BACKEND_ENV`] accept: `amx`, `avx512bf16`, `portable`.
+    /// The name [`FromStr`] and [`BACKEND_ENV`] accept: `amx`, `avx512bf16`, `avx2`,
+    /// `portable`.
     #[must_use]
     pub const fn name(self) -> &'static str {
         match self {
             Self::Amx => "amx",
             Self::Avx512Bf16 => "avx512bf16",
+            Self::Avx2 => "avx2",
             Self::Portable => "portable",
         }
     }
@@ -52,8 +57,10 @@ impl Backend {
             Self::Amx => crate::x86::amx_status(),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
             Self::Avx512Bf16 => crate::x86::avx512bf16_status(),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Self::Avx2 => crate::x86::avx2_status(),
             #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-            Self::Amx | Self::Avx512Bf16 => {
+            Self::Amx | Self::Avx512Bf16 | Self::Avx2 => {
                 Err("an x86-64 target with the `std` feature (run-time detection)")
             }
         };
@@ -135,7 +142,8 @@ impl fmt::Display for Backend {
 impl FromStr for Backend {
     type Err = Bf16Error;
 
-    /// `amx`, `avx512bf16` (also `avx512-bf16`, `avx512_bf16`) or `portable`, any case.
+    /// `amx`, `avx512bf16` (also `avx512-bf16`, `avx512_bf16`), `avx2` or `portable`, any
+    /// case.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let t = s.trim();
         let is = |name: &str| t.eq_ignore_ascii_case(name);
@@ -143,6 +151,8 @@ impl FromStr for Backend {
             Ok(Self::Amx)
         } else if is("avx512bf16") || is("avx512-bf16") || is("avx512_bf16") {
             Ok(Self::Avx512Bf16)
+        } else if is("avx2") {
+            Ok(Self::Avx2)
         } else if is("portable") {
             Ok(Self::Portable)
         } else {
@@ -169,6 +179,9 @@ pub(crate) const NO_PERMISSION: &str =
     )
 )]
 pub(crate) struct Features {
+    /// AVX2, with the OS's ymm state.
+    pub(crate) avx2: bool,
+    pub(crate) fma: bool,
     pub(crate) avx512f: bool,
     pub(crate) avx512bf16: bool,
     pub(crate) amx_tile: bool,
@@ -187,6 +200,17 @@ pub(crate) struct Features {
     )
 )]
 impl Features {
+    /// The first missing requirement of [`Backend::Avx2`], if any.
+    pub(crate) fn avx2_missing(&self) -> Option<&'static str> {
+        if !self.avx2 {
+            Some("AVX2")
+        } else if !self.fma {
+            Some("FMA")
+        } else {
+            None
+        }
+    }
+
     /// The first missing requirement of [`Backend::Avx512Bf16`], if any.
     pub(crate) fn avx512bf16_missing(&self) -> Option<&'static str> {
         if !self.avx512f {
@@ -222,6 +246,8 @@ impl Features {
             Backend::Amx
         } else if self.avx512bf16_missing().is_none() {
             Backend::Avx512Bf16
+        } else if self.avx2_missing().is_none() {
+            Backend::Avx2
         } else {
             Backend::Portable
         }
@@ -233,6 +259,8 @@ mod tests {
     use super::*;
 
     const ALL: Features = Features {
+        avx2: true,
+        fma: true,
         avx512f: true,
         avx512bf16: true,
         amx_tile: true,
@@ -273,11 +301,26 @@ mod tests {
             ..ALL
         };
         assert_eq!(no_bf16.amx_missing(), Some("AVX512-BF16"));
-        assert_eq!(no_bf16.best(), Backend::Portable);
+        assert_eq!(no_bf16.best(), Backend::Avx2);
         // An AVX2-only CPU (the AMD EPYC kind).
+        let avx2_only = Features {
+            avx2: true,
+            fma: true,
+            ..Features::default()
+        };
+        assert_eq!(avx2_only.best(), Backend::Avx2);
+        assert_eq!(avx2_only.amx_missing(), Some("AMX-TILE"));
+        assert_eq!(avx2_only.avx512bf16_missing(), Some("AVX512F"));
+        assert_eq!(avx2_only.avx2_missing(), None);
+        // AVX2 without FMA, or nothing at all: the portable fallback.
+        let no_fma = Features {
+            fma: false,
+            ..avx2_only
+        };
+        assert_eq!(no_fma.avx2_missing(), Some("FMA"));
+        assert_eq!(no_fma.best(), Backend::Portable);
+        assert_eq!(Features::default().avx2_missing(), Some("AVX2"));
         assert_eq!(Features::default().best(), Backend::Portable);
-        assert_eq!(Features::default().amx_missing(), Some("AMX-TILE"));
-        assert_eq!(Features::default().avx512bf16_missing(), Some("AVX512F"));
     }
 
     #[test]
@@ -286,8 +329,9 @@ mod tests {
             assert_eq!(b.name().parse::<Backend>(), Ok(b));
             assert_eq!(b.name().to_uppercase().parse::<Backend>(), Ok(b));
         }
+        assert_eq!(" AVX2 ".parse::<Backend>(), Ok(Backend::Avx2));
         assert!(matches!(
-            "avx2".parse::<Backend>(),
+            "avx3".parse::<Backend>(),
             Err(Bf16Error::UnknownBackend { .. })
         ));
         assert_eq!(

@@ -53,6 +53,8 @@ impl Job<'_> {
 enum Kernel {
     Portable,
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    Avx2(crate::x86::Avx2),
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
     Avx512(crate::x86::Avx512),
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     Amx(crate::x86::Amx),
@@ -73,6 +75,15 @@ impl Kernel {
                     })
             }
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Backend::Avx2 => {
+                crate::x86::Avx2::new()
+                    .map(Self::Avx2)
+                    .ok_or(Bf16Error::Unsupported {
+                        backend,
+                        missing: "AVX2 and FMA",
+                    })
+            }
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
             Backend::Amx => crate::x86::Amx::new()
                 .map(Self::Amx)
                 .ok_or(Bf16Error::Unsupported {
@@ -80,7 +91,7 @@ impl Kernel {
                     missing: "AMX",
                 }),
             #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-            Backend::Amx | Backend::Avx512Bf16 => Err(Bf16Error::Unsupported {
+            Backend::Amx | Backend::Avx512Bf16 | Backend::Avx2 => Err(Bf16Error::Unsupported {
                 backend,
                 missing: "an x86-64 target with the `std` feature",
             }),
@@ -95,6 +106,8 @@ impl Kernel {
             // No k: the product is the bias alone, nothing for the SIMD kernels to do.
             _ if job.kb == 0 => portable::gemm(job, out),
             Self::Portable => portable::gemm(job, out),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Self::Avx2(token) => crate::x86::avx2::gemm(token, job, out),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
             Self::Avx512(token) => crate::x86::avx512::gemm(token, job, out),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]

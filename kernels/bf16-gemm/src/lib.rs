@@ -10,11 +10,12 @@
 //!   [`PackedBf16::from_rows`] and [`PackedBf16::from_columns`] pack keys and values
 //!   straight from strided f32 views.
 //! * [`Backend`]: which kernel runs. [`Backend::detect`] picks the fastest the CPU has:
-//!   **AMX** (`TDPBF16PS` tiles), then **AVX512-BF16** (`VDPBF16PS`), then the
-//!   **portable** f32 fallback. [`Backend::selected`] honours the override
-//!   [`BACKEND_ENV`] (`UNICORRN_BF16_BACKEND=amx|avx512bf16|portable`). Asking for a backend
-//!   the CPU lacks is an error ([`Bf16Error::Unsupported`]), never a crash: a CPU without
-//!   AMX never executes an AMX instruction.
+//!   **AMX** (`TDPBF16PS` tiles), then **AVX512-BF16** (`VDPBF16PS`), then **AVX2** (bf16
+//!   widened to f32 as it is used, FMA; for CPUs without AVX-512), then the **portable**
+//!   f32 fallback. [`Backend::selected`] honours the override [`BACKEND_ENV`]
+//!   (`UNICORRN_BF16_BACKEND=amx|avx512bf16|avx2|portable`). Asking for a backend the CPU
+//!   lacks is an error ([`Bf16Error::Unsupported`]), never a crash: a CPU without AMX never
+//!   executes an AMX instruction.
 //! * [`round_to_bf16`]: the rounding every backend applies (nearest, ties to even;
 //!   subnormals to zero, exactly Intel's `VCVTNE2PS2BF16`).
 //!
@@ -74,7 +75,7 @@ mod view;
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(
     unsafe_code,
-    reason = "AMX through asm!, AVX512-BF16 intrinsics, CPUID/XGETBV and the arch_prctl syscall"
+    reason = "AMX through asm!, AVX512-BF16 and AVX2 intrinsics, CPUID/XGETBV and the arch_prctl syscall"
 )]
 mod x86;
 

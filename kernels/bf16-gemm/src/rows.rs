@@ -27,7 +27,7 @@ impl PackedRows {
     }
 
     /// Rounds and packs `x` in place of what this held. `backend` picks the packer (the
-    /// AVX-512 one where the backend has it); every packer writes the same bits.
+    /// AVX-512 or AVX2 one where the backend has it); every packer writes the same bits.
     ///
     /// # Errors
     /// [`Bf16Error::Unsupported`] when `backend` cannot run here (nothing is packed then),
@@ -54,6 +54,11 @@ impl PackedRows {
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
             Backend::Amx | Backend::Avx512Bf16 => match crate::x86::Avx512::new() {
                 Some(token) => crate::x86::avx512::pack_a(token, &x, k_blocks, a),
+                None => pack_a_portable(&x, k_blocks, a),
+            },
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            Backend::Avx2 => match crate::x86::Avx2::new() {
+                Some(token) => crate::x86::avx2::pack_a(token, &x, k_blocks, a),
                 None => pack_a_portable(&x, k_blocks, a),
             },
             _ => pack_a_portable(&x, k_blocks, a),

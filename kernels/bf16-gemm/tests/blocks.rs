@@ -140,6 +140,58 @@ proptest! {
     }
 }
 
+/// Blocks deeper than one AVX2 k-slice (256) and taller than one AVX2 row chunk (192),
+/// starting inside the weight: the slices count from the block's first k, so the block
+/// still equals the product by the cut weight bit for bit.
+#[test]
+fn deep_blocks_equal_the_product_by_the_cut_weight() {
+    let (rows, n, k) = (197, 100, 700);
+    let w = values(n * k, 11);
+    let packed = PackedBf16::from_f32(&w, n, k).unwrap();
+    for (cols, depth) in [(32..100, 64..700), (0..47, 0..544), (64..96, 288..576)] {
+        let cut_w =
+            PackedBf16::from_f32(&cut(&w, k, &cols, &depth), cols.len(), depth.len()).unwrap();
+        let x = values(rows * depth.len(), 12);
+        let bias = values(cols.len(), 13);
+        let start = values(rows * cols.len(), 14);
+        for backend in supported() {
+            for accumulate in [false, true] {
+                let xv = F32View::new(&x, rows, depth.len()).unwrap();
+                let mut a = PackedRows::new();
+                a.pack(xv, backend).unwrap();
+                let (mut block_out, mut full_out) = (start.clone(), start.clone());
+                product_bf16(
+                    &a,
+                    &packed,
+                    cols.clone(),
+                    depth.clone(),
+                    Some(&bias),
+                    F32ViewMut::new(&mut block_out, rows, cols.len()).unwrap(),
+                    accumulate,
+                    backend,
+                )
+                .unwrap();
+                linear_bf16(
+                    xv,
+                    &cut_w,
+                    Some(&bias),
+                    F32ViewMut::new(&mut full_out, rows, cols.len()).unwrap(),
+                    accumulate,
+                    backend,
+                )
+                .unwrap();
+                assert!(
+                    block_out
+                        .iter()
+                        .zip(&full_out)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{backend}: cols {cols:?} depth {depth:?} accumulate {accumulate}"
+                );
+            }
+        }
+    }
+}
+
 /// Repacking into a larger, then a smaller, then a larger `x` reuses the buffer without
 /// leaking old rows into the results.
 #[test]

@@ -363,6 +363,15 @@ fn odd_shapes_on_every_backend() {
         (65, 97, 95),
         (100, 300, 200),
         (4, 0, 5),
+        (1, 0, 3),
+        // Around the AVX2 blocking: 6-row tiles, 16-column panels, 256-k slices, 192-row
+        // chunks.
+        (1, 300, 33),
+        (5, 256, 16),
+        (6, 257, 16),
+        (7, 255, 17),
+        (13, 512, 47),
+        (193, 513, 18),
     ];
     for &(rows, k, n) in &shapes {
         for (accumulate, bias) in [(false, false), (false, true), (true, false), (true, true)] {
@@ -393,15 +402,18 @@ fn empty_shapes_are_no_ops() {
     }
 }
 
-/// More rows than one packed chunk of `x` (k = 4096 gives 64-row chunks), so chunk
-/// boundaries and the reuse of the packing buffer are exercised.
+/// More rows than one packed chunk of `x` (k = 4096 gives 64-row chunks on the AVX-512
+/// backends, 16 k-slices on AVX2), and more than one AVX2 chunk (192 rows, several slices),
+/// so chunk boundaries and the reuse of the packing buffers are exercised.
 #[test]
 fn several_chunks_of_rows() {
-    let c = fixed_case(150, 4096, 48, true, true, 1);
-    let w = c.packed();
-    for backend in supported() {
-        let result = c.check(&c.run(&w, backend, 1), &w, backend.name());
-        assert!(result.is_ok(), "{result:?}");
+    for (rows, k, n) in [(150, 4096, 48), (401, 777, 40)] {
+        let c = fixed_case(rows, k, n, true, true, 1);
+        let w = c.packed();
+        for backend in supported() {
+            let result = c.check(&c.run(&w, backend, 1), &w, backend.name());
+            assert!(result.is_ok(), "{backend} {rows}×{k}→{n}: {result:?}");
+        }
     }
 }
 
@@ -414,6 +426,7 @@ fn threads_do_not_change_the_result() {
         (200, 200, 200),
         (40, 512, 512),
         (20, 600, 700),
+        (450, 300, 100),
     ] {
         for (accumulate, bias) in [(false, true), (true, true), (true, false)] {
             let c = fixed_case(rows, k, n, accumulate, bias, 2);
@@ -598,6 +611,28 @@ fn unsupported_backends_are_refused() {
     assert!(supported().contains(&Backend::detect()));
 }
 
+/// Detection follows the CPU: AVX2 runs exactly where CPUID (and the OS) report AVX2 and
+/// FMA, and [`Backend::detect`] takes it over the portable fallback when there is no
+/// AVX-512 backend.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[test]
+fn avx2_is_detected_where_the_cpu_has_it() {
+    let has = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+    assert_eq!(Backend::Avx2.is_supported(), has);
+    let best = Backend::ALL
+        .into_iter()
+        .find(|b| b.is_supported())
+        .expect("portable");
+    assert_eq!(
+        Backend::detect(),
+        best,
+        "the first supported, fastest first"
+    );
+    if has && !Backend::Amx.is_supported() && !Backend::Avx512Bf16.is_supported() {
+        assert_eq!(Backend::detect(), Backend::Avx2);
+    }
+}
+
 /// The three ways to build a packed weight agree, and it reads back as the rounded `W`.
 #[test]
 fn packed_weight_round_trips() {
@@ -655,9 +690,9 @@ fn env_override_selects_the_backend() {
         ("PORTABLE", "portable".into()),
         ("auto", Backend::detect().name().into()),
         ("", Backend::detect().name().into()),
-        ("avx2", "unknown".into()),
+        ("avx3", "unknown".into()),
     ];
-    for b in [Backend::Amx, Backend::Avx512Bf16] {
+    for b in [Backend::Amx, Backend::Avx512Bf16, Backend::Avx2] {
         let expect = if b.is_supported() {
             b.name()
         } else {
@@ -695,7 +730,7 @@ fn env_override_selects_the_backend() {
 fn without_std_only_the_portable_backend_runs() {
     assert_eq!(Backend::detect(), Backend::Portable);
     assert_eq!(Backend::selected(), Ok(Backend::Portable));
-    for backend in [Backend::Amx, Backend::Avx512Bf16] {
+    for backend in [Backend::Amx, Backend::Avx512Bf16, Backend::Avx2] {
         assert!(matches!(
             backend.check(),
             Err(Bf16Error::Unsupported { backend: b, .. }) if b == backend

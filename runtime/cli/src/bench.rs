@@ -21,7 +21,7 @@
 //! returned to the system).
 //!
 //! JSON fields added by bf16 (besides `"precision": "bf16"`): `bf16_backend` (`amx`,
-//! `avx512bf16`, `portable`), `build_seconds` and `build_peak_rss_mib` (the load's own
+//! `avx512bf16`, `avx2`, `portable`), `build_seconds` and `build_peak_rss_mib` (the load's own
 //! peak); per direction `bf16_gemm` (`gflops`, `seconds`, `gflop` of the bf16 products;
 //! the `gemm` block then counts only the f32 products left, the attention) and, with
 //! `--compare-f32`, `vs_f32`: `unit` (`"px"` or `"normalised"`), `corr_max`, `corr_mean`,

@@ -39,8 +39,8 @@ pub struct ModelArgs {
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,
     /// Arithmetic of the Linear layers: `f32` (exact, the parity path) or `bf16` (weights
-    /// packed to bf16 at load, f32 accumulation; AMX or AVX512-BF16 where the CPU has them,
-    /// `UNICORRN_BF16_BACKEND=amx|avx512bf16|portable` to force one).
+    /// packed to bf16 at load, f32 accumulation; AMX, AVX512-BF16 or AVX2 where the CPU has them,
+    /// `UNICORRN_BF16_BACKEND=amx|avx512bf16|avx2|portable` to force one).
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
 }

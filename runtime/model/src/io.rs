@@ -46,7 +46,7 @@ pub struct LoadOptions {
     /// f32).
     pub precision: Precision,
     /// The bf16 kernel for [`Precision::Bf16`]; `None`: the `UNICORRN_BF16_BACKEND`
-    /// override if set, else the fastest this CPU has (AMX, AVX512-BF16, portable f32).
+    /// override if set, else the fastest this CPU has (AMX, AVX512-BF16, AVX2, portable f32).
     pub bf16_backend: Option<Bf16Backend>,
 }
 

@@ -1,6 +1,7 @@
-//! x86-64 detection and the two SIMD backends. Every kernel here is reached only through a
-//! token ([`Avx512`], [`Amx`]) that exists only after its CPU features (and, for AMX, the
-//! OS permission) were confirmed, so a CPU without AMX never executes an AMX instruction.
+//! x86-64 detection and the three SIMD backends. Every kernel here is reached only through a
+//! token ([`Avx2`], [`Avx512`], [`Amx`]) that exists only after its CPU features (and, for
+//! AMX, the OS permission) were confirmed, so a CPU without AMX never executes an AMX
+//! instruction, nor one without AVX2 an AVX2 one.
 
 use core::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
 use std::sync::OnceLock;
@@ -8,7 +9,21 @@ use std::sync::OnceLock;
 use crate::backend::Features;
 
 pub(crate) mod amx;
+pub(crate) mod avx2;
 pub(crate) mod avx512;
+
+/// Proof that AVX2 and FMA are available (CPUID and the OS's ymm state). Only
+/// [`Avx2::new`] makes one.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Avx2 {
+    _private: (),
+}
+
+impl Avx2 {
+    pub(crate) fn new() -> Option<Self> {
+        avx2_status().ok().map(|()| Self { _private: () })
+    }
+}
 
 /// Proof that AVX512F and AVX512-BF16 are available. Only [`Avx512::new`] makes one.
 #[derive(Clone, Copy, Debug)]
@@ -42,6 +57,10 @@ impl Amx {
     }
 }
 
+pub(crate) fn avx2_status() -> Result<(), &'static str> {
+    features().avx2_missing().map_or(Ok(()), Err)
+}
+
 pub(crate) fn avx512bf16_status() -> Result<(), &'static str> {
     features().avx512bf16_missing().map_or(Ok(()), Err)
 }
@@ -65,6 +84,8 @@ pub(crate) fn features() -> Features {
     static FEATURES: OnceLock<Features> = OnceLock::new();
     *FEATURES.get_or_init(|| {
         let mut f = Features {
+            avx2: std::is_x86_feature_detected!("avx2"),
+            fma: std::is_x86_feature_detected!("fma"),
             avx512f: std::is_x86_feature_detected!("avx512f"),
             avx512bf16: std::is_x86_feature_detected!("avx512bf16"),
             ..Features::default()
