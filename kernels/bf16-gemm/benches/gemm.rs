@@ -5,9 +5,10 @@
 //! portable backend, those this CPU has); a word after `--` keeps only the lines containing
 //! it (`cargo bench -p unicorrn-bf16-gemm -- amx`, `-- 5000×`). Each figure is the best of
 //! several timed calls (the machines are shared; the best is the least noisy), counting
-//! `2 · rows · in · out` flops: GFLOP/s of wall time, and GFLOP per CPU-second of the
-//! process's threads (Linux; `-` elsewhere), which other load on the machine disturbs less.
-//! On two threads the CPU-seconds add up, so a perfect split shows the one-thread figure.
+//! `2 · rows · in · out` flops: GFLOP/s of the best wall time, and GFLOP per CPU-second of
+//! the process's threads over all the timed calls (Linux; `-` elsewhere), which other load
+//! on the machine disturbs less. On two threads the CPU-seconds add up (rayon's waiting
+//! workers spin a little too), so a perfect split shows about the one-thread figure.
 
 use core::hint::black_box;
 use core::time::Duration;
@@ -56,26 +57,25 @@ fn cpu_seconds() -> Option<f64> {
     Some(ns as f64 * 1e-9)
 }
 
-/// The best wall time and the least CPU time of repeated calls: at least 3 calls and
-/// 0.4 s (at most 50 calls).
+/// The best wall time of repeated calls (at least 3 calls and 0.4 s, at most 50), and
+/// their mean CPU time: the kernel counts a running thread's time at scheduler ticks, so
+/// only a total over many calls is accurate.
 fn best_time(mut f: impl FnMut()) -> (Duration, Option<f64>) {
     f(); // warm-up: page faults, caches, the AMX permission
     let start = Instant::now();
+    let cpu_start = cpu_seconds();
     let mut best = Duration::MAX;
-    let mut best_cpu: Option<f64> = None;
-    let mut calls = 0;
+    let mut calls = 0u32;
     while calls < 3 || (start.elapsed() < Duration::from_millis(400) && calls < 50) {
-        let cpu = cpu_seconds();
         let t = Instant::now();
         f();
         best = best.min(t.elapsed());
-        if let (Some(before), Some(after)) = (cpu, cpu_seconds()) {
-            let used = after - before;
-            best_cpu = Some(best_cpu.map_or(used, |b| b.min(used)));
-        }
         calls += 1;
     }
-    (best, best_cpu.filter(|&c| c > 0.0))
+    let cpu = cpu_start
+        .zip(cpu_seconds())
+        .map(|(before, after)| (after - before) / f64::from(calls));
+    (best, cpu.filter(|&c| c > 0.0))
 }
 
 fn main() {

@@ -173,11 +173,24 @@ fn pack_a_avx2(x: &crate::F32View<'_>, k_blocks: usize, a: &mut [Line]) {
     }
 }
 
+/// A thread's buffers: the widened block of `x` (`MC × KC`) and the widened panel slice
+/// (`KC` rows).
+#[derive(Default)]
+struct Scratch {
+    block: alloc::vec::Vec<f32>,
+    wide: alloc::vec::Vec<Wide>,
+}
+
 std::thread_local! {
-    /// This thread's widened block of `x`, taken for a call and put back: a model's Linear
-    /// layers would otherwise allocate (and fault in) 192 KiB per call.
-    static BLOCK: core::cell::Cell<alloc::vec::Vec<f32>> =
-        const { core::cell::Cell::new(alloc::vec::Vec::new()) };
+    /// This thread's [`Scratch`], taken for a call and put back: a model's Linear layers
+    /// would otherwise allocate (and fault in) 208 KiB per call, and an attention tile's
+    /// small products would clear 16 KiB each.
+    static SCRATCH: core::cell::Cell<Scratch> = const {
+        core::cell::Cell::new(Scratch {
+            block: alloc::vec::Vec::new(),
+            wide: alloc::vec::Vec::new(),
+        })
+    };
 }
 
 pub(crate) fn gemm(token: Avx2, job: &Job<'_>, out: F32ViewMut<'_>) {
@@ -212,23 +225,26 @@ fn gemm_avx2(job: &Job<'_>, mut out: F32ViewMut<'_>) {
     {
         return;
     }
-    let mut block = BLOCK.take();
+    let mut scratch = SCRATCH.take();
+    let Scratch { block, wide } = &mut scratch;
     if block.len() < MC * KC {
         block.resize(MC * KC, 0.0);
     }
-    let mut wide = [Wide([0.0; PANEL]); KC];
+    if wide.len() < KC {
+        wide.resize(KC, Wide([0.0; PANEL]));
+    }
     for ic in (0..rows).step_by(MC) {
         let mc = MC.min(rows - ic);
         for pc in (0..k).step_by(KC) {
             let kc = KC.min(k - pc);
             // Row stride of the block: whole k-blocks, so packed lines widen in place.
             let lda = kc.next_multiple_of(KBLOCK);
-            fill_block(job, ic, mc, pc, kc, lda, &mut block);
+            fill_block(job, ic, mc, pc, kc, lda, block);
             let load_c = job.accumulate || pc > 0;
             let last = pc + kc == k;
             for p in 0..panels {
                 let first = p * per_panel + pc / 2;
-                widen_panel(&lines[first..first + kc.div_ceil(2)], &mut wide);
+                widen_panel(&lines[first..first + kc.div_ceil(2)], wide);
                 let c0 = p * PANEL;
                 let nc = PANEL.min(cols - c0);
                 let bias = if last {
@@ -256,7 +272,7 @@ fn gemm_avx2(job: &Job<'_>, mut out: F32ViewMut<'_>) {
             }
         }
     }
-    BLOCK.set(block);
+    SCRATCH.set(scratch);
 }
 
 /// Rows `ic .. ic + mc` of the product's `x`, k `pc .. pc + kc`, as f32 rounded to bf16,
