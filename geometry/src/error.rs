@@ -83,6 +83,14 @@ pub enum GeometryError {
         /// Index of the first offending point.
         index: usize,
     },
+    /// Intrinsics text (`fx,fy,cx,cy`, [`crate::Intrinsics`]'s `FromStr`) that is not four
+    /// comma-separated numbers.
+    IntrinsicsText {
+        /// How many comma-separated fields it holds.
+        fields: usize,
+        /// The first of four fields that is not a number (`"fx"`, …), if any.
+        not_a_number: Option<&'static str>,
+    },
 }
 
 impl fmt::Display for GeometryError {
@@ -125,6 +133,13 @@ impl fmt::Display for GeometryError {
             ),
             Self::GridOverflow { index } => {
                 write!(f, "grid coordinate of point {index} does not fit in i32")
+            }
+            Self::IntrinsicsText {
+                not_a_number: Some(name),
+                ..
+            } => write!(f, "`{name}` is not a number: expected fx,fy,cx,cy"),
+            Self::IntrinsicsText { fields, .. } => {
+                write!(f, "expected four numbers fx,fy,cx,cy, found {fields}")
             }
         }
     }

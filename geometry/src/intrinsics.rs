@@ -1,4 +1,6 @@
-//! Pinhole camera intrinsics.
+//! Pinhole camera intrinsics, and the one parser of their `fx,fy,cx,cy` text.
+
+use core::str::FromStr;
 
 use glam::{DVec2, DVec3};
 
@@ -95,6 +97,41 @@ impl Intrinsics {
     }
 }
 
+/// The four parameters' names, in the order `fx,fy,cx,cy` text gives them.
+const NAMES: [&str; 4] = ["fx", "fy", "cx", "cy"];
+
+impl FromStr for Intrinsics {
+    type Err = GeometryError;
+
+    /// `fx,fy,cx,cy`: four comma-separated numbers (spaces around each allowed), checked as
+    /// [`Intrinsics::new`] checks them.
+    ///
+    /// # Errors
+    /// [`GeometryError::IntrinsicsText`] for another field count or a field that is not a
+    /// number; [`GeometryError::InvalidParameter`] as [`Intrinsics::new`].
+    fn from_str(text: &str) -> Result<Self> {
+        let fields = text.split(',').count();
+        let mut values = [0.0; 4];
+        if fields != values.len() {
+            return Err(GeometryError::IntrinsicsText {
+                fields,
+                not_a_number: None,
+            });
+        }
+        for ((value, field), name) in values.iter_mut().zip(text.split(',')).zip(NAMES) {
+            *value = field
+                .trim()
+                .parse()
+                .map_err(|_| GeometryError::IntrinsicsText {
+                    fields,
+                    not_a_number: Some(name),
+                })?;
+        }
+        let [fx, fy, cx, cy] = values;
+        Self::new(fx, fy, cx, cy)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,6 +147,36 @@ mod tests {
         assert!((k.denormalize(n) - px).length() < 1e-12);
         assert!(k.bearing(px).cross(p).length() < 1e-12);
         assert_eq!(k.project(DVec3::new(0.0, 0.0, -1.0)), None);
+    }
+
+    #[test]
+    fn parses_fx_fy_cx_cy_and_names_what_is_wrong() {
+        let k: Intrinsics = " 500, 480 ,320,240.5".parse().expect("four numbers");
+        assert_eq!(
+            k,
+            Intrinsics::new(500.0, 480.0, 320.0, 240.5).expect("valid")
+        );
+        for (text, fields) in [("500,480,320", 3), ("1,2,3,4,5", 5), ("", 1)] {
+            assert_eq!(
+                text.parse::<Intrinsics>(),
+                Err(GeometryError::IntrinsicsText {
+                    fields,
+                    not_a_number: None
+                }),
+                "{text:?}"
+            );
+        }
+        assert_eq!(
+            "500,480,x,240".parse::<Intrinsics>(),
+            Err(GeometryError::IntrinsicsText {
+                fields: 4,
+                not_a_number: Some("cx")
+            })
+        );
+        assert!(matches!(
+            "-1,480,320,240".parse::<Intrinsics>(),
+            Err(GeometryError::InvalidParameter { name: "fx", .. })
+        ));
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use unicorrn_decoder::matching::{
-    Distance, Memory, PositionStream, QueryDecoder, RunOptions, Source, denormalize_points,
+    Distance, Memory, PositionStream, QueryDecoder, RunOptions, Source,
 };
 use unicorrn_nn::Loader;
 use unicorrn_tensor::Par;
@@ -113,11 +113,11 @@ fn run(
         .forward(source, memory, queries.as_ref(), options, &mut rec, par)
         .unwrap_or_else(|e| panic!("{name}: {e}"));
     if !tgt_img {
-        let c = fx.f32("input.tgt_norm_centroid").data;
-        let l = fx.f32("input.tgt_norm_length").data[0];
-        let denorm = denormalize_points(&matches.corr, [c[0], c[1], c[2]], l);
-        rec.0
-            .insert("derived.corr_denorm".into(), denorm.into_vec());
+        let denorm = fx
+            .inner()
+            .corr_denorm(&matches.corr)
+            .unwrap_or_else(|| panic!("{name}: a cloud target records its normalisation"));
+        rec.0.insert("derived.corr_denorm".into(), denorm);
     }
     assert_eq!(matches.info.len(), queries.rows());
     rec.0

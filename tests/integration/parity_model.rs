@@ -6,7 +6,7 @@
 
 use std::collections::BTreeSet;
 
-use unicorrn_decoder::matching::{PositionStream, denormalize_points};
+use unicorrn_decoder::matching::PositionStream;
 use unicorrn_model::{ForwardOptions, Input, ModelConfig, ModelError, SideTrace, Trace, UniCorrn};
 use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::{PointBatch, Positions};
@@ -55,12 +55,8 @@ fn check(
         Some(&corr.clone().into_vec())
     );
     assert_eq!(rec.0.get("out.info_predictions"), Some(&info));
-    if fx.has("input.tgt_norm_centroid") {
-        let c = fx.f32("input.tgt_norm_centroid").data;
-        let l = fx.f32("input.tgt_norm_length").data[0];
-        let denorm = denormalize_points(&corr, [c[0], c[1], c[2]], l);
-        rec.0
-            .insert("derived.corr_denorm".into(), denorm.into_vec());
+    if let Some(denorm) = fx.inner().corr_denorm(&corr) {
+        rec.0.insert("derived.corr_denorm".into(), denorm);
     }
 
     // Two threads, small chunks and the position stream from pooled coordinates (the

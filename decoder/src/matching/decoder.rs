@@ -533,15 +533,3 @@ pub fn corr_to_pixels(corr: &Mat, width: usize, height: usize) -> Mat {
     }
     px
 }
-
-/// Point predictions from the normalised frame back to the cloud's own units:
-/// `corr · length + centroid` (`denormalize_points_meta`).
-pub fn denormalize_points(corr: &Mat, centroid: [f32; 3], length: f32) -> Mat {
-    let mut out = corr.clone();
-    for i in 0..out.rows() {
-        for (v, c) in out.row_mut(i).iter_mut().zip(centroid) {
-            *v = *v * length + c;
-        }
-    }
-    out
-}

@@ -24,7 +24,7 @@ mod sample;
 
 pub(crate) use config::GM_WIDTH;
 pub use config::{MatchingConfig, PositionStream, RunOptions};
-pub use decoder::{DecoderScratch, Matches, QueryDecoder, corr_to_pixels, denormalize_points};
+pub use decoder::{DecoderScratch, Matches, QueryDecoder, corr_to_pixels};
 pub use error::MatchingError;
 pub use inputs::{Memory, Modality, Source};
 /// The distance form of the 3D descriptor sampling ([`RunOptions::knn_distance`]).

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use unicorrn_geometry::Intrinsics;
 
 use crate::model::ModelArgs;
 
@@ -57,6 +58,15 @@ pub fn timeout_seconds(text: &str) -> Result<f64, String> {
         return Err(format!("must be at most {YEAR} seconds (a year)"));
     }
     Ok(v)
+}
+
+/// Camera intrinsics `fx,fy,cx,cy`, read by the geometry crate's one parser.
+///
+/// # Errors
+/// The reason, for clap to print with the flag and the value.
+pub fn intrinsics(text: &str) -> Result<Intrinsics, String> {
+    text.parse()
+        .map_err(|e: unicorrn_geometry::GeometryError| e.to_string())
 }
 
 /// A count that must be at least 1 (threads, grid steps, chunk sizes, limits).
@@ -192,8 +202,8 @@ pub struct MatchArgs {
     #[arg(long, value_name = "PX", default_value_t = unicorrn_pipeline::CYCLE_RADIUS_PX, value_parser = positive_f64, allow_hyphen_values = true)]
     pub cycle_radius: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of both images: estimate the relative pose.
-    #[arg(long, value_name = "FX,FY,CX,CY")]
-    pub intrinsics: Option<String>,
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = intrinsics, allow_hyphen_values = true)]
+    pub intrinsics: Option<Intrinsics>,
     /// RANSAC inlier threshold in pixels for the relative pose.
     #[arg(long, value_name = "PX", default_value_t = 1.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
@@ -240,8 +250,8 @@ pub struct LocateArgs {
     )]
     pub voxel_size: f64,
     /// Camera intrinsics `fx,fy,cx,cy` of the image: estimate the camera pose in the cloud.
-    #[arg(long, value_name = "FX,FY,CX,CY")]
-    pub intrinsics: Option<String>,
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = intrinsics, allow_hyphen_values = true)]
+    pub intrinsics: Option<Intrinsics>,
     /// RANSAC inlier threshold in pixels for the camera pose.
     #[arg(long, value_name = "PX", default_value_t = 8.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
@@ -321,8 +331,8 @@ pub struct SolveArgs {
     /// Correspondence CSV (an optional header line; `#` comments).
     pub file: PathBuf,
     /// Camera intrinsics `fx,fy,cx,cy` (pnp, essential).
-    #[arg(long, value_name = "FX,FY,CX,CY")]
-    pub intrinsics: Option<String>,
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = intrinsics, allow_hyphen_values = true)]
+    pub intrinsics: Option<Intrinsics>,
     /// RANSAC inlier threshold: the CSV's units for rigid, pixels otherwise. Default: 0.05
     /// (rigid), 8 (pnp), 1 (essential).
     #[arg(long, value_name = "T", value_parser = positive_f64, allow_hyphen_values = true)]

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use serde_json::{Value, json};
-use unicorrn_geometry::{Intrinsics, RansacOptions};
+use unicorrn_geometry::RansacOptions;
 use unicorrn_model::RgbImage;
 use unicorrn_pipeline::{
     CYCLE_GRID_STEP, Coords, MatchSet, Mode, PIXEL_GRID_STEP, PipelineError, Prepared, Queries,
@@ -12,7 +12,8 @@ use unicorrn_pipeline::{
 };
 
 use crate::args::{
-    Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, RegisterArgs, RunArgs,
+    Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, OutputArgs,
+    RegisterArgs, RunArgs,
 };
 use crate::inputs::{QueryFile, read_cloud, read_image, read_queries};
 use crate::model::{LoadedModel, load};
@@ -65,26 +66,6 @@ impl Context {
             eprintln!("{}", line.as_ref());
         }
     }
-}
-
-/// `fx,fy,cx,cy` as intrinsics.
-///
-/// # Errors
-/// A usage error naming the flag's text.
-pub fn parse_intrinsics(text: &str) -> Result<Intrinsics, CliError> {
-    let v: Vec<f64> = text
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| CliError::usage(format!("--intrinsics `{text}`: expected fx,fy,cx,cy")))?;
-    let &[fx, fy, cx, cy] = v.as_slice() else {
-        return Err(CliError::usage(format!(
-            "--intrinsics `{text}`: expected four numbers fx,fy,cx,cy, found {}",
-            v.len()
-        )));
-    };
-    Intrinsics::new(fx, fy, cx, cy)
-        .map_err(|e| CliError::usage(format!("--intrinsics `{text}`: {e}")))
 }
 
 fn model_json(m: &LoadedModel, ctx: &Context) -> Value {
@@ -200,8 +181,6 @@ fn image_side(img: &RgbImage) -> Side<'_> {
 
 fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     let settings = settings(ctx, &a.run, VOXEL_SIZE)?;
-    // Checked before any work; the pose is estimated at the end.
-    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let m = load(&a.model, ctx.verbosity, false)?;
     let user = a.queries.as_deref().map(pixel_queries).transpose()?;
@@ -251,8 +230,6 @@ fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
 
 fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
     let settings = settings(ctx, &a.run, a.voxel_size)?;
-    // Checked before any work; the pose is estimated at the end.
-    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
     let m = load(&a.model, ctx.verbosity, false)?;
@@ -426,6 +403,23 @@ pub(crate) fn finite_transform(t: &unicorrn_geometry::RigidTransform) -> bool {
     t.rotation.is_finite() && t.translation.is_finite()
 }
 
+/// The end of an image command: the document, the `--viz` picture (drawn only when asked),
+/// the match count on stderr, the output.
+fn finish_picture(
+    ctx: &Context,
+    out: &OutputArgs,
+    header: Value,
+    set: &MatchSet,
+    picture: impl FnOnce() -> Result<RgbImage, viz::VizError>,
+) -> Result<(), CliError> {
+    let doc = result_json(header, set)?;
+    if let Some(path) = &out.viz {
+        write_viz_png(path, picture())?;
+    }
+    ctx.say(format!("{} matches", set.len()));
+    emit(out, &doc, set)
+}
+
 /// The end of `match`, local or served: pose, document, picture, output.
 pub(crate) fn finish_match(
     ctx: &Context,
@@ -445,21 +439,17 @@ pub(crate) fn finish_match(
         "seconds": seconds,
     });
     header[origin.0] = origin.1;
-    if let Some(text) = &a.intrinsics {
-        let k = parse_intrinsics(text)?;
+    if let Some(k) = &a.intrinsics {
         let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
         header["pose"] = pose_or_error(
-            relative_pose(set, &k, &ransac),
+            relative_pose(set, k, &ransac),
             |e| finite_transform(&e.model.pose) && e.model.essential.is_finite(),
             relative_pose_json,
         );
     }
-    let doc = result_json(header, set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::side_by_side(img_a, img_b, set, 1000))?;
-    }
-    ctx.say(format!("{} matches", set.len()));
-    emit(&a.out, &doc, set)
+    finish_picture(ctx, &a.out, header, set, || {
+        viz::side_by_side(img_a, img_b, set, 1000)
+    })
 }
 
 /// The end of `locate`, local or served.
@@ -485,21 +475,17 @@ pub(crate) fn finish_locate(
         "seconds": seconds,
     });
     header[origin.0] = origin.1;
-    if let Some(text) = &a.intrinsics {
-        let k = parse_intrinsics(text)?;
+    if let Some(k) = &a.intrinsics {
         let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
         header["pose"] = pose_or_error(
-            camera_pose(set, &k, &ransac),
+            camera_pose(set, k, &ransac),
             |e| finite_transform(&e.model),
             |e| pose_json("camera from cloud: x_cam = R X + t", e),
         );
     }
-    let doc = result_json(header, set)?;
-    if let Some(path) = &a.out.viz {
-        write_viz_png(path, viz::matches_on_image(image, set))?;
-    }
-    ctx.say(format!("{} matches", set.len()));
-    emit(&a.out, &doc, set)
+    finish_picture(ctx, &a.out, header, set, || {
+        viz::matches_on_image(image, set)
+    })
 }
 
 /// The end of `register`, local or served: the rigid transform, document, PLY, output.

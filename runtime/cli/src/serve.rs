@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 use clap::{Args, Subcommand};
 use serde_json::{Value, json};
 use unicorrn_pipeline::{
-    CYCLE_GRID_STEP, CloudRole, Coords, MatchSet, PIXEL_GRID_STEP, evenly_spaced, prepare_cloud,
+    CYCLE_GRID_STEP, CloudRole, Coords, InputName, MatchSet, PIXEL_GRID_STEP, evenly_spaced,
+    prepare_cloud,
 };
 use unicorrn_serve::protocol::Limits;
 use unicorrn_serve::{
@@ -21,8 +22,7 @@ use crate::inputs::{read_cloud, read_image};
 use crate::model::{ModelArgs, load};
 use crate::progress::Verbosity;
 use crate::run::{
-    Context, finish_locate, finish_match, finish_register, parse_intrinsics, pixel_queries,
-    point_queries,
+    Context, finish_locate, finish_match, finish_register, pixel_queries, point_queries,
 };
 
 /// `unicorrn serve`.
@@ -237,8 +237,6 @@ fn request_match(
     a: &MatchArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
-    // Checked before the request is sent; the pose is estimated at the end.
-    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let queries = a.queries.as_deref().map(flat_pixel_queries).transpose()?;
     let (mode, options) = match a.mode {
@@ -297,18 +295,16 @@ fn request_locate(
     a: &LocateArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
-    // Checked before the request is sent; the pose is estimated at the end.
-    a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
     // Only for the document's cloud fields; the server prepares its own copy.
-    let cloud = prepare_cloud(
-        "point cloud",
-        &points,
-        CloudRole::Localisation,
-        a.voxel_size,
-    )
-    .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
+    let what = if a.reverse {
+        InputName::SourceCloud
+    } else {
+        InputName::TargetCloud
+    };
+    let cloud = prepare_cloud(what, &points, CloudRole::Localisation, a.voxel_size)
+        .map_err(|e| CliError::new(format!("{}: {e}", a.cloud.display())))?;
     client.set_options(PipelineOptions {
         seed: a.run.seed,
         voxel_size: a.voxel_size as f32,
@@ -364,12 +360,12 @@ fn request_register(
 ) -> Result<(), CliError> {
     let src_points = read_cloud(&a.source)?;
     let tgt_points = read_cloud(&a.target)?;
-    let prepared = |what: &'static str, p: &[[f32; 3]], path: &std::path::Path| {
+    let prepared = |what: InputName, p: &[[f32; 3]], path: &std::path::Path| {
         prepare_cloud(what, p, CloudRole::Registration, a.voxel_size)
             .map_err(|e| CliError::new(format!("{}: {e}", path.display())))
     };
-    let src = prepared("source cloud", &src_points, &a.source)?;
-    let tgt = prepared("target cloud", &tgt_points, &a.target)?;
+    let src = prepared(InputName::SourceCloud, &src_points, &a.source)?;
+    let tgt = prepared(InputName::TargetCloud, &tgt_points, &a.target)?;
     let queries = match &a.queries {
         Some(p) => point_queries(p)?,
         None => {

@@ -6,7 +6,7 @@ use unicorrn_geometry::{RansacOptions, essential_ransac, pnp_ransac, rigid_ransa
 use crate::CliError;
 use crate::args::{SolveArgs, SolveKind};
 use crate::report::{pose_json, relative_pose_json, write_out};
-use crate::run::{finite_transform, parse_intrinsics};
+use crate::run::finite_transform;
 
 /// Columns per row for each estimator.
 fn columns(kind: SolveKind) -> usize {
@@ -80,9 +80,9 @@ fn looks_numeric(line: &str) -> bool {
 /// [`CliError`]: usage (missing intrinsics), unreadable file, malformed rows, or a solver
 /// error (too few / degenerate correspondences).
 pub fn run(a: &SolveArgs) -> Result<(), CliError> {
-    let intrinsics = match (a.kind, &a.intrinsics) {
+    let intrinsics = match (a.kind, a.intrinsics) {
         (SolveKind::Rigid, _) => None,
-        (_, Some(text)) => Some(parse_intrinsics(text)?),
+        (_, Some(k)) => Some(k),
         (kind, None) => {
             return Err(CliError::usage(format!(
                 "solve {}: --intrinsics fx,fy,cx,cy is required",

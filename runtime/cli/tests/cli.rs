@@ -28,8 +28,8 @@ use unicorrn_model::{
     decode_image, read_cloud_file, read_ply,
 };
 use unicorrn_pipeline::{
-    CloudRole, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse, prepare_cloud,
-    prepare_image, register,
+    CloudRole, InputName, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse,
+    prepare_cloud, prepare_image, register,
 };
 
 mod support;
@@ -159,44 +159,10 @@ fn with<'a>(base: &[&'a str], more: &[&'a str]) -> Vec<&'a str> {
 // ---------------------------------------------------------------------------------------
 // Small readers and writers.
 
-/// A little-endian NPY of `<f4` or `<f8`, C order: shape and values.
+/// An NPY file's shape and values, by the workspace's one NPY reader.
 fn read_npy(bytes: &[u8]) -> (Vec<usize>, Vec<f64>) {
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "NPY magic");
-    let (len, start) = match bytes[6] {
-        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
-        _ => (
-            u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
-            12,
-        ),
-    };
-    let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
-    assert!(header.contains("'fortran_order': False"), "{header}");
-    let size = if header.contains("'<f4'") {
-        4
-    } else {
-        assert!(header.contains("'<f8'"), "{header}");
-        8
-    };
-    let shape_text = header.split("'shape': (").nth(1).unwrap();
-    let shape: Vec<usize> = shape_text
-        .split(')')
-        .next()
-        .unwrap()
-        .split(',')
-        .map(str::trim)
-        .filter(|d| !d.is_empty())
-        .map(|d| d.parse().unwrap())
-        .collect();
-    let data = &bytes[start + len..];
-    assert_eq!(data.len(), size * shape.iter().product::<usize>());
-    let values = data
-        .chunks_exact(size)
-        .map(|c| match size {
-            4 => f64::from(f32::from_le_bytes(c.try_into().unwrap())),
-            _ => f64::from_le_bytes(c.try_into().unwrap()),
-        })
-        .collect();
-    (shape, values)
+    let array = unicorrn_model::parse_npy(bytes).unwrap_or_else(|e| panic!("not NPY: {e}"));
+    (array.shape.clone(), array.values_f64())
 }
 
 fn f32_tensor(file: &SafetensorsFile, key: &str) -> (Vec<usize>, Vec<f32>) {
@@ -907,14 +873,14 @@ fn register_equals_the_library_call() {
     let w = weights();
     let (model, _, options) = library_model();
     let src = prepare_cloud(
-        "source cloud",
+        InputName::SourceCloud,
         &cloud(&src_path),
         CloudRole::Registration,
         VOXEL_SIZE,
     )
     .unwrap();
     let tgt = prepare_cloud(
-        "target cloud",
+        InputName::TargetCloud,
         &cloud(&tgt_path),
         CloudRole::Registration,
         VOXEL_SIZE,

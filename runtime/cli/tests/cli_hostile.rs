@@ -164,6 +164,30 @@ fn float_options_must_be_finite_and_in_range() {
     }
 }
 
+/// Intrinsics are read once, as the command line is parsed (exit 2, before any file is
+/// read): the message names the flag, the value and what is wrong with it.
+#[test]
+fn intrinsics_are_checked_as_the_command_line_is_parsed() {
+    let (a, b) = (asset("image_a.jpg"), asset("image_b.jpg"));
+    let (a, b) = (s(&a), s(&b));
+    let src = hostile("cli-small-cloud.xyz");
+    let src = s(&src);
+    let cases: [(Vec<&str>, &str, &str); 4] = [
+        (vec!["match", a, b], "500,500,320", "found 3"),
+        (
+            vec!["locate", a, src],
+            "500,x,320,240",
+            "`fy` is not a number",
+        ),
+        (vec!["solve", "pnp", src], "-500,500,320,240", "`fx`"),
+        (vec!["match", a, b], "500,500,nan,240", "`cx`"),
+    ];
+    for (mut args, value, reason) in cases {
+        args.extend(["--intrinsics", value]);
+        fails(&args, 2, &["--intrinsics", value, reason]);
+    }
+}
+
 #[test]
 fn count_options_must_be_at_least_one() {
     let (a, b) = (asset("image_a.jpg"), asset("image_b.jpg"));

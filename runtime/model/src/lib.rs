@@ -69,7 +69,7 @@ pub use model::UniCorrn;
 pub use preprocess::{CLOUD_EXTENSIONS, NpyArray, NpyDtype, parse_npy, read_cloud_file, read_pcd};
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,
-    check_queries, decode_image, downscale_int_queries, normalize_imagenet,
+    check_queries, decode_image, downscale_int_queries, downscale_queries, normalize_imagenet,
     normalize_imagenet_rgb8, normalize_resize_rgb8, read_npy, read_ply, read_xyz, resize_bilinear,
     upscale_int_queries, upscale_predictions,
 };
@@ -89,3 +89,7 @@ pub use unicorrn_nn::{DType, LoadReport, NoProbe, Probe, WeightSource};
 pub use unicorrn_ptv3::OrderSchedule;
 pub use unicorrn_tensor::Par;
 pub use workspace::Workspace;
+
+/// Normalised image predictions `(x/W, y/H)` to network pixels: the decoder's one
+/// conversion, which the pipelines use too.
+pub use unicorrn_decoder::matching::corr_to_pixels;

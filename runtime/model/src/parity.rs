@@ -13,7 +13,8 @@ use std::collections::BTreeMap;
 use std::fmt::{self, Write as _};
 use std::path::{Path, PathBuf};
 
-use unicorrn_decoder::matching::{Distance, PositionStream, corr_to_pixels, denormalize_points};
+use unicorrn_decoder::matching::{Distance, PositionStream, corr_to_pixels};
+use unicorrn_geometry::{NormMeta, denormalize};
 use unicorrn_nn::{Probe, WeightSource as _};
 use unicorrn_ptv3::{IDENTITY, OrderSchedule, PointBatch};
 use unicorrn_tensor::{Mat, MatRef};
@@ -407,6 +408,33 @@ impl Fixture {
         Ok(OrderSchedule::Explicit(orders))
     }
 
+    /// The target cloud's normalisation (`input.tgt_norm_centroid`, `input.tgt_norm_length`),
+    /// when the fixture records one (a cloud target).
+    pub fn target_norm(&self) -> Option<NormMeta> {
+        let centroid = self.f32("input.tgt_norm_centroid").ok()?;
+        let length = self.f32("input.tgt_norm_length").ok()?;
+        match (centroid.data.as_slice(), length.data.as_slice()) {
+            (&[x, y, z], &[length]) => Some(NormMeta {
+                centroid: [x, y, z],
+                length,
+            }),
+            _ => None,
+        }
+    }
+
+    /// The official `derived.corr_denorm`: predictions `corr (Q, 3)` in the target cloud's
+    /// own units, by the one de-normalisation ([`unicorrn_geometry::denormalize`]), when the
+    /// fixture records the target's normalisation.
+    pub fn corr_denorm(&self, corr: &Mat) -> Option<Vec<f32>> {
+        let meta = self.target_norm()?;
+        let points: Vec<[f32; 3]> = corr
+            .as_ref()
+            .iter_rows()
+            .map(|r| [r[0], r[1], r[2]])
+            .collect();
+        Some(denormalize(&points, &meta).into_flattened())
+    }
+
     /// Reference mode, as the fixtures were made: the recorded serialization orders, the
     /// matrix-product kNN distances, the position stream pooled as its own value stream.
     ///
@@ -650,13 +678,8 @@ impl<'d> Checker<'d> {
         if let Side::Image(img) = &tgt {
             let px = corr_to_pixels(&out.corr, img.width(), img.height());
             rec.0.insert("derived.corr_px".into(), px.into_vec());
-        } else if let (Ok(c), Ok(l)) = (
-            fixture.f32("input.tgt_norm_centroid"),
-            fixture.f32("input.tgt_norm_length"),
-        ) && let (&[x, y, z], &[l]) = (c.data.as_slice(), l.data.as_slice())
-        {
-            let d = denormalize_points(&out.corr, [x, y, z], l);
-            rec.0.insert("derived.corr_denorm".into(), d.into_vec());
+        } else if let Some(d) = fixture.corr_denorm(&out.corr) {
+            rec.0.insert("derived.corr_denorm".into(), d);
         }
         rec.0.insert("derived.confidence".into(), out.info);
         let mut table = ParityTable::new();

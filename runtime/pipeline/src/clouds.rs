@@ -8,11 +8,14 @@ use unicorrn_tensor::Mat;
 
 use crate::finite;
 use crate::images::{query_mat, to_image_pixels, to_network};
-use crate::{Coords, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d};
+use crate::{Coords, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d};
 
-fn points_mat(what: &'static str, p: &[[f32; 3]]) -> Result<Mat, PipelineError> {
+fn points_mat(p: &[[f32; 3]]) -> Result<Mat, PipelineError> {
     if p.is_empty() {
-        return Err(PipelineError::input(what, "no query points were given"));
+        return Err(PipelineError::input(
+            InputName::Queries,
+            "no query points were given",
+        ));
     }
     // The one rule for point queries (`unicorrn_protocol::rules`): finite coordinates.
     if let Some(i) = p
@@ -20,12 +23,12 @@ fn points_mat(what: &'static str, p: &[[f32; 3]]) -> Result<Mat, PipelineError> 
         .position(|q| !unicorrn_protocol::point_query_valid(q))
     {
         return Err(PipelineError::input(
-            what,
+            InputName::Queries,
             format!("query {i} is not finite: {:?}", p[i]),
         ));
     }
     Mat::from_vec(p.iter().flatten().copied().collect(), p.len(), 3)
-        .map_err(|e| PipelineError::input(what, e.to_string()))
+        .map_err(|e| PipelineError::input(InputName::Queries, e.to_string()))
 }
 
 /// Point queries (checked by [`points_mat`]) in `cloud`'s normalised
@@ -34,14 +37,14 @@ fn normalise_queries(
     cloud: &PreparedCloud,
     queries: &[[f32; 3]],
 ) -> Result<Vec<[f32; 3]>, PipelineError> {
-    points_mat("queries", queries)?;
+    points_mat(queries)?;
     let normalised = cloud.normalize(queries);
     if let Some(i) = normalised
         .iter()
         .position(|q| q.iter().any(|v| !v.is_finite()))
     {
         return Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             format!(
                 "query {i} {:?} is too far from the cloud (centroid {:?}, radius {}): \
                  normalised by its radius it overflows",
@@ -113,7 +116,7 @@ pub fn locate_reverse(
     let out = model.forward(
         Input::Cloud(&cloud.batch),
         Input::Image(&image.network),
-        points_mat("queries", &normalised)?.as_ref(),
+        points_mat(&normalised)?.as_ref(),
         options,
         &mut NoProbe,
     )?;
@@ -148,7 +151,7 @@ pub fn register(
     let forward = model.forward(
         Input::Cloud(&src.batch),
         Input::Cloud(&tgt.batch),
-        points_mat("queries", &normalised)?.as_ref(),
+        points_mat(&normalised)?.as_ref(),
         options,
         &mut NoProbe,
     )?;

@@ -46,15 +46,56 @@ pub enum PipelineError {
     Image(Box<PipelineError>),
     /// An input no stage can take (named, with the reason).
     Input {
-        /// Which input (`"source cloud"`, `"queries"`, …).
-        input: &'static str,
+        /// Which input.
+        input: InputName,
         /// What is wrong with it.
         problem: String,
     },
 }
 
+/// Which input a stage refused ([`PipelineError::Input`]): the commands pick their message
+/// (the query file, the cloud file) by this, not by the text.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum InputName {
+    /// The query pixels or points.
+    Queries,
+    /// The pixel grid that lays the queries (its step, the image it covers).
+    Grid,
+    /// The matching mode, for a direction that does not take it.
+    Mode,
+    /// A match set given to a pose solver.
+    Matches,
+    /// A crop of the coarse-to-fine stage.
+    Crop,
+    /// An image.
+    Image,
+    /// A point cloud whose side is named around the error ([`PipelineError::Side`]).
+    Cloud,
+    /// The source point cloud.
+    SourceCloud,
+    /// The target point cloud.
+    TargetCloud,
+}
+
+impl fmt::Display for InputName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Queries => "queries",
+            Self::Grid => "grid",
+            Self::Mode => "mode",
+            Self::Matches => "matches",
+            Self::Crop => "crop",
+            Self::Image => "image",
+            Self::Cloud => "cloud",
+            Self::SourceCloud => "source cloud",
+            Self::TargetCloud => "target cloud",
+        })
+    }
+}
+
 impl PipelineError {
-    pub(crate) fn input(input: &'static str, problem: impl Into<String>) -> Self {
+    pub(crate) fn input(input: InputName, problem: impl Into<String>) -> Self {
         Self::Input {
             input,
             problem: problem.into(),
@@ -89,7 +130,7 @@ impl PipelineError {
     pub fn is_about_queries(&self) -> bool {
         match self {
             Self::Preprocess(PreprocessError::QueryOutsideImage { .. }) => true,
-            Self::Input { input, .. } => *input == "queries",
+            Self::Input { input, .. } => *input == InputName::Queries,
             _ => false,
         }
     }

@@ -2,13 +2,16 @@
 //! coarse-to-fine (`coarse_to_fine`, spec §8.3) and cycle-consistent
 //! (`cycle_uniform_grid_inference` / `cycle_coarse_inference`, §8.4).
 
-use unicorrn_model::{ForwardOptions, Input, UniCorrn, downscale_int_queries, upscale_int_queries};
+use unicorrn_model::{
+    ForwardOptions, Input, UniCorrn, corr_to_pixels, downscale_int_queries, downscale_queries,
+    upscale_int_queries, upscale_predictions,
+};
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Mat;
 
 use crate::fine::{self, FineOptions};
 use crate::finite;
-use crate::{Coords, MatchSet, PipelineError, PreparedImage};
+use crate::{Coords, InputName, MatchSet, PipelineError, PreparedImage};
 
 /// Query pixels of the source image in its own resolution.
 ///
@@ -56,19 +59,20 @@ impl Queries2d {
 pub fn grid_queries(width: usize, height: usize, g: usize) -> Result<Vec<[i32; 2]>, PipelineError> {
     if g == 0 {
         return Err(PipelineError::input(
-            "grid",
+            InputName::Grid,
             "the grid step must be at least 1 pixel",
         ));
     }
     let (cols, rows) = (width / g, height / g);
     if cols == 0 || rows == 0 {
         return Err(PipelineError::input(
-            "grid",
+            InputName::Grid,
             format!("a {g}-pixel grid has no point in a {width}×{height} image"),
         ));
     }
     let to_i32 = |v: usize| {
-        i32::try_from(v).map_err(|_| PipelineError::input("grid", "the image is too large"))
+        i32::try_from(v)
+            .map_err(|_| PipelineError::input(InputName::Grid, "the image is too large"))
     };
     let mut out = Vec::with_capacity(rows * cols);
     for j in 0..rows {
@@ -77,11 +81,6 @@ pub fn grid_queries(width: usize, height: usize, g: usize) -> Result<Vec<[i32; 2
         }
     }
     Ok(out)
-}
-
-/// The f32 scale torch uses for `image / network` (a Python float cast to f32).
-pub(crate) fn scale(image: usize, network: usize) -> f32 {
-    (image as f64 / network as f64) as f32
 }
 
 /// User queries in network pixels, by the official dtype rules: integer queries are
@@ -94,7 +93,7 @@ pub(crate) fn to_network(
 ) -> Result<Vec<[f32; 2]>, PipelineError> {
     if queries.is_empty() {
         return Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             "no query points were given",
         ));
     }
@@ -105,20 +104,13 @@ pub(crate) fn to_network(
             .into_iter()
             .map(|[x, y]| [x as f32, y as f32])
             .collect()),
-        Queries2d::Subpixel(q) => {
-            // The one rule for pixel queries (the integer path checks it in the scaling).
-            unicorrn_model::check_queries(q, w, h)?;
-            let (sx, sy) = (scale(w, net.0), scale(h, net.1));
-            Ok(q.iter()
-                .map(|&[x, y]| [x as f32 / sx, y as f32 / sy])
-                .collect())
-        }
+        Queries2d::Subpixel(q) => Ok(downscale_queries(q, (w, h), net)?),
     }
 }
 
 pub(crate) fn query_mat(q: &[[f32; 2]]) -> Result<Mat, PipelineError> {
     Mat::from_vec(q.iter().flatten().copied().collect(), q.len(), 2)
-        .map_err(|e| PipelineError::input("queries", e.to_string()))
+        .map_err(|e| PipelineError::input(InputName::Queries, e.to_string()))
 }
 
 /// Normalised image predictions `(x/W, y/H)` to pixels of an image of `size`, through the
@@ -128,13 +120,13 @@ pub(crate) fn to_image_pixels(
     network: (usize, usize),
     size: (usize, usize),
 ) -> Vec<[f32; 2]> {
-    let (sx, sy) = (scale(size.0, network.0), scale(size.1, network.1));
-    (0..corr.rows())
-        .map(|i| {
-            let r = corr.row(i);
-            [r[0] * network.0 as f32 * sx, r[1] * network.1 as f32 * sy]
-        })
-        .collect()
+    let px = corr_to_pixels(corr, network.0, network.1);
+    upscale_predictions(&pairs(&px), size, network)
+}
+
+/// The rows of an `(N, 2)` matrix.
+fn pairs(m: &Mat) -> Vec<[f32; 2]> {
+    m.as_ref().iter_rows().map(|r| [r[0], r[1]]).collect()
 }
 
 fn widen(p: &[[f32; 2]]) -> Vec<[f64; 2]> {
@@ -191,7 +183,7 @@ pub fn match_coarse_to_fine(
     let coarse = match_coarse(model, a, b, queries, options)?;
     let Coords::Pixels(coarse_px) = &coarse.matches else {
         return Err(PipelineError::input(
-            "matches",
+            InputName::Matches,
             "coarse matches are not pixels",
         ));
     };
@@ -207,11 +199,11 @@ pub fn match_coarse_to_fine(
         let img1 = crop1
             .clone()
             .into_vit()
-            .map_err(|e| PipelineError::input("crop", e.to_string()))?;
+            .map_err(|e| PipelineError::input(InputName::Crop, e.to_string()))?;
         let img2 = crop2
             .clone()
             .into_vit()
-            .map_err(|e| PipelineError::input("crop", e.to_string()))?;
+            .map_err(|e| PipelineError::input(InputName::Crop, e.to_string()))?;
         let q: Vec<[f32; 2]> = local.iter().map(|&[x, y]| [x as f32, y as f32]).collect();
         let out = model.forward(
             Input::Image(&img1),
@@ -282,20 +274,13 @@ pub fn match_cycle(
         Some(q) => {
             if q.is_empty() {
                 return Err(PipelineError::input(
-                    "queries",
+                    InputName::Queries,
                     "no query points were given",
                 ));
             }
-            let f = q.to_f64();
-            unicorrn_model::check_queries(&f, orig_a.0, orig_a.1)?;
-            let (sx, sy) = (scale(orig_a.0, net_a.0), scale(orig_a.1, net_a.1));
-            f.iter()
-                .map(|&[x, y]| {
-                    [
-                        (x as f32 / sx).round_ties_even() as i32,
-                        (y as f32 / sy).round_ties_even() as i32,
-                    ]
-                })
+            downscale_queries(&q.to_f64(), orig_a, net_a)?
+                .into_iter()
+                .map(|p| p.map(|v| v.round_ties_even() as i32))
                 .collect()
         }
     };
@@ -308,10 +293,9 @@ pub fn match_cycle(
     let fwd = finite::model_output(fwd, "the model (image A → image B)")?;
     // A NaN returned match would silently fail the radius test: refused as well.
     let back = finite::model_output(back, "the model (back from image B → image A)")?;
+    let returned = pairs(&corr_to_pixels(&back.corr, net_a.0, net_a.1));
     let mut kept = Vec::new();
-    for (i, q) in qf.iter().enumerate() {
-        let r = back.corr.row(i);
-        let (bx, by) = (r[0] * net_a.0 as f32, r[1] * net_a.1 as f32);
+    for (i, (q, [bx, by])) in qf.iter().zip(returned).enumerate() {
         let d = f64::from(((bx - q[0]).powi(2) + (by - q[1]).powi(2)).sqrt());
         if d < radius_px {
             kept.push(i);

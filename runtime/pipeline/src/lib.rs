@@ -15,7 +15,7 @@
 //!   `unicorrn` commands and the server both make; [`run`] prepares its sides and calls the
 //!   pipeline of its direction, returning a [`Response`]. The official defaults
 //!   ([`PIXEL_GRID_STEP`], [`CYCLE_RADIUS_PX`], [`VOXEL_SIZE`], …) live there once.
-//! * [`PipelineError`] names the stage and the input that was refused.
+//! * [`PipelineError`] names the stage and the input that was refused ([`InputName`]).
 #![forbid(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -34,7 +34,7 @@ mod prepare;
 mod request;
 
 pub use clouds::{locate, locate_reverse, register};
-pub use error::PipelineError;
+pub use error::{InputName, PipelineError};
 pub use images::{Queries2d, grid_queries, match_coarse, match_coarse_to_fine, match_cycle};
 pub use matches::{Coords, MatchSet};
 pub use pose::{camera_pose, relative_pose, rigid_pose};

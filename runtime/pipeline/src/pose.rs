@@ -6,16 +6,16 @@ use unicorrn_geometry::{
     pnp_ransac, rigid_ransac,
 };
 
-use crate::{Coords, MatchSet, PipelineError};
+use crate::{Coords, InputName, MatchSet, PipelineError};
 
-fn pixels<'a>(c: &'a Coords, what: &'static str) -> Result<&'a [[f64; 2]], PipelineError> {
+fn pixels(c: &Coords, what: InputName) -> Result<&[[f64; 2]], PipelineError> {
     match c {
         Coords::Pixels(p) => Ok(p),
         Coords::Points(_) => Err(PipelineError::input(what, "expected pixels, found points")),
     }
 }
 
-fn points<'a>(c: &'a Coords, what: &'static str) -> Result<&'a [[f64; 3]], PipelineError> {
+fn points(c: &Coords, what: InputName) -> Result<&[[f64; 3]], PipelineError> {
     match c {
         Coords::Points(p) => Ok(p),
         Coords::Pixels(_) => Err(PipelineError::input(what, "expected points, found pixels")),
@@ -32,8 +32,8 @@ pub fn rigid_pose(
     set: &MatchSet,
     options: &RansacOptions,
 ) -> Result<RansacEstimate<RigidTransform>, PipelineError> {
-    let src = points(&set.queries, "queries")?;
-    let tgt = points(&set.matches, "matches")?;
+    let src = points(&set.queries, InputName::Queries)?;
+    let tgt = points(&set.matches, InputName::Matches)?;
     rigid_ransac(src, tgt, options).map_err(PipelineError::geometry("rigid RANSAC"))
 }
 
@@ -54,7 +54,7 @@ pub fn camera_pose(
         }
         _ => {
             return Err(PipelineError::input(
-                "matches",
+                InputName::Matches,
                 "a camera pose needs pixels on one side and points on the other",
             ));
         }
@@ -74,8 +74,8 @@ pub fn relative_pose(
     intrinsics: &Intrinsics,
     options: &RansacOptions,
 ) -> Result<RansacEstimate<RelativePose>, PipelineError> {
-    let p1 = pixels(&set.queries, "queries")?;
-    let p2 = pixels(&set.matches, "matches")?;
+    let p1 = pixels(&set.queries, InputName::Queries)?;
+    let p2 = pixels(&set.matches, InputName::Matches)?;
     essential_ransac(p1, p2, intrinsics, intrinsics, options)
         .map_err(PipelineError::geometry("essential RANSAC"))
 }

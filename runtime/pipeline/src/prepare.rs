@@ -5,7 +5,7 @@
 use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
 use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
 
-use crate::PipelineError;
+use crate::{InputName, PipelineError};
 
 /// The official voxel size of the point grid (the config's `VOXEL_SIZE: 0.02`), in the
 /// units the model sees: normalised for registration, the cloud's own for localisation.
@@ -50,7 +50,7 @@ pub fn prepare_image(
     let full = RgbImage::new(width, height, rgb.to_vec())?;
     let network = resized
         .into_vit()
-        .map_err(|e| PipelineError::input("image", e.to_string()))?;
+        .map_err(|e| PipelineError::input(InputName::Image, e.to_string()))?;
     Ok(PreparedImage { network, full })
 }
 
@@ -124,7 +124,7 @@ impl PreparedCloud {
 /// coincide;
 /// [`PipelineError::Geometry`] when a grid index does not fit an `i32`.
 pub fn prepare_cloud(
-    what: &'static str,
+    what: InputName,
     points: &[[f32; 3]],
     role: CloudRole,
     grid_size: f64,

@@ -10,9 +10,9 @@ use unicorrn_model::{ForwardOptions, OrderSchedule, Par, UniCorrn};
 
 use crate::fine::FineOptions;
 use crate::{
-    CloudRole, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d, VOXEL_SIZE,
-    grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine, match_cycle,
-    prepare_cloud, prepare_image, register,
+    CloudRole, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d,
+    VOXEL_SIZE, grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine,
+    match_cycle, prepare_cloud, prepare_image, register,
 };
 
 /// The official grid step of pixel queries on the source image, in its own pixels.
@@ -244,7 +244,7 @@ fn ready(
                 CloudRole::Registration
             };
             // Named "cloud": the side is added in front ("source cloud: point 3 …").
-            prepare_cloud("cloud", points, role, voxel_size).map(Ready::Cloud)
+            prepare_cloud(InputName::Cloud, points, role, voxel_size).map(Ready::Cloud)
         }
     };
     prepared.map_err(|error| PipelineError::Side {
@@ -260,7 +260,7 @@ fn ready(
 pub fn evenly_spaced(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, PipelineError> {
     if max == 0 {
         return Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             "at least one source point must be queried",
         ));
     }
@@ -316,7 +316,7 @@ pub fn run(model: &UniCorrn, request: &Request<'_>) -> Result<Response, Pipeline
                 Mode::Cycle { radius } => Some(radius.unwrap_or(CYCLE_RADIUS_3D)),
                 Mode::CoarseToFine => {
                     return Err(PipelineError::input(
-                        "mode",
+                        InputName::Mode,
                         "coarse-to-fine refines image matches; cloud → cloud takes coarse or cycle",
                     ));
                 }
@@ -342,7 +342,7 @@ fn only_coarse(mode: Mode, direction: &str) -> Result<(), PipelineError> {
     match mode {
         Mode::Coarse => Ok(()),
         _ => Err(PipelineError::input(
-            "mode",
+            InputName::Mode,
             format!("{direction} takes only coarse matching"),
         )),
     }
@@ -391,11 +391,11 @@ fn pixel_queries(queries: &Queries, image: &PreparedImage) -> Result<Queries2d, 
             Ok(Queries2d::Integer(grid_queries(width, height, *step)?))
         }
         Queries::NetworkGrid { .. } => Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             "a network grid is laid only in image → image cycle mode",
         )),
         Queries::Points(_) | Queries::SourcePoints { .. } => Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             "points were given, but the source is an image (expected pixels)",
         )),
     }
@@ -407,7 +407,7 @@ fn point_queries(queries: &Queries, source: &Side<'_>) -> Result<Vec<[f32; 3]>, 
         (Queries::Points(q), _) => Ok(q.clone()),
         (Queries::SourcePoints { max }, Side::Cloud(points)) => evenly_spaced(points, *max),
         _ => Err(PipelineError::input(
-            "queries",
+            InputName::Queries,
             "pixels were given, but the source is a cloud (expected points)",
         )),
     }

@@ -10,7 +10,7 @@ use unicorrn_model::{
 };
 use unicorrn_nn::NoProbe;
 use unicorrn_pipeline::{
-    CloudRole, Coords, PipelineError, Queries2d, VOXEL_SIZE, grid_queries, match_coarse,
+    CloudRole, Coords, InputName, PipelineError, Queries2d, VOXEL_SIZE, grid_queries, match_coarse,
     match_cycle, prepare_cloud, prepare_image, register,
 };
 use unicorrn_tensor::Mat;
@@ -65,7 +65,8 @@ fn narrow(p: &[[f64; 3]]) -> Vec<[f32; 3]> {
 fn registration_clouds_are_normalised_then_gridded_as_the_official_dataset() {
     for side in ["src", "tgt"] {
         let raw = narrow(&read_ply(&asset(&format!("modelnet_pair/{side}.ply"))).unwrap());
-        let cloud = prepare_cloud("cloud", &raw, CloudRole::Registration, VOXEL_SIZE).unwrap();
+        let cloud =
+            prepare_cloud(InputName::Cloud, &raw, CloudRole::Registration, VOXEL_SIZE).unwrap();
         let read = |name: String| read_npy(&asset(&name)).unwrap();
         let want_points = read(format!("modelnet_pair/{side}_pcd.npy"));
         let want_grid = read(format!("modelnet_pair/{side}_grid_coord.npy"));
@@ -94,12 +95,12 @@ fn registration_clouds_are_normalised_then_gridded_as_the_official_dataset() {
 #[test]
 fn localisation_clouds_are_gridded_raw_then_normalised() {
     let raw = narrow(&read_ply(&asset("modelnet_pair/src.ply")).unwrap());
-    let cloud = prepare_cloud("cloud", &raw, CloudRole::Localisation, VOXEL_SIZE).unwrap();
+    let cloud = prepare_cloud(InputName::Cloud, &raw, CloudRole::Localisation, VOXEL_SIZE).unwrap();
     assert_eq!(
         cloud.batch.grid(),
         voxel_coords(&raw, VOXEL_SIZE).unwrap().as_slice()
     );
-    let reg = prepare_cloud("cloud", &raw, CloudRole::Registration, VOXEL_SIZE).unwrap();
+    let reg = prepare_cloud(InputName::Cloud, &raw, CloudRole::Registration, VOXEL_SIZE).unwrap();
     assert_eq!(cloud.batch.coord(), reg.batch.coord());
     assert_ne!(
         cloud.batch.grid(),
@@ -128,10 +129,10 @@ fn degenerate_clouds_are_refused_by_name() {
     ];
     for (said, points) in cases {
         for role in [CloudRole::Registration, CloudRole::Localisation] {
-            match prepare_cloud("source cloud", &points, role, VOXEL_SIZE) {
+            match prepare_cloud(InputName::SourceCloud, &points, role, VOXEL_SIZE) {
                 Err(
                     e @ PipelineError::Input {
-                        input: "source cloud",
+                        input: InputName::SourceCloud,
                         ..
                     },
                 ) => {
@@ -268,14 +269,14 @@ fn cycle_filters_keep_exactly_what_returns_within_the_radius() {
             .collect::<Vec<[f32; 3]>>()
     };
     let src = prepare_cloud(
-        "src",
+        InputName::SourceCloud,
         &cloud("input.src_points"),
         CloudRole::Registration,
         VOXEL_SIZE,
     )
     .unwrap();
     let tgt = prepare_cloud(
-        "tgt",
+        InputName::TargetCloud,
         &cloud("input.tgt_points"),
         CloudRole::Registration,
         VOXEL_SIZE,

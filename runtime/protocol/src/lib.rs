@@ -12,8 +12,8 @@
 //!   payload and the server's [`Limits`] without reading it, then the sections borrowed; the
 //!   value rules (finite points and queries) are left to the handler that reads them;
 //! - [`error`]: one [`ErrorCode`] per broken rule, with the [`Field`] it is in;
-//! - [`rules`]: where queries may lie, one rule per kind of query, shared with the model's
-//!   pre-processing and the pipelines.
+//! - [`rules`]: where queries may lie, one rule per kind of query, and how a pixel query
+//!   scales to the network image, shared with the model's pre-processing and the pipelines.
 //!
 //! # Example
 //! The server's checks refuse a header that does not fit its payload, naming the rule.
@@ -60,7 +60,7 @@ pub use header::{
     RequestHeader, ResponseHeader, SECTION_ALIGN, Section, Status,
 };
 pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
-pub use rules::{pixel_query_inside, point_index_inside, point_query_valid};
+pub use rules::{network_scale, pixel_query_inside, point_index_inside, point_query_valid};
 pub use validate::{
     ImageView, Limits, Options, Queries, Side, ValidRequest, first_non_finite, validate_request,
 };

@@ -12,6 +12,10 @@
 //!   query with the cloud's statistics and refuses what overflows).
 //! - A **point-index query** (the grid over a cloud's points) names point `i` of an
 //!   `N`-point cloud: `i < N`.
+//! - A pixel query **moves between an image and the network image** by one factor per
+//!   axis, [`network_scale`]: network pixels are image pixels divided by it, image pixels
+//!   network pixels times it, in f32 (the model's pre-processing and the server's grid
+//!   both use it).
 
 /// Whether the pixel query `(x, y)` lies on a `width × height` image, edges included:
 /// `0 ≤ x ≤ width` and `0 ≤ y ≤ height` (NaN is outside, `-0.0` inside).
@@ -35,6 +39,15 @@ pub fn point_query_valid(p: &[f32]) -> bool {
 #[must_use]
 pub fn point_index_inside(index: usize, points: usize) -> bool {
     index < points
+}
+
+/// The factor of one axis between an `image`-pixel side and the `network`-pixel side it is
+/// resized to, `image / network`, as the official code computes it: a Python float (f64)
+/// that torch casts to f32 before the f32 arithmetic.
+#[must_use]
+pub fn network_scale(image: usize, network: usize) -> f32 {
+    // `as f64` is exact for any size an image can have (below 2⁵³).
+    (image as f64 / network as f64) as f32
 }
 
 #[cfg(test)]
@@ -61,6 +74,15 @@ mod tests {
         // The f32 just above W (as the wire carries it) is outside too.
         let above32 = f32::from_bits(640f32.to_bits() + 1);
         assert!(!pixel_query_inside(f64::from(above32), 0.0, w, h));
+    }
+
+    #[test]
+    fn the_network_scale_is_the_f64_ratio_rounded_to_f32() {
+        assert_eq!(network_scale(640, 512), 1.25);
+        assert_eq!(network_scale(400, 512), 0.781_25);
+        // 1/3 rounded once, from f64, not computed in f32.
+        assert_eq!(network_scale(1, 3), (1.0f64 / 3.0) as f32);
+        assert_eq!(network_scale(0, 512), 0.0);
     }
 
     #[test]

@@ -18,7 +18,7 @@ use crate::error::{ErrorCode, Field, Violation};
 use crate::header::{
     Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, PixelFormat, QueryMode, RequestHeader, Section,
 };
-use crate::rules::{pixel_query_inside, point_index_inside};
+use crate::rules::{network_scale, pixel_query_inside, point_index_inside};
 use crate::{MAGIC, PROTOCOL_VERSION};
 
 /// What a server accepts. Requests past any of these are refused with their own code.
@@ -224,9 +224,9 @@ impl ValidRequest<'_> {
                 let columns = (width / step) as usize;
                 let (row, column) = (i / columns, i % columns);
                 // Network pixels scaled to the source image and truncated, in f32 with the
-                // scale rounded from f64: the model's `upscale_int_queries`.
+                // one scale: the model's `upscale_int_queries`.
                 let scale =
-                    |image: u32, network: u32| (f64::from(image) / f64::from(network)) as f32;
+                    |image: u32, network: u32| network_scale(image as usize, network as usize);
                 let (sx, sy) = (scale(image.width, width), scale(image.height, height));
                 out[0] = ((column * step as usize) as f32 * sx) as i32 as f32;
                 out[1] = ((row * step as usize) as f32 * sy) as i32 as f32;

@@ -20,8 +20,8 @@ use unicorrn_model::OrderSchedule;
 use unicorrn_model::Par;
 use unicorrn_model::{ForwardOptions, LoadOptions, Precision, UniCorrn};
 use unicorrn_pipeline::{
-    CloudRole, Coords, MatchSet, PreparedImage, Queries2d, VOXEL_SIZE, grid_queries, locate,
-    locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image, register,
+    CloudRole, Coords, InputName, MatchSet, PreparedImage, Queries2d, VOXEL_SIZE, grid_queries,
+    locate, locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image, register,
 };
 use unicorrn_serve::protocol::{ErrorCode, Field, Status};
 use unicorrn_serve::{
@@ -194,9 +194,27 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
     let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
     let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
-    let ca = prepare_cloud("a", &cloud_a, CloudRole::Localisation, VOXEL_SIZE).expect("cloud a");
-    let ra = prepare_cloud("a", &cloud_a, CloudRole::Registration, VOXEL_SIZE).expect("cloud a");
-    let rb = prepare_cloud("b", &cloud_b, CloudRole::Registration, VOXEL_SIZE).expect("cloud b");
+    let ca = prepare_cloud(
+        InputName::SourceCloud,
+        &cloud_a,
+        CloudRole::Localisation,
+        VOXEL_SIZE,
+    )
+    .expect("cloud a");
+    let ra = prepare_cloud(
+        InputName::SourceCloud,
+        &cloud_a,
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .expect("cloud a");
+    let rb = prepare_cloud(
+        InputName::TargetCloud,
+        &cloud_b,
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .expect("cloud b");
     let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
     let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
@@ -219,7 +237,13 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2pcd");
-    let cb = prepare_cloud("b", &cloud_b, CloudRole::Localisation, VOXEL_SIZE).expect("cloud b");
+    let cb = prepare_cloud(
+        InputName::TargetCloud,
+        &cloud_b,
+        CloudRole::Localisation,
+        VOXEL_SIZE,
+    )
+    .expect("cloud b");
     assert_same(
         &reply,
         &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
@@ -408,9 +432,27 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
     let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
     let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
     let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
-    let ra = prepare_cloud("a", &cloud_a, CloudRole::Registration, VOXEL_SIZE).expect("cloud a");
-    let rb = prepare_cloud("b", &cloud_b, CloudRole::Registration, VOXEL_SIZE).expect("cloud b");
-    let cb = prepare_cloud("b", &cloud_b, CloudRole::Localisation, VOXEL_SIZE).expect("cloud b");
+    let ra = prepare_cloud(
+        InputName::SourceCloud,
+        &cloud_a,
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .expect("cloud a");
+    let rb = prepare_cloud(
+        InputName::TargetCloud,
+        &cloud_b,
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .expect("cloud b");
+    let cb = prepare_cloud(
+        InputName::TargetCloud,
+        &cloud_b,
+        CloudRole::Localisation,
+        VOXEL_SIZE,
+    )
+    .expect("cloud b");
     let timeout = Duration::from_secs(120);
     let seed = 5;
     let (mut client, o) = connect(&service, seed);

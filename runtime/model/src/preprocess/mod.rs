@@ -14,4 +14,7 @@ pub use image::{
     normalize_imagenet, normalize_imagenet_rgb8, normalize_resize_rgb8, resize_bilinear,
 };
 pub use npy::{NpyArray, NpyDtype, parse_npy};
-pub use queries::{check_queries, downscale_int_queries, upscale_int_queries, upscale_predictions};
+pub use queries::{
+    check_queries, downscale_int_queries, downscale_queries, upscale_int_queries,
+    upscale_predictions,
+};

@@ -7,12 +7,11 @@
 
 use std::vec::Vec;
 
-use super::PreprocessError;
+// The one scale between an image and the network image (`image / network`, f64 rounded to
+// f32), shared with the wire format's grid.
+use unicorrn_protocol::network_scale as scale;
 
-/// The f32 scale torch uses for `image / network` (a Python float cast to f32).
-fn scale(image: usize, network: usize) -> f32 {
-    (image as f64 / network as f64) as f32
-}
+use super::PreprocessError;
 
 /// Checks every `(x, y)` query lies on the image, edges included: `0 ≤ x ≤ width`,
 /// `0 ≤ y ≤ height`, the one rule for pixel queries ([`unicorrn_protocol::pixel_query_inside`],
@@ -97,6 +96,28 @@ pub fn upscale_int_queries(
         .collect())
 }
 
+/// Sub-pixel queries of a `width × height` image in network pixels: `q / (W1/W)` per axis,
+/// in f32 and not rounded (the official code keeps float queries float).
+///
+/// # Errors
+/// [`PreprocessError::QueryOutsideImage`] for a query outside the source image;
+/// [`PreprocessError::EmptyImage`] for a zero size.
+pub fn downscale_queries(
+    queries: &[[f64; 2]],
+    (width, height): (usize, usize),
+    (net_w, net_h): (usize, usize),
+) -> Result<Vec<[f32; 2]>, PreprocessError> {
+    check_queries(queries, width, height)?;
+    if net_w == 0 || net_h == 0 {
+        return Err(PreprocessError::EmptyImage);
+    }
+    let (sx, sy) = (scale(width, net_w), scale(height, net_h));
+    Ok(queries
+        .iter()
+        .map(|&[x, y]| [x as f32 / sx, y as f32 / sy])
+        .collect())
+}
+
 /// Float predictions in network pixels scaled to a `width × height` image: `p · (W2/W)`
 /// per axis, in f32 (§8.3 step 1 before rounding, §8.4 step 3). Predictions may lie
 /// outside the image; they are not checked.
@@ -130,6 +151,16 @@ mod tests {
         assert_eq!(q, vec![[2, 3], [399, 299]]);
         let p = upscale_predictions(&[[3.0, 5.0]], (400, 300), (512, 384));
         assert_eq!(p, vec![[2.34375, 3.90625]]);
+    }
+
+    #[test]
+    fn sub_pixel_queries_scale_without_rounding() {
+        let q = downscale_queries(&[[0.5, 9.0], [640.0, 480.0]], (640, 480), (512, 384));
+        assert_eq!(q.unwrap(), vec![[0.4, 7.2], [512.0, 384.0]]);
+        assert!(matches!(
+            downscale_queries(&[[0.0, 0.0], [640.5, 0.0]], (640, 480), (512, 384)),
+            Err(PreprocessError::QueryOutsideImage { index: 1, .. })
+        ));
     }
 
     #[test]
