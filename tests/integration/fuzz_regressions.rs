@@ -168,7 +168,7 @@ fn csv() {
     replay("csv", |_, bytes| {
         let text = String::from_utf8_lossy(bytes);
         for cols in [4, 5, 6] {
-            if let Ok(rows) = unicorrn_cli::solve::read_rows(&text, cols) {
+            if let Ok(rows) = unicorrn_model::parse_csv_rows(&text, cols) {
                 assert!(
                     rows.iter()
                         .all(|r| r.len() == cols && r.iter().all(|v| v.is_finite()))

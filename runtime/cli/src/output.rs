@@ -1,4 +1,6 @@
-//! Match tables as JSON, CSV and NPY (`--format`).
+//! Match tables as JSON, CSV and NPY (`--format`): the columns of a [`MatchSet`] here, the
+//! CSV and NPY formats in `unicorrn_model` ([`write_csv`], [`write_npy_f64`]), where their
+//! readers are.
 //!
 //! One row per kept match, always in the same column order: the query's index in the
 //! caller's query list, the query's coordinates (2 pixels or 3 metric), the match's
@@ -9,13 +11,15 @@
 //! shortest round-trip form of the f64; the confidence (an f32) as its shortest f32
 //! decimal in JSON and CSV, and widened exactly to f64 in NPY.
 
-use core::fmt::{self, Write as _};
+use core::fmt;
+use core::iter::once;
 
 use serde_json::{Map, Value};
+use unicorrn_model::{CsvValue, PreprocessError, write_csv, write_npy_f64};
 use unicorrn_pipeline::{Coords, MatchSet};
 
 /// A match table that could not be written.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
 pub enum OutputError {
     /// The columns of a [`MatchSet`] disagree in length.
@@ -29,6 +33,8 @@ pub enum OutputError {
         /// `index.len()`.
         index: usize,
     },
+    /// The format writer refused the table.
+    Format(PreprocessError),
 }
 
 impl fmt::Display for OutputError {
@@ -44,11 +50,19 @@ impl fmt::Display for OutputError {
                 "match set columns disagree: {queries} queries, {matches} matches, \
                  {confidence} confidences, {index} indices"
             ),
+            Self::Format(e) => write!(f, "cannot write the match table: {e}"),
         }
     }
 }
 
-impl core::error::Error for OutputError {}
+impl core::error::Error for OutputError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            Self::Format(e) => Some(e),
+            Self::Lengths { .. } => None,
+        }
+    }
+}
 
 /// Checks that every column of `set` has one entry per match.
 ///
@@ -130,6 +144,25 @@ pub fn column_names(set: &MatchSet) -> Vec<String> {
     names
 }
 
+/// The values of one row, in [`column_names`] order: index, query, match, confidence.
+fn row_values<'a>(
+    (index, query, matched, confidence): (usize, &'a [f64], &'a [f64], f32),
+) -> impl Iterator<Item = CsvValue> + 'a {
+    once(CsvValue::Count(index))
+        .chain(query.iter().chain(matched).map(|&v| CsvValue::F64(v)))
+        .chain(once(CsvValue::F32(confidence)))
+}
+
+/// A row value as NPY stores it: f64, the confidence widened exactly, the index exact up
+/// to 2⁵³.
+fn as_f64(v: CsvValue) -> f64 {
+    match v {
+        CsvValue::Count(i) => i as f64,
+        CsvValue::F64(v) => v,
+        CsvValue::F32(v) => f64::from(v),
+    }
+}
+
 /// The matches as CSV: a header of [`column_names`], then one row per match, `\n`-ended.
 /// Non-finite values are written `NaN`, `inf`, `-inf` (numpy and Python read them).
 ///
@@ -137,17 +170,7 @@ pub fn column_names(set: &MatchSet) -> Vec<String> {
 /// [`OutputError::Lengths`] when the set's columns disagree.
 pub fn to_csv(set: &MatchSet) -> Result<String, OutputError> {
     check_lengths(set)?;
-    let mut out = column_names(set).join(",");
-    out.push('\n');
-    for (index, query, matched, confidence) in rows(set) {
-        // Writing to a String cannot fail.
-        let _ = write!(out, "{index}");
-        for v in query.iter().chain(matched) {
-            let _ = write!(out, ",{v}");
-        }
-        let _ = writeln!(out, ",{confidence}");
-    }
-    Ok(out)
+    Ok(write_csv(&column_names(set), rows(set).map(row_values)))
 }
 
 /// The matches as an NPY v1.0 file: one little-endian f64 (`<f8`) C-order matrix of shape
@@ -160,34 +183,8 @@ pub fn to_csv(set: &MatchSet) -> Result<String, OutputError> {
 pub fn to_npy(set: &MatchSet) -> Result<Vec<u8>, OutputError> {
     check_lengths(set)?;
     let columns = 1 + set.queries.dim() + set.matches.dim() + 1;
-    let dict = format!(
-        "{{'descr': '<f8', 'fortran_order': False, 'shape': ({}, {columns}), }}",
-        set.len()
-    );
-    // Magic (6) + version (2) + header length (2) + dict, space-padded and `\n`-ended so the
-    // data starts on a 64-byte boundary, as numpy writes it.
-    let unpadded = 10 + dict.len() + 1;
-    let header_len = dict.len() + 1 + (64 - unpadded % 64) % 64;
-    let mut out = Vec::with_capacity(10 + header_len + 8 * columns * set.len());
-    out.extend_from_slice(b"\x93NUMPY\x01\x00");
-    // A few dozen bytes: the shape is at most two 20-digit numbers.
-    let len = u16::try_from(header_len).expect("an NPY dict of two integers fits in u16");
-    out.extend_from_slice(&len.to_le_bytes());
-    out.extend_from_slice(dict.as_bytes());
-    out.resize(10 + header_len - 1, b' ');
-    out.push(b'\n');
-    for (index, query, matched, confidence) in rows(set) {
-        // Exact for every index below 2⁵³.
-        let index = index as f64;
-        let values = core::iter::once(index)
-            .chain(query.iter().copied())
-            .chain(matched.iter().copied())
-            .chain(core::iter::once(f64::from(confidence)));
-        for v in values {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    Ok(out)
+    let values: Vec<f64> = rows(set).flat_map(row_values).map(as_f64).collect();
+    write_npy_f64(set.len(), columns, &values).map_err(OutputError::Format)
 }
 
 #[cfg(test)]
@@ -238,28 +235,17 @@ mod tests {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
     }
 
-    /// A reader written from the NPY spec, independent of the writer: the shape and data.
+    /// The shape and data, read back by the workspace's one NPY reader (written apart from
+    /// the writer, and tested on hand-made files).
     fn parse_npy(bytes: &[u8]) -> ((usize, usize), Vec<f64>) {
-        assert_eq!(&bytes[..8], b"\x93NUMPY\x01\x00");
         let len = usize::from(u16::from_le_bytes([bytes[8], bytes[9]]));
         assert_eq!((10 + len) % 64, 0, "data aligned to 64 bytes");
-        let header = core::str::from_utf8(&bytes[10..10 + len]).unwrap();
-        assert!(header.ends_with('\n'));
-        assert!(header.contains("'descr': '<f8'"));
-        assert!(header.contains("'fortran_order': False"));
-        let shape = header.split("'shape': (").nth(1).unwrap();
-        let shape = shape.split(')').next().unwrap();
-        let dims: Vec<usize> = shape
-            .split(',')
-            .map(|d| d.trim().parse().unwrap())
-            .collect();
-        let body = &bytes[10 + len..];
-        assert_eq!(body.len(), 8 * dims[0] * dims[1]);
-        let data = body
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        ((dims[0], dims[1]), data)
+        let array = unicorrn_model::parse_npy(bytes).unwrap();
+        assert_eq!(array.dtype, unicorrn_model::NpyDtype::F8);
+        let &[rows, cols] = array.shape.as_slice() else {
+            panic!("shape {:?}", array.shape)
+        };
+        ((rows, cols), array.values_f64())
     }
 
     #[test]

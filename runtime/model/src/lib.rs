@@ -29,6 +29,9 @@
 //!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
 //!   from [`read_ply`] (ASCII, binary LE or BE), [`read_npy`], [`read_xyz`];
 //!   [`PreprocessError`] names what was refused.
+//! * Tables of numbers, read and written in one place: [`parse_npy`] and [`write_npy_f64`],
+//!   query files ([`parse_query_table`]), correspondence CSVs ([`parse_csv_rows`]) and
+//!   [`write_csv`].
 #![deny(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -66,7 +69,10 @@ pub use load::{
     LoadFileError, Loaded, load_checkpoint, open_checkpoint, parameter_count, read_config,
 };
 pub use model::UniCorrn;
-pub use preprocess::{CLOUD_EXTENSIONS, NpyArray, NpyDtype, parse_npy, read_cloud_file, read_pcd};
+pub use preprocess::{
+    CLOUD_EXTENSIONS, CsvValue, NpyArray, NpyDtype, QueryTable, parse_csv_rows, parse_npy,
+    parse_query_table, read_cloud_file, read_pcd, write_csv, write_npy_f64,
+};
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,
     check_queries, decode_image, downscale_int_queries, downscale_queries, normalize_imagenet,

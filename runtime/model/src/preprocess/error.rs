@@ -40,6 +40,11 @@ pub enum PreprocessError {
         /// What was wrong.
         problem: String,
     },
+    /// A table of numbers (a query file, a correspondence CSV) that could not be read.
+    Table {
+        /// What was wrong, with the line.
+        problem: String,
+    },
     /// A cloud file whose extension names no reader.
     CloudExtension {
         /// The file.
@@ -93,6 +98,7 @@ impl fmt::Display for PreprocessError {
                 write!(f, "{what}: shape overflows ({actual} elements given)")
             }
             Self::Cloud { format, problem } => write!(f, "{format}: {problem}"),
+            Self::Table { problem } => f.write_str(problem),
             Self::CloudExtension { path, supported } => write!(
                 f,
                 "{}: unknown point-cloud extension (read: {supported})",

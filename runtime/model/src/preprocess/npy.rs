@@ -1,6 +1,7 @@
-//! The one NPY reader of the workspace: the header (magic, version, a Python dict with
-//! `descr`, `fortran_order`, `shape`) checked field by field, every size from it computed
-//! with checked arithmetic, and the body borrowed, not copied.
+//! The one NPY reader and writer of the workspace. Reading: the header (magic, version, a
+//! Python dict with `descr`, `fortran_order`, `shape`) checked field by field, every size
+//! from it computed with checked arithmetic, and the body borrowed, not copied. Writing:
+//! f64 matrices as numpy writes them ([`write_npy_f64`]).
 
 use std::string::String;
 use std::vec::Vec;
@@ -227,6 +228,41 @@ pub fn parse_npy(bytes: &[u8]) -> Result<NpyArray<'_>, PreprocessError> {
     Ok(NpyArray { shape, dtype, data })
 }
 
+/// An NPY v1.0 file holding one little-endian f64 (`<f8`) C-order matrix of shape
+/// `(rows, cols)`, `values` row-major. The header dict is space-padded and `\n`-ended so
+/// that the data starts on a 64-byte boundary, as numpy writes it; `numpy.load` and
+/// [`parse_npy`] read it.
+///
+/// # Errors
+/// [`PreprocessError::Shape`] when `values` does not hold `rows · cols` numbers.
+pub fn write_npy_f64(rows: usize, cols: usize, values: &[f64]) -> Result<Vec<u8>, PreprocessError> {
+    let expected = rows.checked_mul(cols);
+    if expected != Some(values.len()) {
+        return Err(PreprocessError::Shape {
+            what: "an NPY matrix",
+            expected,
+            actual: values.len(),
+        });
+    }
+    let dict =
+        std::format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    // Magic (6) + version (2) + header length (2) + dict + `\n`, padded to 64 bytes.
+    let unpadded = 10 + dict.len() + 1;
+    let header_len = dict.len() + 1 + (64 - unpadded % 64) % 64;
+    // Two numbers of at most 20 digits: the dict is under 100 bytes, the header 128.
+    let len = u16::try_from(header_len).expect("an NPY dict of two integers fits in u16");
+    let mut out = Vec::with_capacity(10 + header_len + 8 * values.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&len.to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out.resize(10 + header_len - 1, b' ');
+    out.push(b'\n');
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    Ok(out)
+}
+
 /// The text after `'name':` in the header dict (either quote style).
 fn field<'h>(dict: &'h str, name: &str) -> Result<&'h str, PreprocessError> {
     for q in ['\'', '"'] {
@@ -301,6 +337,32 @@ mod tests {
             &[],
         );
         assert!(problem(parse_npy(&full[..20])).contains("truncated at byte 20"));
+    }
+
+    #[test]
+    fn written_matrices_read_back_aligned_and_short_ones_are_refused() {
+        let values = [1.5, -0.0, f64::NAN, 1e300, 7.0, f64::MIN_POSITIVE];
+        for (rows, cols) in [(2, 3), (3, 2), (0, 7)] {
+            let n = rows * cols;
+            let bytes = write_npy_f64(rows, cols, &values[..n]).unwrap();
+            let len = usize::from(u16::from_le_bytes([bytes[8], bytes[9]]));
+            assert_eq!((10 + len) % 64, 0, "data aligned to 64 bytes");
+            assert_eq!(bytes[10 + len - 1], b'\n');
+            let a = parse_npy(&bytes).unwrap();
+            assert_eq!((a.shape.clone(), a.dtype), (vec![rows, cols], NpyDtype::F8));
+            let back: Vec<u64> = a.values_f64().iter().map(|v| v.to_bits()).collect();
+            let want: Vec<u64> = values[..n].iter().map(|v| v.to_bits()).collect();
+            assert_eq!(back, want);
+        }
+        assert_eq!(
+            write_npy_f64(2, 3, &values[..5]),
+            Err(PreprocessError::Shape {
+                what: "an NPY matrix",
+                expected: Some(6),
+                actual: 5
+            })
+        );
+        assert!(write_npy_f64(usize::MAX, 2, &[]).is_err());
     }
 
     #[test]
