@@ -5,8 +5,9 @@
 //!   `convert`, `download`, `info`, `parity`, `serve`, `request`, `bench`.
 //! * [`run`](mod@run): the commands; [`model`]: which config and weights; [`inputs`]:
 //!   images, clouds and query files; [`progress`]: spinners on stderr.
-//! * Results: [`report`] (the JSON document, poses), [`output`] (JSON / CSV / NPY match
-//!   tables), [`viz`] (PNG pictures and coloured PLY).
+//! * Results: [`report`] (the JSON document, poses), [`output`] (the columns of JSON / CSV /
+//!   NPY match tables; the formats are `unicorrn_model`'s), [`viz`] (PNG pictures and
+//!   coloured PLY, drawn by the private `raster` module: lines, dots, blending).
 //! * [`convert`](mod@convert) (the official checkpoint to safetensors, OUT replaced only
 //!   when it is a regular file), [`download`] (the released checkpoint, resumable),
 //!   [`parity`] (fixture directories), [`solve`] (poses from correspondence files),
@@ -30,6 +31,7 @@ pub mod model;
 pub mod output;
 pub mod parity;
 pub mod progress;
+mod raster;
 pub mod report;
 pub mod run;
 pub mod serve;
