@@ -29,6 +29,9 @@
 //!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
 //!   from [`read_ply`] (ASCII, binary LE or BE), [`read_npy`], [`read_xyz`];
 //!   [`PreprocessError`] names what was refused.
+//! * Tables of numbers, read and written in one place: [`parse_npy`] and [`write_npy_f64`],
+//!   query files ([`parse_query_table`]), correspondence CSVs ([`parse_csv_rows`]) and
+//!   [`write_csv`].
 #![deny(unsafe_code)]
 #![allow(
     clippy::std_instead_of_core,
@@ -66,10 +69,13 @@ pub use load::{
     LoadFileError, Loaded, load_checkpoint, open_checkpoint, parameter_count, read_config,
 };
 pub use model::UniCorrn;
-pub use preprocess::{CLOUD_EXTENSIONS, NpyArray, NpyDtype, parse_npy, read_cloud_file, read_pcd};
+pub use preprocess::{
+    CLOUD_EXTENSIONS, CsvValue, NpyArray, NpyDtype, QueryTable, parse_csv_rows, parse_npy,
+    parse_query_table, read_cloud_file, read_pcd, write_csv, write_npy_f64,
+};
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,
-    check_queries, decode_image, downscale_int_queries, normalize_imagenet,
+    check_queries, decode_image, downscale_int_queries, downscale_queries, normalize_imagenet,
     normalize_imagenet_rgb8, normalize_resize_rgb8, read_npy, read_ply, read_xyz, resize_bilinear,
     upscale_int_queries, upscale_predictions,
 };
@@ -89,3 +95,7 @@ pub use unicorrn_nn::{DType, LoadReport, NoProbe, Probe, WeightSource};
 pub use unicorrn_ptv3::OrderSchedule;
 pub use unicorrn_tensor::Par;
 pub use workspace::Workspace;
+
+/// Normalised image predictions `(x/W, y/H)` to network pixels: the decoder's one
+/// conversion, which the pipelines use too.
+pub use unicorrn_decoder::matching::corr_to_pixels;
