@@ -7,6 +7,7 @@
 
 mod architecture;
 mod bf16_model;
+mod configs;
 mod fuzz_regressions;
 mod hostile_readers;
 mod load;

@@ -359,9 +359,17 @@ fn dims_that_disagree_with_the_weights_are_a_named_load_error() {
         }
         other => panic!("expected a load error, got {:?}", other.map(|_| ())),
     }
-    // A missing field is a config error naming it.
+    // A missing field is a config error naming it, as soon as the config is read.
     let mut json = dir.config();
     json["DECODER"].as_object_mut().unwrap().remove("K");
+    let err = ModelConfig::from_json(&json.to_string()).unwrap_err();
+    assert!(
+        err.field == "DECODER.K" && err.problem == "missing",
+        "{err}"
+    );
+    // A field out of bounds parses, and the load refuses it as a config error.
+    let mut json = dir.config();
+    json["DECODER"]["K"] = 100_000.into();
     let cfg = ModelConfig::from_json(&json.to_string()).unwrap();
     let err = UniCorrn::load(&cfg, &weights).map(|_| ()).unwrap_err();
     assert!(

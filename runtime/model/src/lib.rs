@@ -3,7 +3,8 @@
 //! * [`SafetensorsFile`]: a memory-mapped `.safetensors` checkpoint. Aligned f32 tensors are
 //!   borrowed straight from the map; misaligned ones are copied and f16/bf16 converted, and
 //!   the load report says which.
-//! * [`ModelConfig`]: the official `config.json`, read field by field; [`Preset`]: the shipped
+//! * [`ModelConfig`]: the official `config.json` as typed sections with the official field
+//!   names (a field that is not an official one is an error naming it); [`Preset`]: the shipped
 //!   LARGE stage-2 and tiny configs; [`large_stage2_shapes`]: the LARGE state dict's keys and
 //!   shapes, for random weights (benchmarks without the download).
 //! * [`UniCorrn`]: every module built from the config and the weights (a clean load of every
@@ -53,7 +54,10 @@ mod timing;
 mod workspace;
 pub mod yaml;
 
-pub use config::{ConfigError, ModelConfig, bounds as config_bounds};
+pub use config::{
+    Backbone, ConfigError, Decoder, FeatEncoder, ImageEncoder, ImageUpsampler, ModelConfig,
+    PointEncoder, PointUpsampler, bounds as config_bounds,
+};
 pub use error::{ModelError, ModuleError};
 pub use files::{
     FileError, FileProblem, MAX_CLOUD_FILE_BYTES, MAX_CONFIG_FILE_BYTES, MAX_IMAGE_FILE_BYTES,

@@ -91,7 +91,7 @@ pub fn read_config(path: &Path) -> Result<ModelConfig, LoadFileError> {
         .is_some_and(|x| x.eq_ignore_ascii_case("yaml") || x.eq_ignore_ascii_case("yml"));
     if is_yaml {
         let json = yaml::to_json(&text).map_err(bad)?;
-        ModelConfig::from_json(&json.to_string())
+        ModelConfig::from_value(json)
     } else {
         ModelConfig::from_json(&text)
     }

@@ -282,7 +282,14 @@ mod tests {
             let preset: Value = serde_json::from_str(text).unwrap();
             let mut yaml = String::from("# written by the test\n");
             emit(&preset, 0, &mut yaml);
-            assert_eq!(to_json(&yaml).unwrap(), preset, "{yaml}");
+            let value = to_json(&yaml).unwrap();
+            assert_eq!(value, preset, "{yaml}");
+            // And to the same typed config, every field of it (the official ones the model
+            // does not read included).
+            assert_eq!(
+                crate::ModelConfig::from_value(value).unwrap(),
+                crate::ModelConfig::from_json(text).unwrap()
+            );
         }
     }
 }
