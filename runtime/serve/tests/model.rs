@@ -20,8 +20,9 @@ use unicorrn_model::OrderSchedule;
 use unicorrn_model::Par;
 use unicorrn_model::{ForwardOptions, LoadOptions, Precision, UniCorrn};
 use unicorrn_pipeline::{
-    CloudRole, Coords, InputName, MatchSet, PreparedImage, Queries2d, VOXEL_SIZE, grid_queries,
-    locate, locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image, register,
+    CloudRole, Coords, InputName, MatchSet, PreparedCloud, PreparedImage, Queries2d, VOXEL_SIZE,
+    grid_queries, locate, locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image,
+    register,
 };
 use unicorrn_serve::protocol::{ErrorCode, Field, Status};
 use unicorrn_serve::{
@@ -148,6 +149,50 @@ impl Inputs {
     }
 }
 
+/// [`Inputs`] as the local pipelines take them: both images at the network size `net`, both
+/// clouds for localisation (`ca`, `cb`) and for registration (`ra`, `rb`).
+struct Prepared {
+    pa: PreparedImage,
+    pb: PreparedImage,
+    ca: PreparedCloud,
+    cb: PreparedCloud,
+    ra: PreparedCloud,
+    rb: PreparedCloud,
+}
+
+impl Inputs {
+    fn prepared(&self, net: (usize, usize)) -> Prepared {
+        let (w, h) = (self.w as usize, self.h as usize);
+        let cloud = |name, points: &[[f32; 3]], role| {
+            prepare_cloud(name, points, role, VOXEL_SIZE).expect("the test clouds prepare")
+        };
+        Prepared {
+            pa: prepare_image(w, h, &self.rgb_a, net).expect("image a"),
+            pb: prepare_image(w, h, &self.rgb_b, net).expect("image b"),
+            ca: cloud(
+                InputName::SourceCloud,
+                &self.cloud_a,
+                CloudRole::Localisation,
+            ),
+            cb: cloud(
+                InputName::TargetCloud,
+                &self.cloud_b,
+                CloudRole::Localisation,
+            ),
+            ra: cloud(
+                InputName::SourceCloud,
+                &self.cloud_a,
+                CloudRole::Registration,
+            ),
+            rb: cloud(
+                InputName::TargetCloud,
+                &self.cloud_b,
+                CloudRole::Registration,
+            ),
+        }
+    }
+}
+
 /// A `w × h` image of `rgb`, as the client sends it.
 fn image(w: u32, h: u32, rgb: &[u8]) -> Image<'_> {
     Image {
@@ -183,6 +228,15 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let local = ModelHandler::load(&config, &weights, THREADS, 1024).expect("tiny model");
     let net = (128, 96);
     let model = local.model();
+    let inputs = Inputs::new();
+    let Prepared {
+        pa,
+        pb,
+        ca,
+        cb,
+        ra,
+        rb,
+    } = inputs.prepared(net);
     let Inputs {
         w,
         h,
@@ -190,31 +244,8 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         rgb_b,
         cloud_a,
         cloud_b,
-    } = Inputs::new();
+    } = inputs;
     let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
-    let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
-    let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
-    let ca = prepare_cloud(
-        InputName::SourceCloud,
-        &cloud_a,
-        CloudRole::Localisation,
-        VOXEL_SIZE,
-    )
-    .expect("cloud a");
-    let ra = prepare_cloud(
-        InputName::SourceCloud,
-        &cloud_a,
-        CloudRole::Registration,
-        VOXEL_SIZE,
-    )
-    .expect("cloud a");
-    let rb = prepare_cloud(
-        InputName::TargetCloud,
-        &cloud_b,
-        CloudRole::Registration,
-        VOXEL_SIZE,
-    )
-    .expect("cloud b");
     let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
     let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
@@ -237,13 +268,6 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2pcd");
-    let cb = prepare_cloud(
-        InputName::TargetCloud,
-        &cloud_b,
-        CloudRole::Localisation,
-        VOXEL_SIZE,
-    )
-    .expect("cloud b");
     assert_same(
         &reply,
         &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
@@ -421,6 +445,15 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
     let model = local.model();
     assert_eq!(model.precision(), Precision::Bf16);
     let net = (128, 96);
+    let inputs = Inputs::new();
+    let Prepared {
+        pa,
+        pb,
+        ca: _,
+        cb,
+        ra,
+        rb,
+    } = inputs.prepared(net);
     let Inputs {
         w,
         h,
@@ -428,31 +461,8 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         rgb_b,
         cloud_a,
         cloud_b,
-    } = Inputs::new();
+    } = inputs;
     let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
-    let pa = prepare_image(w as usize, h as usize, &rgb_a, net).expect("image a");
-    let pb = prepare_image(w as usize, h as usize, &rgb_b, net).expect("image b");
-    let ra = prepare_cloud(
-        InputName::SourceCloud,
-        &cloud_a,
-        CloudRole::Registration,
-        VOXEL_SIZE,
-    )
-    .expect("cloud a");
-    let rb = prepare_cloud(
-        InputName::TargetCloud,
-        &cloud_b,
-        CloudRole::Registration,
-        VOXEL_SIZE,
-    )
-    .expect("cloud b");
-    let cb = prepare_cloud(
-        InputName::TargetCloud,
-        &cloud_b,
-        CloudRole::Localisation,
-        VOXEL_SIZE,
-    )
-    .expect("cloud b");
     let timeout = Duration::from_secs(120);
     let seed = 5;
     let (mut client, o) = connect(&service, seed);
