@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use serde_json::{Value, json};
+use unicorrn_model::crc32;
 
 mod support;
 use support::{TempDir, asset, fixture, hostile, s};
@@ -118,21 +119,6 @@ fn match_tiny(a: &Path, b: &Path, more: &[&str]) -> Run {
 
 // ---------------------------------------------------------------------------------------
 // Images.
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
 
 /// A PNG whose header claims `width × height` (colour 0 grey, 2 RGB) over a few bytes of
 /// pixel data: the decoder's own limits let a 22 000² grey image through.

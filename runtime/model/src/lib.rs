@@ -24,7 +24,8 @@
 //!   reference mode, one tolerance), for `unicorrn parity` and the workspace's tests.
 //! * [`PthCheckpoint`]: the official PyTorch `.pth` read directly (zip + pickle subset,
 //!   nothing executed), `ckpt["model"]` only, `module.` stripped; [`convert_pth_to_safetensors`]
-//!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed.
+//!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed;
+//!   [`crc32`] is the zip checksum it verifies.
 //! * Pre-processing as the official inference code (spec §8): [`decode_image`] (PNG/JPEG),
 //!   [`normalize_imagenet`], [`resize_bilinear`] (torch's bilinear, no antialias), query
 //!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
@@ -86,7 +87,7 @@ pub use preprocess::{
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{
     ConvertReport, PthCheckpoint, PthError, convert_pth_to_safetensors,
-    convert_pth_to_safetensors_with,
+    convert_pth_to_safetensors_with, crc32,
 };
 pub use safetensors_file::{CheckpointError, RawTensor, SafetensorsFile};
 pub use timing::{STAGE_NAMES, Stage, StageTimes};

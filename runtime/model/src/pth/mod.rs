@@ -15,6 +15,8 @@
 mod pickle;
 mod zip;
 
+pub use zip::crc32;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};

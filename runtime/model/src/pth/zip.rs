@@ -227,8 +227,9 @@ const fn crc_tables() -> [[u32; 256]; 8] {
     t
 }
 
-/// The zip CRC-32 of `data`, eight bytes per step (about 1 s for the LARGE checkpoint).
-pub(crate) fn crc32(data: &[u8]) -> u32 {
+/// The CRC-32 (ISO-HDLC) that zip entries and PNG chunks carry, of `data`, eight bytes per
+/// step (about 1 s for the LARGE checkpoint). Public for tests that write such files.
+pub fn crc32(data: &[u8]) -> u32 {
     let t = &CRC_TABLES;
     let mut c = !0u32;
     let mut chunks = data.chunks_exact(8);
