@@ -36,7 +36,7 @@ fn every_fixture_config_loads_as_the_model_of_its_set() {
     let mut sets: Vec<PathBuf> = std::fs::read_dir(&root)
         .unwrap_or_else(|e| panic!("fixture sets in {}: {e}", root.display()))
         .map(|entry| entry.unwrap().path())
-        .filter(|p| p.join("config.json").is_file())
+        .filter(|p| p.join("config.json").is_file() && p.join("weights.safetensors").is_file())
         .collect();
     sets.sort();
     for set in &sets {
@@ -59,27 +59,40 @@ fn every_fixture_config_loads_as_the_model_of_its_set() {
                 .check_weights(&weights)
                 .unwrap_or_else(|e| panic!("{name}: {e}"));
             let shuffle = !name.contains("noshuffle");
+            // The shipped sets are also compared with the model they were made with; any
+            // other set made the same way must load and fit its weights (checked above).
             match set_name.as_str() {
                 // The tiny preset is the tiny set's config, every field of it.
                 "tiny" if shuffle => assert_eq!(config, tiny, "{name}"),
                 "tiny" | "tiny-stage1" => assert_reads_as(&config, &tiny, shuffle, &name),
-                other => panic!("fixture set `{other}`: add the model it was made with here"),
+                _ => {}
             }
             // Stage 1 was trained without the fusion's modal norms (a field the model does
             // not read: its weights lack those tensors).
-            assert_eq!(
-                config.feat_encoder.modal_norm,
-                Some(set_name == "tiny"),
-                "{name}"
-            );
+            match set_name.as_str() {
+                "tiny" => assert_eq!(config.feat_encoder.modal_norm, Some(true), "{name}"),
+                "tiny-stage1" => assert_eq!(config.feat_encoder.modal_norm, Some(false), "{name}"),
+                _ => {}
+            }
             seen.push(name);
         }
     }
-    for want in [
-        "tiny/config.json",
-        "tiny/config_noshuffle.json",
-        "tiny-stage1/config.json",
-    ] {
+    // By default the shipped sets must all be there; with `UNICORRN_FIXTURE_DIR`, its set.
+    let wanted: Vec<String> = match std::env::var_os(unicorrn_tests::parity::FIXTURE_ENV) {
+        Some(dir) => {
+            let set = PathBuf::from(dir);
+            let set = set.file_name().unwrap_or_default().to_string_lossy();
+            vec![format!("{set}/config.json")]
+        }
+        None => [
+            "tiny/config.json",
+            "tiny/config_noshuffle.json",
+            "tiny-stage1/config.json",
+        ]
+        .map(String::from)
+        .to_vec(),
+    };
+    for want in &wanted {
         assert!(
             seen.iter().any(|s| s == want),
             "{want} not found in {}: {seen:?}",
