@@ -1,8 +1,8 @@
 //! The PLY reader (ASCII, binary little- and big-endian) on arbitrary bytes: `read_ply`.
+//!
+//! The steps are `unicorrn_tests::fuzz_entry::ply`, which the regression test replays too.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| {
-    let _ = unicorrn_model::read_ply(data);
-});
+fuzz_target!(|data: &[u8]| unicorrn_tests::fuzz_entry::ply(data));

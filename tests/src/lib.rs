@@ -1,6 +1,7 @@
 //! Support code for the workspace's integration tests (`integration/`).
 //!
 //! * [`repo_root`]: where the workspace lives, so tests can find files by path.
+//! * [`fuzz_entry`]: what each fuzz target does with one input, shared with the replay test.
 //! * [`parity`]: the official fixtures, read by tensor name, and the parity table.
 //! * [`crc32`]: the checksum of zip entries and PNG chunks, for tests that write them.
 #![forbid(unsafe_code)]
@@ -10,6 +11,7 @@
     reason = "test support reads files; std is what it is for"
 )]
 
+pub mod fuzz_entry;
 pub mod parity;
 
 use std::path::PathBuf;
