@@ -309,6 +309,17 @@ pub(crate) fn sampson_sq(f: &DMat3, p1: DVec2, p2: DVec2) -> f64 {
     }
 }
 
+/// The normalised image coordinates of `points` in two cameras, the first at the origin and
+/// the second at `x ↦ r·x + t`: the synthetic scenes of the solver tests.
+#[cfg(test)]
+pub(crate) fn two_views(r: DMat3, t: DVec3, points: &[DVec3]) -> (Vec<DVec2>, Vec<DVec2>) {
+    let project = |p: DVec3| p.truncate() / p.z;
+    (
+        points.iter().map(|&p| project(p)).collect(),
+        points.iter().map(|&p| project(r * p + t)).collect(),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,14 +357,7 @@ mod tests {
             DVec3::new(-0.3, -0.4, 6.0),
             DVec3::new(1.1, 0.9, 4.5),
         ];
-        let q1: Vec<DVec2> = pts.iter().map(|p| p.truncate() / p.z).collect();
-        let q2: Vec<DVec2> = pts
-            .iter()
-            .map(|p| {
-                let c = r * *p + t;
-                c.truncate() / c.z
-            })
-            .collect();
+        let (q1, q2) = two_views(r, t, &pts);
         let sols = essential_five_point(&q1, &q2).expect("solutions");
         assert!(sols.len() <= 10);
         let best = sols

@@ -4,15 +4,12 @@
 use alloc::vec::Vec;
 use glam::{DMat3, DVec2, DVec3};
 
-use crate::degeneracy::check_spread2;
 use crate::error::{GeometryError, Result};
 use crate::essential::{epipolar_row, mat_from_row_major, sampson_sq};
 use crate::linalg::{frobenius, smallest_right_singular_vectors, svd3};
 use crate::math::is_positive;
-use crate::point::{Point2, check_pairs, finite2};
-use crate::ransac::{
-    self, Problem, RansacEstimate, RansacOptions, canonical_order, to_caller_indices,
-};
+use crate::point::{Point2, planar_pairs};
+use crate::ransac::{self, Problem, RansacEstimate, RansacOptions, pick, planar_key};
 
 /// Hartley's conditioning: the similarity `T` moving the centroid to the origin and the mean
 /// distance to √2, and the transformed points (`None` if all points coincide).
@@ -46,11 +43,7 @@ pub(crate) fn hartley(points: impl Iterator<Item = DVec2> + Clone) -> Option<(DM
 /// Length mismatch, fewer than 8, NaN; `CoincidentPoints` / `CollinearPoints` for a
 /// degenerate image; [`GeometryError::Decomposition`] if an SVD fails.
 pub fn fundamental_eight_point<P: Point2>(pixels1: &[P], pixels2: &[P]) -> Result<DMat3> {
-    check_pairs("pixels1", pixels1.len(), "pixels2", pixels2.len(), 8)?;
-    let p1 = finite2(pixels1, "pixels1")?;
-    let p2 = finite2(pixels2, "pixels2")?;
-    check_spread2(&p1, "pixels1")?;
-    check_spread2(&p2, "pixels2")?;
+    let (p1, p2) = planar_pairs(("pixels1", pixels1), ("pixels2", pixels2), 8)?;
     let idx: Vec<usize> = (0..p1.len()).collect();
     eight_point(&p1, &p2, &idx).ok_or(GeometryError::Decomposition {
         what: "eight-point SVD",
@@ -86,21 +79,12 @@ pub fn fundamental_ransac<P: Point2>(
     options: &RansacOptions,
 ) -> Result<RansacEstimate<DMat3>> {
     options.validate()?;
-    check_pairs("pixels1", pixels1.len(), "pixels2", pixels2.len(), 8)?;
-    let p1 = finite2(pixels1, "pixels1")?;
-    let p2 = finite2(pixels2, "pixels2")?;
-    check_spread2(&p1, "pixels1")?;
-    check_spread2(&p2, "pixels2")?;
-    let order = canonical_order(p1.len(), |i| [p1[i].x, p1[i].y, p2[i].x, p2[i].y]);
-    let problem = FundamentalProblem {
-        p1: order.iter().map(|&i| p1[i]).collect(),
-        p2: order.iter().map(|&i| p2[i]).collect(),
+    let (p1, p2) = planar_pairs(("pixels1", pixels1), ("pixels2", pixels2), 8)?;
+    let build = |order: &[usize]| FundamentalProblem {
+        p1: pick(&p1, order),
+        p2: pick(&p2, order),
     };
-    let est = ransac::run(&problem, options)?;
-    Ok(RansacEstimate {
-        inliers: to_caller_indices(&order, &est.inliers),
-        ..est
-    })
+    ransac::run_canonical(p1.len(), |i| planar_key(&p1, &p2, i), build, options)
 }
 
 struct FundamentalProblem {

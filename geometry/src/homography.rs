@@ -4,15 +4,13 @@
 use alloc::vec::Vec;
 use glam::{DMat3, DVec2};
 
-use crate::degeneracy::{check_spread2, collinear2};
+use crate::degeneracy::collinear2;
 use crate::error::{GeometryError, Result};
 use crate::essential::mat_from_row_major;
 use crate::fundamental::hartley;
 use crate::linalg::{frobenius, smallest_right_singular_vectors, solve_spd};
-use crate::point::{Point2, check_pairs, finite2};
-use crate::ransac::{
-    self, Problem, RansacEstimate, RansacOptions, canonical_order, to_caller_indices,
-};
+use crate::point::{Point2, planar_pairs};
+use crate::ransac::{self, Problem, RansacEstimate, RansacOptions, pick, planar_key};
 
 /// The homography with `points2[i] ~ H·points1[i]` from four or more correspondences
 /// (normalised direct linear transform), scaled so that `H[2][2] = 1` when it is not ~0
@@ -22,11 +20,7 @@ use crate::ransac::{
 /// Length mismatch, fewer than 4, NaN; `CoincidentPoints` / `CollinearPoints`;
 /// [`GeometryError::Decomposition`] if the SVD fails.
 pub fn homography_dlt<P: Point2>(points1: &[P], points2: &[P]) -> Result<DMat3> {
-    check_pairs("points1", points1.len(), "points2", points2.len(), 4)?;
-    let p1 = finite2(points1, "points1")?;
-    let p2 = finite2(points2, "points2")?;
-    check_spread2(&p1, "points1")?;
-    check_spread2(&p2, "points2")?;
+    let (p1, p2) = planar_pairs(("points1", points1), ("points2", points2), 4)?;
     let idx: Vec<usize> = (0..p1.len()).collect();
     dlt(&p1, &p2, &idx).ok_or(GeometryError::Decomposition {
         what: "homography SVD",
@@ -73,21 +67,12 @@ pub fn homography_ransac<P: Point2>(
     options: &RansacOptions,
 ) -> Result<RansacEstimate<DMat3>> {
     options.validate()?;
-    check_pairs("points1", points1.len(), "points2", points2.len(), 4)?;
-    let p1 = finite2(points1, "points1")?;
-    let p2 = finite2(points2, "points2")?;
-    check_spread2(&p1, "points1")?;
-    check_spread2(&p2, "points2")?;
-    let order = canonical_order(p1.len(), |i| [p1[i].x, p1[i].y, p2[i].x, p2[i].y]);
-    let problem = HomographyProblem {
-        p1: order.iter().map(|&i| p1[i]).collect(),
-        p2: order.iter().map(|&i| p2[i]).collect(),
+    let (p1, p2) = planar_pairs(("points1", points1), ("points2", points2), 4)?;
+    let build = |order: &[usize]| HomographyProblem {
+        p1: pick(&p1, order),
+        p2: pick(&p2, order),
     };
-    let est = ransac::run(&problem, options)?;
-    Ok(RansacEstimate {
-        inliers: to_caller_indices(&order, &est.inliers),
-        ..est
-    })
+    ransac::run_canonical(p1.len(), |i| planar_key(&p1, &p2, i), build, options)
 }
 
 /// Gauss-Newton on `Σ ‖π(H·p₁) − p₂‖²` over `idx`, with `H[2][2]` fixed to 1 (8 unknowns);

@@ -13,9 +13,7 @@ use crate::linalg::{so3_exp, solve_spd};
 use crate::math::is_positive;
 use crate::p3p;
 use crate::point::{Point2, Point3, check_pairs, finite2, finite3};
-use crate::ransac::{
-    self, Problem, RansacEstimate, RansacOptions, canonical_order, to_caller_indices,
-};
+use crate::ransac::{self, Problem, RansacEstimate, RansacOptions, pick};
 use crate::transform::RigidTransform;
 
 /// Fewest correspondences [`pnp_ransac`] accepts: a P3P sample has up to four solutions and
@@ -54,19 +52,17 @@ pub fn pnp_ransac<Px: Point2, W: Point3>(
     let w = finite3(world, "world")?;
     check_spread3(&w, "world")?;
     check_spread2(&px, "pixels")?;
-    let order = canonical_order(px.len(), |i| [px[i].x, px[i].y, w[i].x, w[i].y, w[i].z]);
-    let pixels: Vec<DVec2> = order.iter().map(|&i| px[i]).collect();
-    let problem = PnpProblem {
-        bearings: pixels.iter().map(|p| intrinsics.bearing(*p)).collect(),
-        pixels,
-        world: order.iter().map(|&i| w[i]).collect(),
-        k: *intrinsics,
+    let key = |i: usize| [px[i].x, px[i].y, w[i].x, w[i].y, w[i].z];
+    let build = |order: &[usize]| {
+        let pixels = pick(&px, order);
+        PnpProblem {
+            bearings: pixels.iter().map(|p| intrinsics.bearing(*p)).collect(),
+            pixels,
+            world: pick(&w, order),
+            k: *intrinsics,
+        }
     };
-    let est = ransac::run(&problem, options)?;
-    Ok(RansacEstimate {
-        inliers: to_caller_indices(&order, &est.inliers),
-        ..est
-    })
+    ransac::run_canonical(px.len(), key, build, options)
 }
 
 /// Minimises the squared reprojection error `Σ ‖π(K·(R·Xᵢ + t)) − uᵢ‖²` by Gauss-Newton

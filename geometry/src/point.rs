@@ -90,6 +90,22 @@ pub(crate) fn finite2<P: Point2>(points: &[P], input: &'static str) -> Result<Ve
         .collect()
 }
 
+/// Two paired 2-D inputs as the planar solvers take them, each named `(name, points)`: the
+/// same length, at least `needed` pairs, finite, and each spread out (not all on one point
+/// or one line), checked in that order.
+pub(crate) fn planar_pairs<P: Point2>(
+    (name1, points1): (&'static str, &[P]),
+    (name2, points2): (&'static str, &[P]),
+    needed: usize,
+) -> Result<(Vec<DVec2>, Vec<DVec2>)> {
+    check_pairs(name1, points1.len(), name2, points2.len(), needed)?;
+    let p1 = finite2(points1, name1)?;
+    let p2 = finite2(points2, name2)?;
+    crate::degeneracy::check_spread2(&p1, name1)?;
+    crate::degeneracy::check_spread2(&p2, name2)?;
+    Ok((p1, p2))
+}
+
 /// Checks that two paired inputs have the same length and at least `needed` elements.
 pub(crate) fn check_pairs(
     left: &'static str,

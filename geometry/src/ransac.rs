@@ -18,6 +18,8 @@ use alloc::vec;
 use alloc::vec::Vec;
 use core::cmp::Ordering;
 
+use glam::DVec2;
+
 use crate::error::{GeometryError, Result};
 use crate::math::{self, is_positive};
 use crate::rng::SplitMix64;
@@ -305,6 +307,34 @@ pub(crate) fn canonical_order<const K: usize>(
     // Stable: exact duplicates keep their relative order (they are interchangeable anyway).
     order.sort_by(|&a, &b| compare_keys(&keys[a], &keys[b]));
     order
+}
+
+/// The key of the 2-D–2-D correspondence `i` for [`canonical_order`].
+pub(crate) fn planar_key(p1: &[DVec2], p2: &[DVec2], i: usize) -> [f64; 4] {
+    [p1[i].x, p1[i].y, p2[i].x, p2[i].y]
+}
+
+/// `items` in the order `order` gives (`order[k]` is the index of the `k`-th).
+pub(crate) fn pick<T: Copy>(items: &[T], order: &[usize]) -> Vec<T> {
+    order.iter().map(|&i| items[i]).collect()
+}
+
+/// [`run`] on the `n` correspondences in canonical order (by `key`), so that the estimate
+/// does not depend on the order the caller listed them in: `build` makes the problem from
+/// the permutation (see [`canonical_order`]), and the inliers come back as the caller's
+/// indices, ascending.
+pub(crate) fn run_canonical<P: Problem, const K: usize>(
+    n: usize,
+    key: impl Fn(usize) -> [f64; K],
+    build: impl FnOnce(&[usize]) -> P,
+    options: &RansacOptions,
+) -> Result<RansacEstimate<P::Model>> {
+    let order = canonical_order(n, key);
+    let est = run(&build(&order), options)?;
+    Ok(RansacEstimate {
+        inliers: to_caller_indices(&order, &est.inliers),
+        ..est
+    })
 }
 
 /// Maps inlier indices from canonical order back to the caller's indices, ascending.

@@ -9,9 +9,7 @@ use crate::degeneracy::{check_spread3, collinear3};
 use crate::error::Result;
 use crate::kabsch::procrustes;
 use crate::point::{Point3, check_pairs, finite3};
-use crate::ransac::{
-    self, Problem, RansacEstimate, RansacOptions, canonical_order, to_caller_indices,
-};
+use crate::ransac::{self, Problem, RansacEstimate, RansacOptions, pick};
 use crate::transform::RigidTransform;
 
 /// Finds the rigid transform mapping `source[i]` onto `target[i]` for as many `i` as possible:
@@ -36,19 +34,15 @@ pub fn rigid_ransac<P: Point3>(
     let tgt = finite3(target, "target")?;
     check_spread3(&src, "source")?;
     check_spread3(&tgt, "target")?;
-    let order = canonical_order(src.len(), |i| {
+    let key = |i: usize| {
         let (p, q) = (src[i], tgt[i]);
         [p.x, p.y, p.z, q.x, q.y, q.z]
-    });
-    let problem = RigidProblem {
-        source: order.iter().map(|&i| src[i]).collect(),
-        target: order.iter().map(|&i| tgt[i]).collect(),
     };
-    let est = ransac::run(&problem, options)?;
-    Ok(RansacEstimate {
-        inliers: to_caller_indices(&order, &est.inliers),
-        ..est
-    })
+    let build = |order: &[usize]| RigidProblem {
+        source: pick(&src, order),
+        target: pick(&tgt, order),
+    };
+    ransac::run_canonical(src.len(), key, build, options)
 }
 
 struct RigidProblem {

@@ -6,15 +6,15 @@
 use alloc::vec::Vec;
 use glam::{DMat3, DVec2, DVec3};
 
-use crate::degeneracy::check_spread2;
 use crate::error::{GeometryError, Result};
 use crate::essential::{sampson_sq, solve};
 use crate::intrinsics::Intrinsics;
 use crate::linalg::{frobenius, skew, so3_exp, solve_spd, svd3};
 use crate::math;
-use crate::point::{Point2, check_pairs, finite2};
+use crate::point::{Point2, check_pairs, finite2, planar_pairs};
 use crate::ransac::{
-    self, Problem, RansacEstimate, RansacOptions, canonical_order, to_caller_indices,
+    self, Problem, RansacEstimate, RansacOptions, canonical_order, pick, planar_key,
+    to_caller_indices,
 };
 use crate::transform::RigidTransform;
 
@@ -78,15 +78,11 @@ pub fn essential_ransac_normalized<P: Point2>(
     options: &RansacOptions,
 ) -> Result<RansacEstimate<RelativePose>> {
     options.validate()?;
-    check_pairs("points1", points1.len(), "points2", points2.len(), 5)?;
-    let q1 = finite2(points1, "points1")?;
-    let q2 = finite2(points2, "points2")?;
-    check_spread2(&q1, "points1")?;
-    check_spread2(&q2, "points2")?;
-    let order = canonical_order(q1.len(), |i| [q1[i].x, q1[i].y, q2[i].x, q2[i].y]);
+    let (q1, q2) = planar_pairs(("points1", points1), ("points2", points2), 5)?;
+    let order = canonical_order(q1.len(), |i| planar_key(&q1, &q2, i));
     let problem = EssentialProblem {
-        q1: order.iter().map(|&i| q1[i]).collect(),
-        q2: order.iter().map(|&i| q2[i]).collect(),
+        q1: pick(&q1, &order),
+        q2: pick(&q2, &order),
     };
     let est = ransac::run(&problem, options)?;
     let (pose, in_front) = best_decomposition(&est.model, &problem.q1, &problem.q2, &est.inliers)
@@ -387,14 +383,7 @@ mod tests {
                 )
             })
             .collect();
-        let q1: Vec<DVec2> = pts.iter().map(|p| p.truncate() / p.z).collect();
-        let q2: Vec<DVec2> = pts
-            .iter()
-            .map(|p| {
-                let c = r * *p + t;
-                c.truncate() / c.z
-            })
-            .collect();
+        let (q1, q2) = crate::essential::two_views(r, t, &pts);
         let (pose, n) = recover_pose(&e, &q1, &q2).expect("pose");
         assert_eq!(n, 12);
         assert!(

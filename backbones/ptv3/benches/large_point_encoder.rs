@@ -24,40 +24,6 @@ fn env(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// `n` points on a sphere of radius 0.59 (a closed surface, like a scan), grid-sampled at
-/// 2 cm with the official truncation toward zero, shifted to start at 0.
-fn cloud(n: usize) -> PointBatch {
-    let mut state = 0x1234_5678_9abc_def0u64;
-    let mut uniform = move || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let coord: Vec<[f32; 3]> = (0..n)
-        .map(|_| {
-            // Uniform on the sphere: z uniform in [-1, 1], longitude uniform.
-            let z = 2.0 * uniform() - 1.0;
-            let phi = 2.0 * core::f64::consts::PI * uniform();
-            let rho = (1.0 - z * z).sqrt();
-            [rho * phi.cos(), rho * phi.sin(), z].map(|v| (0.59 * v) as f32)
-        })
-        .collect();
-    let cells: Vec<[i32; 3]> = coord
-        .iter()
-        .map(|p| p.map(|v| (f64::from(v) / 0.02).trunc() as i32))
-        .collect();
-    let min = cells.iter().fold([i32::MAX; 3], |m, c| {
-        [m[0].min(c[0]), m[1].min(c[1]), m[2].min(c[2])]
-    });
-    let grid = cells
-        .iter()
-        .map(|c| [c[0] - min[0], c[1] - min[1], c[2] - min[2]])
-        .collect();
-    PointBatch::from_points(coord, grid, vec![n]).expect("a valid cloud")
-}
-
 fn main() {
     let threads = env("UNICORRN_BENCH_THREADS", 2);
     let reps = env("UNICORRN_BENCH_REPS", 3).max(1);
@@ -89,7 +55,7 @@ fn main() {
         t.elapsed().as_secs_f64()
     );
 
-    let batch = cloud(20_000);
+    let batch = PointBatch::sphere(20_000, 0).expect("a valid cloud");
     let mut voxels = batch.grid().to_vec();
     voxels.sort_unstable();
     voxels.dedup();

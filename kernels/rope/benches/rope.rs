@@ -12,19 +12,6 @@ use unicorrn_tensor::{Mat, Par};
 const DECODER_TOKENS: usize = 96 * 128;
 const DECODER_DIM: usize = 256;
 
-/// Deterministic values in `[-1, 1)`.
-fn pseudo_random(n: usize) -> Vec<f32> {
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    (0..n)
-        .map(|_| {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (state >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-        })
-        .collect()
-}
-
 /// Cell centres of the 96 × 128 decoder map, normalised to (0, 1) (`coord_map4`).
 fn coord_map() -> Vec<[f32; 2]> {
     (0..DECODER_TOKENS)
@@ -36,12 +23,7 @@ fn coord_map() -> Vec<[f32; 2]> {
 }
 
 fn decoder(c: &mut Criterion) {
-    let mut x = Mat::from_vec(
-        pseudo_random(DECODER_TOKENS * DECODER_DIM),
-        DECODER_TOKENS,
-        DECODER_DIM,
-    )
-    .expect("shape");
+    let mut x = Mat::pseudo_random(DECODER_TOKENS, DECODER_DIM, 1);
 
     let rope2 = RopeContinuous2d::new(DECODER_DIM).expect("head dim");
     let pos2 = coord_map();
@@ -61,7 +43,8 @@ fn decoder(c: &mut Criterion) {
     group.finish();
 
     let rope3 = Rope3d::new(DECODER_DIM).expect("head dim");
-    let pos3: Vec<[f32; 3]> = pseudo_random(3 * DECODER_TOKENS)
+    let pos3: Vec<[f32; 3]> = Mat::pseudo_random(DECODER_TOKENS, 3, 2)
+        .data()
         .chunks_exact(3)
         .map(|p| [p[0], p[1], p[2]])
         .collect();
@@ -84,12 +67,7 @@ fn vit(c: &mut Criterion) {
     const DIM: usize = 64;
     let positions: Vec<[u32; 2]> = (0..24u32 * 32).map(|i| [i / 32, i % 32]).collect();
     let rope = RopeVit2d::new(DIM).expect("head dim");
-    let mut x = Mat::from_vec(
-        pseudo_random(positions.len() * HEADS * DIM),
-        positions.len(),
-        HEADS * DIM,
-    )
-    .expect("shape");
+    let mut x = Mat::pseudo_random(positions.len(), HEADS * DIM, 3);
     let mut group = c.benchmark_group("vit2d_768x16x64");
     group.bench_function("table_seq", |b| {
         b.iter(|| rope.table(black_box(&positions), Par::Seq).expect("table"))

@@ -97,8 +97,8 @@ impl BenchInputs {
         let image = |seed| noise_image(IMAGE_HEIGHT, IMAGE_WIDTH, seed).map_err(bad);
         let (image_a, image_b) = (image(1)?, image(2)?);
         let (cloud_a, cloud_b) = (
-            sphere_cloud(CLOUD_POINTS, 1).map_err(bad)?,
-            sphere_cloud(CLOUD_POINTS, 2).map_err(bad)?,
+            PointBatch::sphere(CLOUD_POINTS, 1).map_err(|e| bad(e.to_string()))?,
+            PointBatch::sphere(CLOUD_POINTS, 2).map_err(|e| bad(e.to_string()))?,
         );
         let pixel_queries = pixel_grid(IMAGE_WIDTH, IMAGE_HEIGHT, QUERIES).map_err(bad)?;
         let point_queries = every_nth_point(&cloud_a, QUERIES).map_err(bad)?;
@@ -152,39 +152,6 @@ fn noise_image(h: usize, w: usize, seed: u32) -> Result<Image, String> {
         })
         .collect();
     Image::new(data, h, w).map_err(|e| e.to_string())
-}
-
-/// `n` points on a sphere of radius 0.59 (a closed surface, like a scan), on the 2 cm grid
-/// with the official truncation toward zero, shifted to start at 0.
-fn sphere_cloud(n: usize, seed: u64) -> Result<PointBatch, String> {
-    let mut state = 0x1234_5678_9abc_def0u64 ^ seed;
-    let mut uniform = move || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let coord: Vec<[f32; 3]> = (0..n)
-        .map(|_| {
-            let z = 2.0 * uniform() - 1.0;
-            let phi = 2.0 * core::f64::consts::PI * uniform();
-            let rho = (1.0 - z * z).sqrt();
-            [rho * phi.cos(), rho * phi.sin(), z].map(|v| (0.59 * v) as f32)
-        })
-        .collect();
-    let cells: Vec<[i32; 3]> = coord
-        .iter()
-        .map(|p| p.map(|v| (f64::from(v) / 0.02).trunc() as i32))
-        .collect();
-    let min = cells.iter().fold([i32::MAX; 3], |m, c| {
-        [m[0].min(c[0]), m[1].min(c[1]), m[2].min(c[2])]
-    });
-    let grid = cells
-        .iter()
-        .map(|c| [c[0] - min[0], c[1] - min[1], c[2] - min[2]])
-        .collect();
-    PointBatch::from_points(coord, grid, vec![n]).map_err(|e| e.to_string())
 }
 
 /// `n` pixel queries on a regular grid over a `w × h` image (cell centres).
