@@ -1,54 +1,170 @@
 use alloc::vec;
 use alloc::vec::Vec;
+use core::ops::Range;
 
 use crate::TensorError;
 
-/// Elements a row-major `rows × cols` view with `row_stride` needs in its buffer.
-fn needed_len(rows: usize, cols: usize, row_stride: usize) -> Result<usize, TensorError> {
-    if rows == 0 || cols == 0 {
-        return Ok(0);
-    }
-    (rows - 1)
-        .checked_mul(row_stride)
-        .and_then(|n| n.checked_add(cols))
-        .ok_or(TensorError::Overflow { tensor: "matrix" })
-}
-
-fn check_strided(
-    len: usize,
+/// Where the rows of a row-major `rows × cols` view lie in its buffer: row `i` is the
+/// elements `i · row_stride .. i · row_stride + cols`. The part [`MatRef`] and [`MatMut`]
+/// share; every layout a view holds has been checked against its buffer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Layout {
     rows: usize,
     cols: usize,
     row_stride: usize,
-) -> Result<(), TensorError> {
-    if rows > 1 && row_stride < cols {
-        return Err(TensorError::Invalid {
-            param: "row_stride",
-            requirement: "at least the number of columns",
-        });
+}
+
+impl Layout {
+    /// A `rows × cols` layout without gaps, for a buffer of exactly `len` elements.
+    fn contiguous(len: usize, rows: usize, cols: usize) -> Result<Self, TensorError> {
+        let expected = rows
+            .checked_mul(cols)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        if len != expected {
+            return Err(TensorError::Length {
+                tensor: "matrix",
+                expected,
+                actual: len,
+            });
+        }
+        Ok(Self::dense(rows, cols))
     }
-    let expected = needed_len(rows, cols, row_stride)?;
-    if len < expected {
-        return Err(TensorError::Length {
+
+    /// A layout whose rows are `row_stride` apart, for a buffer of at least the elements
+    /// it reaches.
+    fn strided(
+        len: usize,
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+    ) -> Result<Self, TensorError> {
+        if rows > 1 && row_stride < cols {
+            return Err(TensorError::Invalid {
+                param: "row_stride",
+                requirement: "at least the number of columns",
+            });
+        }
+        let layout = Self {
+            rows,
+            cols,
+            row_stride,
+        };
+        let expected = layout.needed_len()?;
+        if len < expected {
+            return Err(TensorError::Length {
+                tensor: "matrix",
+                expected,
+                actual: len,
+            });
+        }
+        Ok(layout)
+    }
+
+    /// The layout of an owned matrix (its length is `rows · cols` by construction).
+    fn dense(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            row_stride: cols,
+        }
+    }
+
+    /// Elements the buffer must hold: up to the end of the last row.
+    fn needed_len(&self) -> Result<usize, TensorError> {
+        if self.rows == 0 || self.cols == 0 {
+            return Ok(0);
+        }
+        (self.rows - 1)
+            .checked_mul(self.row_stride)
+            .and_then(|n| n.checked_add(self.cols))
+            .ok_or(TensorError::Overflow { tensor: "matrix" })
+    }
+
+    /// The buffer range of row `i`.
+    #[track_caller]
+    fn row(&self, i: usize) -> Range<usize> {
+        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
+        if self.cols == 0 {
+            return 0..0;
+        }
+        let start = i * self.row_stride;
+        start..start + self.cols
+    }
+
+    /// The columns `start .. start + width`: their layout, and the buffer offset they start
+    /// at (`None` when the block has no element).
+    fn columns(&self, start: usize, width: usize) -> Result<(Self, Option<usize>), TensorError> {
+        let end = start
+            .checked_add(width)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        fits("cols", end, self.cols)?;
+        let layout = Self {
+            cols: width,
+            ..*self
+        };
+        let offset = (self.rows > 0 && width > 0).then_some(start);
+        Ok((layout, offset))
+    }
+
+    /// The rows `start .. start + count`, as [`Layout::columns`].
+    fn row_block(&self, start: usize, count: usize) -> Result<(Self, Option<usize>), TensorError> {
+        let end = start
+            .checked_add(count)
+            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
+        fits("rows", end, self.rows)?;
+        let layout = Self {
+            rows: count,
+            ..*self
+        };
+        let offset = (count > 0 && self.cols > 0).then_some(start * self.row_stride);
+        Ok((layout, offset))
+    }
+}
+
+/// A block ending at `end` fits in a dimension of `size`.
+fn fits(dim: &'static str, end: usize, size: usize) -> Result<(), TensorError> {
+    if end > size {
+        return Err(TensorError::Dim {
             tensor: "matrix",
-            expected,
-            actual: len,
+            dim,
+            expected: end,
+            actual: size,
         });
     }
     Ok(())
 }
 
-fn check_contiguous(len: usize, rows: usize, cols: usize) -> Result<(), TensorError> {
-    let expected = rows
-        .checked_mul(cols)
-        .ok_or(TensorError::Overflow { tensor: "matrix" })?;
-    if len != expected {
-        return Err(TensorError::Length {
-            tensor: "matrix",
-            expected,
-            actual: len,
-        });
+/// The part of `data` a sub-view starting at `offset` uses (nothing when `None`).
+fn from_offset(data: &[f32], offset: Option<usize>) -> &[f32] {
+    offset.map_or(&data[..0], |at| &data[at..])
+}
+
+/// [`from_offset`], mutably.
+fn from_offset_mut(data: &mut [f32], offset: Option<usize>) -> &mut [f32] {
+    match offset {
+        Some(at) => &mut data[at..],
+        None => &mut data[..0],
     }
-    Ok(())
+}
+
+/// The shape accessors both views have.
+macro_rules! shape_accessors {
+    () => {
+        /// Number of rows.
+        pub fn rows(&self) -> usize {
+            self.layout.rows
+        }
+
+        /// Number of columns.
+        pub fn cols(&self) -> usize {
+            self.layout.cols
+        }
+
+        /// Distance between the starts of two consecutive rows.
+        pub fn row_stride(&self) -> usize {
+            self.layout.row_stride
+        }
+    };
 }
 
 /// A borrowed row-major `rows × cols` matrix of `f32`.
@@ -59,9 +175,7 @@ fn check_contiguous(len: usize, rows: usize, cols: usize) -> Result<(), TensorEr
 #[derive(Clone, Copy, Debug)]
 pub struct MatRef<'a> {
     data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
+    layout: Layout,
 }
 
 impl<'a> MatRef<'a> {
@@ -70,13 +184,8 @@ impl<'a> MatRef<'a> {
     /// # Errors
     /// [`TensorError::Length`] (named `"matrix"`; rename it with [`TensorError::named`]).
     pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
-        check_contiguous(data.len(), rows, cols)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride: cols,
-        })
+        let layout = Layout::contiguous(data.len(), rows, cols)?;
+        Ok(Self { data, layout })
     }
 
     /// A view whose rows are `row_stride` elements apart.
@@ -90,29 +199,11 @@ impl<'a> MatRef<'a> {
         cols: usize,
         row_stride: usize,
     ) -> Result<Self, TensorError> {
-        check_strided(data.len(), rows, cols, row_stride)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride,
-        })
+        let layout = Layout::strided(data.len(), rows, cols, row_stride)?;
+        Ok(Self { data, layout })
     }
 
-    /// Number of rows.
-    pub fn rows(&self) -> usize {
-        self.rows
-    }
-
-    /// Number of columns.
-    pub fn cols(&self) -> usize {
-        self.cols
-    }
-
-    /// Distance between the starts of two consecutive rows.
-    pub fn row_stride(&self) -> usize {
-        self.row_stride
-    }
+    shape_accessors!();
 
     /// Row `i`.
     ///
@@ -120,18 +211,13 @@ impl<'a> MatRef<'a> {
     /// If `i >= self.rows()`.
     #[track_caller]
     pub fn row(&self, i: usize) -> &'a [f32] {
-        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
-        if self.cols == 0 {
-            return &[];
-        }
-        let start = i * self.row_stride;
-        &self.data[start..start + self.cols]
+        &self.data[self.layout.row(i)]
     }
 
     /// All rows, in order.
     pub fn iter_rows(&self) -> impl ExactSizeIterator<Item = &'a [f32]> + 'a {
         let this = *self;
-        (0..this.rows).map(move |i| this.row(i))
+        (0..this.rows()).map(move |i| this.row(i))
     }
 
     /// The columns `start .. start + width` of every row.
@@ -139,27 +225,10 @@ impl<'a> MatRef<'a> {
     /// # Errors
     /// [`TensorError::Dim`] when the block does not fit.
     pub fn columns(&self, start: usize, width: usize) -> Result<MatRef<'a>, TensorError> {
-        let end = start
-            .checked_add(width)
-            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
-        if end > self.cols {
-            return Err(TensorError::Dim {
-                tensor: "matrix",
-                dim: "cols",
-                expected: end,
-                actual: self.cols,
-            });
-        }
-        let data = if self.rows == 0 || width == 0 {
-            &self.data[..0]
-        } else {
-            &self.data[start..]
-        };
+        let (layout, offset) = self.layout.columns(start, width)?;
         Ok(MatRef {
-            data,
-            rows: self.rows,
-            cols: width,
-            row_stride: self.row_stride,
+            data: from_offset(self.data, offset),
+            layout,
         })
     }
 
@@ -168,56 +237,40 @@ impl<'a> MatRef<'a> {
     /// # Errors
     /// [`TensorError::Dim`] when the block does not fit.
     pub fn row_block(&self, start: usize, count: usize) -> Result<MatRef<'a>, TensorError> {
-        let end = start
-            .checked_add(count)
-            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
-        if end > self.rows {
-            return Err(TensorError::Dim {
-                tensor: "matrix",
-                dim: "rows",
-                expected: end,
-                actual: self.rows,
-            });
-        }
-        let data = if count == 0 || self.cols == 0 {
-            &self.data[..0]
-        } else {
-            &self.data[start * self.row_stride..]
-        };
+        let (layout, offset) = self.layout.row_block(start, count)?;
         Ok(MatRef {
-            data,
-            rows: count,
-            cols: self.cols,
-            row_stride: self.row_stride,
+            data: from_offset(self.data, offset),
+            layout,
         })
     }
 
     /// The elements as one slice, when the rows are packed without gaps.
     pub fn as_contiguous(&self) -> Option<&'a [f32]> {
-        if self.row_stride == self.cols || self.rows <= 1 {
-            Some(&self.data[..self.rows * self.cols])
-        } else {
-            None
-        }
+        let Layout {
+            rows,
+            cols,
+            row_stride,
+        } = self.layout;
+        (row_stride == cols || rows <= 1).then(|| &self.data[..rows * cols])
     }
 
     /// The underlying buffer, trimmed to the last element the view can reach (for handing
     /// the view to a matmul that takes a slice and a stride).
     pub fn raw_parts(&self) -> (&'a [f32], usize) {
-        let len = needed_len(self.rows, self.cols, self.row_stride).unwrap_or(0);
-        (&self.data[..len], self.row_stride)
+        let len = self.layout.needed_len().unwrap_or(0);
+        (&self.data[..len], self.layout.row_stride)
     }
 
     /// An owned, contiguous copy.
     pub fn to_mat(&self) -> Mat {
-        let mut data = Vec::with_capacity(self.rows * self.cols);
+        let mut data = Vec::with_capacity(self.rows() * self.cols());
         for row in self.iter_rows() {
             data.extend_from_slice(row);
         }
         Mat {
             data,
-            rows: self.rows,
-            cols: self.cols,
+            rows: self.rows(),
+            cols: self.cols(),
         }
     }
 }
@@ -226,9 +279,7 @@ impl<'a> MatRef<'a> {
 #[derive(Debug)]
 pub struct MatMut<'a> {
     data: &'a mut [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
+    layout: Layout,
 }
 
 impl<'a> MatMut<'a> {
@@ -237,13 +288,8 @@ impl<'a> MatMut<'a> {
     /// # Errors
     /// [`TensorError::Length`].
     pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
-        check_contiguous(data.len(), rows, cols)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride: cols,
-        })
+        let layout = Layout::contiguous(data.len(), rows, cols)?;
+        Ok(Self { data, layout })
     }
 
     /// A view whose rows are `row_stride` elements apart.
@@ -256,37 +302,17 @@ impl<'a> MatMut<'a> {
         cols: usize,
         row_stride: usize,
     ) -> Result<Self, TensorError> {
-        check_strided(data.len(), rows, cols, row_stride)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride,
-        })
+        let layout = Layout::strided(data.len(), rows, cols, row_stride)?;
+        Ok(Self { data, layout })
     }
 
-    /// Number of rows.
-    pub fn rows(&self) -> usize {
-        self.rows
-    }
-
-    /// Number of columns.
-    pub fn cols(&self) -> usize {
-        self.cols
-    }
-
-    /// Distance between the starts of two consecutive rows.
-    pub fn row_stride(&self) -> usize {
-        self.row_stride
-    }
+    shape_accessors!();
 
     /// A shorter-lived mutable view of the same matrix.
     pub fn reborrow(&mut self) -> MatMut<'_> {
         MatMut {
             data: self.data,
-            rows: self.rows,
-            cols: self.cols,
-            row_stride: self.row_stride,
+            layout: self.layout,
         }
     }
 
@@ -294,9 +320,7 @@ impl<'a> MatMut<'a> {
     pub fn as_ref(&self) -> MatRef<'_> {
         MatRef {
             data: self.data,
-            rows: self.rows,
-            cols: self.cols,
-            row_stride: self.row_stride,
+            layout: self.layout,
         }
     }
 
@@ -306,12 +330,7 @@ impl<'a> MatMut<'a> {
     /// If `i >= self.rows()`.
     #[track_caller]
     pub fn row(&self, i: usize) -> &[f32] {
-        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
-        if self.cols == 0 {
-            return &[];
-        }
-        let start = i * self.row_stride;
-        &self.data[start..start + self.cols]
+        &self.data[self.layout.row(i)]
     }
 
     /// Row `i`, mutably.
@@ -320,12 +339,7 @@ impl<'a> MatMut<'a> {
     /// If `i >= self.rows()`.
     #[track_caller]
     pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
-        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
-        if self.cols == 0 {
-            return &mut [];
-        }
-        let start = i * self.row_stride;
-        &mut self.data[start..start + self.cols]
+        &mut self.data[self.layout.row(i)]
     }
 
     /// The columns `start .. start + width` of every row, mutably.
@@ -333,27 +347,10 @@ impl<'a> MatMut<'a> {
     /// # Errors
     /// [`TensorError::Dim`] when the block does not fit.
     pub fn columns_mut(&mut self, start: usize, width: usize) -> Result<MatMut<'_>, TensorError> {
-        let end = start
-            .checked_add(width)
-            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
-        if end > self.cols {
-            return Err(TensorError::Dim {
-                tensor: "matrix",
-                dim: "cols",
-                expected: end,
-                actual: self.cols,
-            });
-        }
-        let data = if self.rows == 0 || width == 0 {
-            &mut self.data[..0]
-        } else {
-            &mut self.data[start..]
-        };
+        let (layout, offset) = self.layout.columns(start, width)?;
         Ok(MatMut {
-            data,
-            rows: self.rows,
-            cols: width,
-            row_stride: self.row_stride,
+            data: from_offset_mut(self.data, offset),
+            layout,
         })
     }
 
@@ -362,28 +359,10 @@ impl<'a> MatMut<'a> {
     /// # Errors
     /// [`TensorError::Dim`] when the block does not fit.
     pub fn row_block_mut(&mut self, start: usize, count: usize) -> Result<MatMut<'_>, TensorError> {
-        let end = start
-            .checked_add(count)
-            .ok_or(TensorError::Overflow { tensor: "matrix" })?;
-        if end > self.rows {
-            return Err(TensorError::Dim {
-                tensor: "matrix",
-                dim: "rows",
-                expected: end,
-                actual: self.rows,
-            });
-        }
-        let stride = self.row_stride;
-        let data = if count == 0 || self.cols == 0 {
-            &mut self.data[..0]
-        } else {
-            &mut self.data[start * stride..]
-        };
+        let (layout, offset) = self.layout.row_block(start, count)?;
         Ok(MatMut {
-            data,
-            rows: count,
-            cols: self.cols,
-            row_stride: stride,
+            data: from_offset_mut(self.data, offset),
+            layout,
         })
     }
 
@@ -393,32 +372,35 @@ impl<'a> MatMut<'a> {
     /// If `mid > self.rows()`.
     #[track_caller]
     pub fn split_rows_at(self, mid: usize) -> (MatMut<'a>, MatMut<'a>) {
+        let Layout {
+            rows, row_stride, ..
+        } = self.layout;
         assert!(
-            mid <= self.rows,
-            "split at row {mid} of a matrix with {} rows",
-            self.rows
+            mid <= rows,
+            "split at row {mid} of a matrix with {rows} rows"
         );
-        let cut = (mid * self.row_stride).min(self.data.len());
+        let cut = (mid * row_stride).min(self.data.len());
         let (top, bottom) = self.data.split_at_mut(cut);
-        (
-            MatMut {
-                data: top,
+        let top = MatMut {
+            data: top,
+            layout: Layout {
                 rows: mid,
-                cols: self.cols,
-                row_stride: self.row_stride,
+                ..self.layout
             },
-            MatMut {
-                data: bottom,
-                rows: self.rows - mid,
-                cols: self.cols,
-                row_stride: self.row_stride,
+        };
+        let bottom = MatMut {
+            data: bottom,
+            layout: Layout {
+                rows: rows - mid,
+                ..self.layout
             },
-        )
+        };
+        (top, bottom)
     }
 
     /// Sets every element of the view to `value`.
     pub fn fill(&mut self, value: f32) {
-        for i in 0..self.rows {
+        for i in 0..self.rows() {
             self.row_mut(i).fill(value);
         }
     }
@@ -428,9 +410,9 @@ impl<'a> MatMut<'a> {
     /// # Errors
     /// [`TensorError::Dim`] when the shapes differ.
     pub fn copy_from(&mut self, src: MatRef<'_>) -> Result<(), TensorError> {
-        TensorError::check_dim("source", "rows", self.rows, src.rows())?;
-        TensorError::check_dim("source", "cols", self.cols, src.cols())?;
-        for i in 0..self.rows {
+        TensorError::check_dim("source", "rows", self.rows(), src.rows())?;
+        TensorError::check_dim("source", "cols", self.cols(), src.cols())?;
+        for i in 0..self.rows() {
             self.row_mut(i).copy_from_slice(src.row(i));
         }
         Ok(())
@@ -438,8 +420,8 @@ impl<'a> MatMut<'a> {
 
     /// The underlying buffer trimmed to what the view can reach, and the row stride.
     pub fn raw_parts_mut(&mut self) -> (&mut [f32], usize) {
-        let len = needed_len(self.rows, self.cols, self.row_stride).unwrap_or(0);
-        (&mut self.data[..len], self.row_stride)
+        let len = self.layout.needed_len().unwrap_or(0);
+        (&mut self.data[..len], self.layout.row_stride)
     }
 }
 
@@ -490,7 +472,7 @@ impl Mat {
     /// # Errors
     /// [`TensorError::Length`] when `data.len() != rows * cols`.
     pub fn from_vec(data: Vec<f32>, rows: usize, cols: usize) -> Result<Self, TensorError> {
-        check_contiguous(data.len(), rows, cols)?;
+        Layout::contiguous(data.len(), rows, cols)?;
         Ok(Self { data, rows, cols })
     }
 
@@ -534,17 +516,15 @@ impl Mat {
     /// If `i >= self.rows()`.
     #[track_caller]
     pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
-        assert!(i < self.rows, "row {i} of a matrix with {} rows", self.rows);
-        &mut self.data[i * self.cols..(i + 1) * self.cols]
+        let range = Layout::dense(self.rows, self.cols).row(i);
+        &mut self.data[range]
     }
 
     /// A read-only view.
     pub fn as_ref(&self) -> MatRef<'_> {
         MatRef {
             data: &self.data,
-            rows: self.rows,
-            cols: self.cols,
-            row_stride: self.cols,
+            layout: Layout::dense(self.rows, self.cols),
         }
     }
 
@@ -552,9 +532,7 @@ impl Mat {
     pub fn as_mut(&mut self) -> MatMut<'_> {
         MatMut {
             data: &mut self.data,
-            rows: self.rows,
-            cols: self.cols,
-            row_stride: self.cols,
+            layout: Layout::dense(self.rows, self.cols),
         }
     }
 }
