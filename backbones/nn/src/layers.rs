@@ -6,7 +6,7 @@ use alloc::vec::Vec;
 
 use unicorrn_bf16_gemm::{Backend, Bf16Error, F32View, F32ViewMut, PackedBf16};
 use unicorrn_tensor::{
-    Mat, MatMut, MatRef, Par, TensorError, gelu_inplace, layer_norm, layer_norm_inplace,
+    Mat, MatMut, MatRef, Par, Store, TensorError, gelu_inplace, layer_norm, layer_norm_inplace,
 };
 
 use crate::{Param, Precision, WeightPath};
@@ -223,7 +223,9 @@ impl Linear {
     /// As [`Linear::forward`].
     pub fn forward_add(&self, x: MatRef<'_>, out: MatMut<'_>, par: Par) -> Result<(), TensorError> {
         match &self.weight {
-            Weight::F32(w) => unicorrn_tensor::linear_add(x, w.mat(), self.bias(), out, par),
+            Weight::F32(w) => {
+                unicorrn_tensor::linear_store(x, w.mat(), self.bias(), out, Store::Add, par)
+            }
             Weight::Bf16 { packed, backend } => {
                 bf16_linear(x, packed, self.bias(), out, true, *backend, par)
             }

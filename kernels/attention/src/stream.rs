@@ -13,7 +13,7 @@ use alloc::vec::Vec;
 use core::sync::atomic::{AtomicUsize, Ordering};
 
 use unicorrn_bf16_gemm::{F32View, F32ViewMut, product_bf16, round_to_bf16};
-use unicorrn_tensor::{MatMut, MatRef, Par, linear, math, matmul_add, matmul_packed};
+use unicorrn_tensor::{MatMut, MatRef, Par, Store, linear, math, matmul, matmul_packed};
 
 use crate::check::Plan;
 use crate::logits::Logits;
@@ -438,9 +438,14 @@ fn attend_rows(
                         false,
                         p.backend,
                     )?,
-                    (None, Some(p)) => {
-                        matmul_packed(q, p, 0..head_dim, j0..j0 + m, weights.reborrow(), false)?
-                    }
+                    (None, Some(p)) => matmul_packed(
+                        q,
+                        p,
+                        0..head_dim,
+                        j0..j0 + m,
+                        weights.reborrow(),
+                        Store::Overwrite,
+                    )?,
                     (None, None) => {
                         let k = problem
                             .k
@@ -492,13 +497,13 @@ fn attend_rows(
                         )?,
                         (None, Some(p)) => {
                             let w = weights.as_ref();
-                            matmul_packed(w, p, j0..j0 + m, 0..width, dst, true)?;
+                            matmul_packed(w, p, j0..j0 + m, 0..width, dst, Store::Add)?;
                         }
                         (None, None) => {
                             let v = problem.values[s]
                                 .row_block(j0, m)?
                                 .columns(h * width, width)?;
-                            matmul_add(weights.as_ref(), v, dst, Par::Seq)?;
+                            matmul(weights.as_ref(), v, dst, Store::Add, Par::Seq)?;
                         }
                     }
                 }

@@ -13,7 +13,9 @@ use std::time::Instant;
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef};
-use unicorrn_tensor::{Mat, Par, gelu_inplace, layer_norm_inplace, linear, math, matmul_packed};
+use unicorrn_tensor::{
+    Mat, Par, Store, gelu_inplace, layer_norm_inplace, linear, math, matmul_packed,
+};
 
 /// Fastest of the runs of `f` filling about `secs` seconds.
 fn best_secs(secs: f64, mut f: impl FnMut()) -> f64 {
@@ -140,8 +142,15 @@ fn main() {
                         .expect("shapes agree");
                 }
                 2 => {
-                    matmul_packed(x.as_ref(), &packed, 0..k, 0..m, out.as_mut(), false)
-                        .expect("shapes agree");
+                    matmul_packed(
+                        x.as_ref(),
+                        &packed,
+                        0..k,
+                        0..m,
+                        out.as_mut(),
+                        Store::Overwrite,
+                    )
+                    .expect("shapes agree");
                 }
                 3 => {
                     // Weights packed once: each thread takes half the rows, no barrier.
@@ -155,7 +164,8 @@ fn main() {
                                 let rows = xs.len() / k;
                                 let xs = unicorrn_tensor::MatRef::new(xs, rows, k).expect("shape");
                                 let os = unicorrn_tensor::MatMut::new(os, rows, m).expect("shape");
-                                matmul_packed(xs, packed, 0..k, 0..m, os, false).expect("shapes");
+                                matmul_packed(xs, packed, 0..k, 0..m, os, Store::Overwrite)
+                                    .expect("shapes");
                             });
                         }
                     });

@@ -68,7 +68,7 @@ mod view;
 
 pub use activation::{gelu, gelu_inplace};
 pub use error::TensorError;
-pub use linear::{PackedMat, linear, linear_add, matmul, matmul_add, matmul_packed};
+pub use linear::{PackedMat, Store, linear, linear_store, matmul, matmul_packed};
 pub use norm::{layer_norm, layer_norm_inplace};
 pub use par::{Par, about_equal};
 pub use par_rows::par_rows;

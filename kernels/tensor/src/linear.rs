@@ -28,6 +28,22 @@ fn check(
     Ok(())
 }
 
+/// What a product does with its output: overwrite it, or add to it (the residual form
+/// `x = x + proj(y)`, without a temporary).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Store {
+    /// `out = product`.
+    Overwrite,
+    /// `out += product`.
+    Add,
+}
+
+impl Store {
+    fn accumulates(self) -> bool {
+        self == Self::Add
+    }
+}
+
 /// `out = x Wᵀ + b`: `x (n, in)`, `weight (out, in)`, `bias (out)`, `out (n, out)`.
 ///
 /// # Errors
@@ -39,50 +55,40 @@ pub fn linear(
     out: MatMut<'_>,
     par: Par,
 ) -> Result<(), TensorError> {
-    check(&x, &weight, bias, &out)?;
-    matmul_transposed(x, weight, bias, out, false, par);
-    Ok(())
+    linear_store(x, weight, bias, out, Store::Overwrite, par)
 }
 
-/// `out += x Wᵀ + b`, the residual form `x = x + proj(y)`, without a temporary.
+/// [`linear`], overwriting `out` or adding to it as `store` says.
 ///
 /// # Errors
 /// As [`linear`].
-pub fn linear_add(
+pub fn linear_store(
     x: MatRef<'_>,
     weight: MatRef<'_>,
     bias: Option<&[f32]>,
     out: MatMut<'_>,
+    store: Store,
     par: Par,
 ) -> Result<(), TensorError> {
     check(&x, &weight, bias, &out)?;
-    matmul_transposed(x, weight, bias, out, true, par);
+    matmul_transposed(x, weight, bias, out, store.accumulates(), par);
     Ok(())
 }
 
-/// `out = a · b`: `a (n, k)`, `b (k, m)`, `out (n, m)` — the plain product, for attention's
-/// `P · V`. (`linear` is the `x · Wᵀ` form.)
+/// `out = a · b` or `out += a · b` as `store` says: `a (n, k)`, `b (k, m)`, `out (n, m)` —
+/// the plain product, for attention's `P · V`. ([`linear`] is the `x · Wᵀ` form.)
 ///
 /// # Errors
 /// [`TensorError::Dim`] naming `rhs` or `output` when the shapes disagree.
-pub fn matmul(a: MatRef<'_>, b: MatRef<'_>, out: MatMut<'_>, par: Par) -> Result<(), TensorError> {
-    check_plain(&a, &b, &out)?;
-    matmul_plain(a, b, out, false, par);
-    Ok(())
-}
-
-/// `out += a · b`; see [`matmul`].
-///
-/// # Errors
-/// As [`matmul`].
-pub fn matmul_add(
+pub fn matmul(
     a: MatRef<'_>,
     b: MatRef<'_>,
     out: MatMut<'_>,
+    store: Store,
     par: Par,
 ) -> Result<(), TensorError> {
     check_plain(&a, &b, &out)?;
-    matmul_plain(a, b, out, true, par);
+    matmul_plain(a, b, out, store.accumulates(), par);
     Ok(())
 }
 
@@ -266,7 +272,7 @@ impl PackedMat {
     }
 }
 
-/// `out (+)= a · B[depth, cols]` on the calling thread, for a [`PackedMat`] `B`: `a` has
+/// `out = a · B[depth, cols]` (or `+=`, as `store` says) on the calling thread, for a [`PackedMat`] `B`: `a` has
 /// `depth.len()` columns, `out` has `a.rows()` rows and `cols.len()` columns. The same
 /// arithmetic as [`matmul`] on the unpacked block, bit for bit.
 ///
@@ -283,8 +289,9 @@ pub fn matmul_packed(
         allow(unused_mut, reason = "only the std panel path writes through `out`")
     )]
     mut out: MatMut<'_>,
-    accumulate: bool,
+    store: Store,
 ) -> Result<(), TensorError> {
+    let accumulate = store.accumulates();
     if !b.fits(&depth, &cols) {
         return Err(TensorError::Invalid {
             param: "packed block",
@@ -319,11 +326,7 @@ pub fn matmul_packed(
         PackedRepr::Plain(m) => {
             let block = m.as_ref().row_block(depth.start, depth.len())?;
             let block = block.columns(cols.start, cols.len())?;
-            if accumulate {
-                matmul_add(a, block, out, Par::Seq)
-            } else {
-                matmul(a, block, out, Par::Seq)
-            }
+            matmul(a, block, out, store, Par::Seq)
         }
     }
 }
@@ -622,7 +625,7 @@ mod tests {
         linear(xv, wv, Some(&b), out.as_mut(), Par::Seq).unwrap();
         assert_eq!(out.data(), &[8.0, 23.0, 8.0, 27.5]);
         let mut acc = Mat::from_vec(alloc::vec![1.0; 4], 2, 2).unwrap();
-        linear_add(xv, wv, None, acc.as_mut(), Par::Seq).unwrap();
+        linear_store(xv, wv, None, acc.as_mut(), Store::Add, Par::Seq).unwrap();
         assert_eq!(acc.data(), &[-1.0, 4.0, -1.0, 8.5]);
         let mut portable = Mat::zeros(2, 2);
         portable_matmul_transposed(xv, wv, portable.as_mut(), false);
@@ -631,7 +634,7 @@ mod tests {
         let wt = [1.0, 0.5, 0.0, 0.5, -1.0, 0.5];
         let wtv = MatRef::new(&wt, 3, 2).unwrap();
         let mut plain = Mat::zeros(2, 2);
-        matmul(xv, wtv, plain.as_mut(), Par::Seq).unwrap();
+        matmul(xv, wtv, plain.as_mut(), Store::Overwrite, Par::Seq).unwrap();
         assert_eq!(plain, portable);
         let mut plain_portable = Mat::zeros(2, 2);
         portable_matmul(xv, wtv, plain_portable.as_mut(), false);
@@ -675,13 +678,27 @@ mod tests {
             for (acc, p) in [(&mut seq_acc, Par::Seq), (&mut par_acc, two)] {
                 let mut acc = acc.as_mut();
                 let cols = acc.columns_mut(3, m).unwrap();
-                linear_add(x.as_ref(), w.as_ref(), None, cols, p).unwrap();
+                linear_store(x.as_ref(), w.as_ref(), None, cols, Store::Add, p).unwrap();
             }
-            assert_eq!(seq_acc, par_acc, "linear_add {n}x{k}x{m}");
+            assert_eq!(seq_acc, par_acc, "linear_store Add {n}x{k}x{m}");
             let wt = filled(k, m, 5);
             let (mut seq_mm, mut par_mm) = (Mat::zeros(n, m), Mat::zeros(n, m));
-            matmul(x.as_ref(), wt.as_ref(), seq_mm.as_mut(), Par::Seq).unwrap();
-            matmul(x.as_ref(), wt.as_ref(), par_mm.as_mut(), two).unwrap();
+            matmul(
+                x.as_ref(),
+                wt.as_ref(),
+                seq_mm.as_mut(),
+                Store::Overwrite,
+                Par::Seq,
+            )
+            .unwrap();
+            matmul(
+                x.as_ref(),
+                wt.as_ref(),
+                par_mm.as_mut(),
+                Store::Overwrite,
+                two,
+            )
+            .unwrap();
             assert_eq!(seq_mm, par_mm, "matmul {n}x{k}x{m}");
             let mut portable = Mat::zeros(n, m);
             portable_matmul(x.as_ref(), wt.as_ref(), portable.as_mut(), false);
@@ -724,14 +741,10 @@ mod tests {
             let a = filled(37, depth.len(), 12);
             let block = b.as_ref().row_block(depth.start, depth.len()).unwrap();
             let block = block.columns(cols.start, cols.len()).unwrap();
-            for accumulate in [false, true] {
+            for store in [Store::Overwrite, Store::Add] {
                 let start = filled(37, cols.len(), 13);
                 let mut want = start.clone();
-                if accumulate {
-                    matmul_add(a.as_ref(), block, want.as_mut(), Par::Seq).unwrap();
-                } else {
-                    matmul(a.as_ref(), block, want.as_mut(), Par::Seq).unwrap();
-                }
+                matmul(a.as_ref(), block, want.as_mut(), store, Par::Seq).unwrap();
                 for packed in [&plain, &transposed] {
                     assert!(packed.fits(&depth, &cols), "{depth:?} {cols:?}");
                     let mut got = start.clone();
@@ -741,10 +754,10 @@ mod tests {
                         depth.clone(),
                         cols.clone(),
                         got.as_mut(),
-                        accumulate,
+                        store,
                     )
                     .unwrap();
-                    assert_eq!(got, want, "{depth:?} {cols:?} accumulate {accumulate}");
+                    assert_eq!(got, want, "{depth:?} {cols:?} {store:?}");
                 }
             }
         }
@@ -758,7 +771,14 @@ mod tests {
                 assert!(!plain.fits(&depth, &cols), "{depth:?} {cols:?}");
                 let a = filled(3, depth.len(), 1);
                 let mut out = Mat::zeros(3, cols.len());
-                let err = matmul_packed(a.as_ref(), &plain, depth, cols, out.as_mut(), false);
+                let err = matmul_packed(
+                    a.as_ref(),
+                    &plain,
+                    depth,
+                    cols,
+                    out.as_mut(),
+                    Store::Overwrite,
+                );
                 assert!(matches!(
                     err,
                     Err(TensorError::Invalid {

@@ -147,9 +147,34 @@ fn from_offset_mut(data: &mut [f32], offset: Option<usize>) -> &mut [f32] {
     }
 }
 
-/// The shape accessors both views have.
-macro_rules! shape_accessors {
-    () => {
+/// What both views have: the two constructors, which check the shape against the buffer,
+/// and the shape accessors.
+macro_rules! view_basics {
+    ($data:ty) => {
+        /// A contiguous view: `data.len()` must be exactly `rows * cols`.
+        ///
+        /// # Errors
+        /// [`TensorError::Length`] (named `"matrix"`; rename it with [`TensorError::named`]).
+        pub fn new(data: $data, rows: usize, cols: usize) -> Result<Self, TensorError> {
+            let layout = Layout::contiguous(data.len(), rows, cols)?;
+            Ok(Self { data, layout })
+        }
+
+        /// A view whose rows are `row_stride` elements apart.
+        ///
+        /// # Errors
+        /// [`TensorError::Length`] when `data` is too short, [`TensorError::Invalid`] when
+        /// `row_stride < cols` with more than one row.
+        pub fn with_row_stride(
+            data: $data,
+            rows: usize,
+            cols: usize,
+            row_stride: usize,
+        ) -> Result<Self, TensorError> {
+            let layout = Layout::strided(data.len(), rows, cols, row_stride)?;
+            Ok(Self { data, layout })
+        }
+
         /// Number of rows.
         pub fn rows(&self) -> usize {
             self.layout.rows
@@ -179,31 +204,7 @@ pub struct MatRef<'a> {
 }
 
 impl<'a> MatRef<'a> {
-    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
-    ///
-    /// # Errors
-    /// [`TensorError::Length`] (named `"matrix"`; rename it with [`TensorError::named`]).
-    pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
-        let layout = Layout::contiguous(data.len(), rows, cols)?;
-        Ok(Self { data, layout })
-    }
-
-    /// A view whose rows are `row_stride` elements apart.
-    ///
-    /// # Errors
-    /// [`TensorError::Length`] when `data` is too short, [`TensorError::Invalid`] when
-    /// `row_stride < cols` with more than one row.
-    pub fn with_row_stride(
-        data: &'a [f32],
-        rows: usize,
-        cols: usize,
-        row_stride: usize,
-    ) -> Result<Self, TensorError> {
-        let layout = Layout::strided(data.len(), rows, cols, row_stride)?;
-        Ok(Self { data, layout })
-    }
-
-    shape_accessors!();
+    view_basics!(&'a [f32]);
 
     /// Row `i`.
     ///
@@ -283,30 +284,7 @@ pub struct MatMut<'a> {
 }
 
 impl<'a> MatMut<'a> {
-    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
-    ///
-    /// # Errors
-    /// [`TensorError::Length`].
-    pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Result<Self, TensorError> {
-        let layout = Layout::contiguous(data.len(), rows, cols)?;
-        Ok(Self { data, layout })
-    }
-
-    /// A view whose rows are `row_stride` elements apart.
-    ///
-    /// # Errors
-    /// As [`MatRef::with_row_stride`].
-    pub fn with_row_stride(
-        data: &'a mut [f32],
-        rows: usize,
-        cols: usize,
-        row_stride: usize,
-    ) -> Result<Self, TensorError> {
-        let layout = Layout::strided(data.len(), rows, cols, row_stride)?;
-        Ok(Self { data, layout })
-    }
-
-    shape_accessors!();
+    view_basics!(&'a mut [f32]);
 
     /// A shorter-lived mutable view of the same matrix.
     pub fn reborrow(&mut self) -> MatMut<'_> {

@@ -3,8 +3,8 @@
 
 use proptest::prelude::*;
 use unicorrn_tensor::{
-    FeatureMapRef, Mat, MatMut, MatRef, Par, gelu, grid_sample_bilinear_border, layer_norm, linear,
-    linear_add, matmul, softmax_inplace,
+    FeatureMapRef, Mat, MatMut, MatRef, Par, Store, gelu, grid_sample_bilinear_border, layer_norm,
+    linear, linear_store, matmul, softmax_inplace,
 };
 
 /// Naive triple loop in f64: the oracle for both matmul paths.
@@ -66,9 +66,9 @@ proptest! {
             close(row, &e, k);
             prop_assert!(out_buf[i * (m + pad) + m..(i + 1) * (m + pad)].iter().all(|&v| v == 7.0));
         }
-        // linear_add accumulates on top.
+        // Store::Add accumulates on top.
         let mut acc = Mat::from_vec(vec![1.0; n * m], n, m).unwrap();
-        linear_add(x, w, None, acc.as_mut(), par).unwrap();
+        linear_store(x, w, None, acc.as_mut(), Store::Add, par).unwrap();
         let e: Vec<f64> = expect.iter().map(|v| v + 1.0).collect();
         close(acc.data(), &e, k);
     }
@@ -83,7 +83,7 @@ proptest! {
             t
         };
         let mut p = Mat::zeros(7, 5);
-        matmul(av, bv, p.as_mut(), Par::Seq).unwrap();
+        matmul(av, bv, p.as_mut(), Store::Overwrite, Par::Seq).unwrap();
         close(p.data(), &naive_xwt(av, bt.as_ref()), 13);
     }
 
