@@ -256,6 +256,9 @@ impl Features {
 
 #[cfg(test)]
 mod tests {
+    use alloc::format;
+    use alloc::string::ToString;
+
     use super::*;
 
     const ALL: Features = Features {
@@ -330,10 +333,13 @@ mod tests {
             assert_eq!(b.name().to_uppercase().parse::<Backend>(), Ok(b));
         }
         assert_eq!(" AVX2 ".parse::<Backend>(), Ok(Backend::Avx2));
-        assert!(matches!(
-            "avx3".parse::<Backend>(),
-            Err(Bf16Error::UnknownBackend { .. })
-        ));
+        let unknown = "avx3".parse::<Backend>();
+        assert!(matches!(unknown, Err(Bf16Error::UnknownBackend { .. })));
+        // The message lists every name that would have been accepted.
+        let message = unknown.unwrap_err().to_string();
+        for b in Backend::ALL {
+            assert!(message.contains(&format!("`{}`", b.name())), "{message}");
+        }
         assert_eq!(
             Backend::from_override(Some("portable")),
             Ok(Backend::Portable)

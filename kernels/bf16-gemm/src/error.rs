@@ -157,7 +157,7 @@ impl fmt::Display for Bf16Error {
             ),
             Self::UnknownBackend { value } => write!(
                 f,
-                "unknown bf16 backend `{value}` (expected `amx`, `avx512bf16` or `portable`)"
+                "unknown bf16 backend `{value}` (expected `amx`, `avx512bf16`, `avx2` or `portable`)"
             ),
         }
     }

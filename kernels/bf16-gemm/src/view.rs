@@ -1,36 +1,131 @@
 use crate::Bf16Error;
 
-/// Elements a row-major `rows × cols` view with `row_stride` needs in its buffer.
-fn check_shape(
-    len: usize,
+/// The shape of a row-major view: row `i` is the elements `i · row_stride .. i · row_stride +
+/// cols` of its buffer. Checked against the buffer when the view is made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Shape {
     rows: usize,
     cols: usize,
     row_stride: usize,
-    exact: bool,
-) -> Result<(), Bf16Error> {
-    if rows > 1 && row_stride < cols {
-        return Err(Bf16Error::Stride {
-            tensor: "matrix",
-            stride: row_stride,
+}
+
+impl Shape {
+    /// Checks the shape against a buffer of `len` elements: it must hold every row, exactly
+    /// when `exact` (a contiguous view).
+    fn checked(len: usize, shape: Self, exact: bool) -> Result<Self, Bf16Error> {
+        let Self {
+            rows,
             cols,
-        });
+            row_stride,
+        } = shape;
+        if rows > 1 && row_stride < cols {
+            return Err(Bf16Error::Stride {
+                tensor: "matrix",
+                stride: row_stride,
+                cols,
+            });
+        }
+        let overflow = Bf16Error::Overflow { tensor: "matrix" };
+        let expected = if exact {
+            rows.checked_mul(cols).ok_or(overflow)?
+        } else if rows == 0 || cols == 0 {
+            0
+        } else {
+            (rows - 1)
+                .checked_mul(row_stride)
+                .and_then(|n| n.checked_add(cols))
+                .ok_or(overflow)?
+        };
+        if len < expected || (exact && len != expected) {
+            return Err(Bf16Error::Length {
+                tensor: "matrix",
+                expected,
+                actual: len,
+            });
+        }
+        Ok(shape)
     }
-    let expected = if rows == 0 || cols == 0 {
-        0
-    } else {
-        (rows - 1)
-            .checked_mul(row_stride)
-            .and_then(|n| n.checked_add(cols))
-            .ok_or(Bf16Error::Overflow { tensor: "matrix" })?
+
+    /// The buffer range of row `i`, or `None` past the last row.
+    fn row(&self, i: usize) -> Option<core::ops::Range<usize>> {
+        (i < self.rows).then(|| i * self.row_stride..i * self.row_stride + self.cols)
+    }
+
+    /// Rows `..mid` and rows `mid..` (`mid` clamped), and the buffer offset of the second.
+    fn split(&self, mid: usize) -> (Self, Self, usize) {
+        let mid = mid.min(self.rows);
+        let top = Self { rows: mid, ..*self };
+        let bottom = Self {
+            rows: self.rows - mid,
+            ..*self
+        };
+        (top, bottom, mid * self.row_stride)
+    }
+}
+
+/// What both views have: the two constructors and the read accessors.
+macro_rules! view_basics {
+    ($data:ty) => {
+        /// A contiguous view: `data.len()` must be exactly `rows * cols`.
+        ///
+        /// # Errors
+        /// [`Bf16Error::Length`] or [`Bf16Error::Overflow`] (named `"matrix"`; rename it with
+        /// [`Bf16Error::named`]).
+        pub fn new(data: $data, rows: usize, cols: usize) -> Result<Self, Bf16Error> {
+            let shape = Shape {
+                rows,
+                cols,
+                row_stride: cols,
+            };
+            let shape = Shape::checked(data.len(), shape, true)?;
+            Ok(Self { data, shape })
+        }
+
+        /// A view whose rows are `row_stride` elements apart; `data` may be longer than the
+        /// view needs.
+        ///
+        /// # Errors
+        /// [`Bf16Error::Stride`] when `row_stride < cols` with more than one row,
+        /// [`Bf16Error::Length`] when `data` is too short, [`Bf16Error::Overflow`].
+        pub fn with_row_stride(
+            data: $data,
+            rows: usize,
+            cols: usize,
+            row_stride: usize,
+        ) -> Result<Self, Bf16Error> {
+            let shape = Shape {
+                rows,
+                cols,
+                row_stride,
+            };
+            let shape = Shape::checked(data.len(), shape, false)?;
+            Ok(Self { data, shape })
+        }
+
+        /// Number of rows.
+        #[must_use]
+        pub fn rows(&self) -> usize {
+            self.shape.rows
+        }
+
+        /// Number of columns.
+        #[must_use]
+        pub fn cols(&self) -> usize {
+            self.shape.cols
+        }
+
+        /// Distance between the starts of two consecutive rows.
+        #[must_use]
+        pub fn row_stride(&self) -> usize {
+            self.shape.row_stride
+        }
+
+        /// Row `i` (`cols` elements), or `None` past the last row.
+        #[must_use]
+        pub fn row(&self, i: usize) -> Option<&[f32]> {
+            self.data.get(self.shape.row(i)?)
+        }
     };
-    if len < expected || (exact && len != expected) {
-        return Err(Bf16Error::Length {
-            tensor: "matrix",
-            expected,
-            actual: len,
-        });
-    }
-    Ok(())
 }
 
 /// A borrowed row-major `rows × cols` matrix of `f32`, the `x` of [`linear_bf16`].
@@ -42,84 +137,11 @@ fn check_shape(
 #[derive(Clone, Copy, Debug)]
 pub struct F32View<'a> {
     data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
+    shape: Shape,
 }
 
 impl<'a> F32View<'a> {
-    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
-    ///
-    /// # Errors
-    /// [`Bf16Error::Length`] or [`Bf16Error::Overflow`] (named `"matrix"`; rename it with
-    /// [`Bf16Error::named`]).
-    pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Result<Self, Bf16Error> {
-        let expected = rows
-            .checked_mul(cols)
-            .ok_or(Bf16Error::Overflow { tensor: "matrix" })?;
-        if data.len() != expected {
-            return Err(Bf16Error::Length {
-                tensor: "matrix",
-                expected,
-                actual: data.len(),
-            });
-        }
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride: cols,
-        })
-    }
-
-    /// A view whose rows are `row_stride` elements apart; `data` may be longer than the
-    /// view needs.
-    ///
-    /// # Errors
-    /// [`Bf16Error::Stride`] when `row_stride < cols` with more than one row,
-    /// [`Bf16Error::Length`] when `data` is too short, [`Bf16Error::Overflow`].
-    pub fn with_row_stride(
-        data: &'a [f32],
-        rows: usize,
-        cols: usize,
-        row_stride: usize,
-    ) -> Result<Self, Bf16Error> {
-        check_shape(data.len(), rows, cols, row_stride, false)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride,
-        })
-    }
-
-    /// Number of rows.
-    #[must_use]
-    pub fn rows(&self) -> usize {
-        self.rows
-    }
-
-    /// Number of columns.
-    #[must_use]
-    pub fn cols(&self) -> usize {
-        self.cols
-    }
-
-    /// Distance between the starts of two consecutive rows.
-    #[must_use]
-    pub fn row_stride(&self) -> usize {
-        self.row_stride
-    }
-
-    /// Row `i` (`cols` elements), or `None` past the last row.
-    #[must_use]
-    pub fn row(&self, i: usize) -> Option<&'a [f32]> {
-        if i >= self.rows {
-            return None;
-        }
-        self.data
-            .get(i * self.row_stride..i * self.row_stride + self.cols)
-    }
+    view_basics!(&'a [f32]);
 
     /// Rows `start..start + len` (clamped to the view).
     #[cfg_attr(
@@ -130,19 +152,14 @@ impl<'a> F32View<'a> {
         )
     )]
     pub(crate) fn sub_rows(&self, start: usize, len: usize) -> F32View<'a> {
-        let start = start.min(self.rows);
-        let len = len.min(self.rows - start);
-        let data = if len == 0 {
+        let (_, from_start, offset) = self.shape.split(start);
+        let (rows, _, _) = from_start.split(len);
+        let data = if rows.rows == 0 {
             &self.data[..0]
         } else {
-            &self.data[start * self.row_stride..]
+            &self.data[offset..]
         };
-        F32View {
-            data,
-            rows: len,
-            cols: self.cols,
-            row_stride: self.row_stride,
-        }
+        F32View { data, shape: rows }
     }
 }
 
@@ -153,89 +170,22 @@ impl<'a> F32View<'a> {
 #[derive(Debug)]
 pub struct F32ViewMut<'a> {
     data: &'a mut [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
+    shape: Shape,
 }
 
 impl<'a> F32ViewMut<'a> {
-    /// A contiguous view: `data.len()` must be exactly `rows * cols`.
-    ///
-    /// # Errors
-    /// As [`F32View::new`].
-    pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Result<Self, Bf16Error> {
-        F32View::new(data, rows, cols)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride: cols,
-        })
-    }
-
-    /// A view whose rows are `row_stride` elements apart.
-    ///
-    /// # Errors
-    /// As [`F32View::with_row_stride`].
-    pub fn with_row_stride(
-        data: &'a mut [f32],
-        rows: usize,
-        cols: usize,
-        row_stride: usize,
-    ) -> Result<Self, Bf16Error> {
-        check_shape(data.len(), rows, cols, row_stride, false)?;
-        Ok(Self {
-            data,
-            rows,
-            cols,
-            row_stride,
-        })
-    }
-
-    /// Number of rows.
-    #[must_use]
-    pub fn rows(&self) -> usize {
-        self.rows
-    }
-
-    /// Number of columns.
-    #[must_use]
-    pub fn cols(&self) -> usize {
-        self.cols
-    }
-
-    /// Distance between the starts of two consecutive rows.
-    #[must_use]
-    pub fn row_stride(&self) -> usize {
-        self.row_stride
-    }
-
-    /// Row `i` (`cols` elements), or `None` past the last row.
-    #[must_use]
-    pub fn row(&self, i: usize) -> Option<&[f32]> {
-        if i >= self.rows {
-            return None;
-        }
-        self.data
-            .get(i * self.row_stride..i * self.row_stride + self.cols)
-    }
+    view_basics!(&'a mut [f32]);
 
     /// Row `i`, mutably, or `None` past the last row.
     pub fn row_mut(&mut self, i: usize) -> Option<&mut [f32]> {
-        if i >= self.rows {
-            return None;
-        }
-        self.data
-            .get_mut(i * self.row_stride..i * self.row_stride + self.cols)
+        self.data.get_mut(self.shape.row(i)?)
     }
 
     /// A shorter-lived view of the same matrix.
     pub fn reborrow(&mut self) -> F32ViewMut<'_> {
         F32ViewMut {
             data: self.data,
-            rows: self.rows,
-            cols: self.cols,
-            row_stride: self.row_stride,
+            shape: self.shape,
         }
     }
 
@@ -246,7 +196,7 @@ impl<'a> F32ViewMut<'a> {
         allow(dead_code, reason = "used by the x86-64 SIMD backends only")
     )]
     pub(crate) fn raw(&mut self) -> (&mut [f32], usize) {
-        (self.data, self.row_stride)
+        (self.data, self.shape.row_stride)
     }
 
     /// Splits the rows at `mid` (clamped): rows `..mid` and rows `mid..`.
@@ -258,21 +208,16 @@ impl<'a> F32ViewMut<'a> {
         )
     )]
     pub(crate) fn split_rows(self, mid: usize) -> (F32ViewMut<'a>, F32ViewMut<'a>) {
-        let mid = mid.min(self.rows);
-        let at = (mid * self.row_stride).min(self.data.len());
-        let (top, bottom) = self.data.split_at_mut(at);
+        let (top, bottom, offset) = self.shape.split(mid);
+        let (upper, lower) = self.data.split_at_mut(offset.min(self.data.len()));
         (
             F32ViewMut {
-                data: top,
-                rows: mid,
-                cols: self.cols,
-                row_stride: self.row_stride,
+                data: upper,
+                shape: top,
             },
             F32ViewMut {
-                data: bottom,
-                rows: self.rows - mid,
-                cols: self.cols,
-                row_stride: self.row_stride,
+                data: lower,
+                shape: bottom,
             },
         )
     }
