@@ -10,7 +10,7 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 #[cfg(feature = "iceoryx2")]
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::error::{ErrorCode, Field};
+use crate::error::Violation;
 
 /// `"UCRN"` read as a little-endian `u32`: the first four bytes of every header.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"UCRN");
@@ -414,9 +414,10 @@ impl ResponseHeader {
         request_id: u64,
         direction: u32,
         status: Status,
-        error: Option<(ErrorCode, Field, u64)>,
+        error: Option<Violation>,
     ) -> Self {
-        let (code, field, detail) = error.map_or((0, 0, 0), |(c, f, d)| (c as u32, f as u32, d));
+        let (code, field, detail) =
+            error.map_or((0, 0, 0), |v| (v.code as u32, v.field as u32, v.detail));
         Self {
             magic: MAGIC,
             version: PROTOCOL_VERSION,

@@ -316,12 +316,7 @@ impl Server {
             Ok(valid) => valid,
             Err(v) => {
                 stats.invalid += 1;
-                self.refuse(
-                    request,
-                    arrived,
-                    Status::Invalid,
-                    Some((v.code, v.field, v.detail)),
-                );
+                self.refuse(request, arrived, Status::Invalid, Some(v));
                 return;
             }
         };
@@ -334,12 +329,7 @@ impl Server {
             }
             Err(Refused::Invalid(v)) => {
                 stats.invalid += 1;
-                self.refuse(
-                    request,
-                    arrived,
-                    Status::Invalid,
-                    Some((v.code, v.field, v.detail)),
-                );
+                self.refuse(request, arrived, Status::Invalid, Some(v));
             }
             Err(Refused::Failed(code, message)) => {
                 stats.failed += 1;
@@ -351,7 +341,7 @@ impl Server {
                     request,
                     arrived,
                     Status::Failed,
-                    Some((code, Field::Response, 0)),
+                    Some(Violation::new(code, Field::Response, 0u64)),
                 );
             }
         }
@@ -413,7 +403,7 @@ impl Server {
         request: &Request,
         arrived: Instant,
         status: Status,
-        error: Option<(ErrorCode, Field, u64)>,
+        error: Option<Violation>,
     ) {
         let header = *request.user_header();
         let mut response_header =
@@ -464,7 +454,7 @@ impl Server {
         arrived: Instant,
         status: Status,
         compute: Duration,
-        error: Option<(ErrorCode, Field, u64)>,
+        error: Option<Violation>,
     ) {
         let side = |is_image: bool, w: u32, hgt: u32, n: u32| {
             if is_image {
@@ -492,7 +482,7 @@ impl Server {
             None => ("?", "?".to_owned(), "?".to_owned()),
         };
         let error = error
-            .map(|(code, field, detail)| format!(" {} in {} ({detail})", code.name(), field.name()))
+            .map(|v| format!(" {} in {} ({})", v.code.name(), v.field.name(), v.detail))
             .unwrap_or_default();
         let queries = match h.query_mode {
             1 => format!("grid/{}", h.grid_step),
