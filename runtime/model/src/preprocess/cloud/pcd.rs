@@ -32,6 +32,14 @@ struct PcdField<'a> {
     count: usize,
 }
 
+/// What the checked header says the body holds: the fields of a row, the number of points,
+/// and where the coordinates sit in a row.
+struct Rows<'a> {
+    fields: Vec<PcdField<'a>>,
+    points: usize,
+    xyz: Coordinates,
+}
+
 /// Where `x`, `y` and `z` sit in a row.
 struct Coordinates {
     /// Offset in values, for ASCII rows.
@@ -57,12 +65,17 @@ struct Coordinates {
 /// convert it with `pcl_convert_pcd_ascii_binary in.pcd out.pcd 1`).
 pub fn read_pcd(bytes: &[u8]) -> Result<Vec<[f64; 3]>, PreprocessError> {
     let (header, body) = parse_header(bytes)?;
-    let (fields, n) = check_header(&header)?;
+    let (fields, points) = check_header(&header)?;
     let xyz = locate_coordinates(&fields)?;
+    let rows = Rows {
+        fields,
+        points,
+        xyz,
+    };
     // `DATA` is judged last, so a bad header or field is named before an unsupported body.
     let mut cloud = match header.data.as_str() {
-        "ascii" => read_ascii_body(body, &fields, n, &xyz)?,
-        "binary" => read_binary_body(body, &fields, n, &xyz)?,
+        "ascii" => read_ascii_body(body, &rows)?,
+        "binary" => read_binary_body(body, &rows)?,
         "binary_compressed" => {
             return Err(err(
                 "DATA binary_compressed is not supported: convert it with \
@@ -241,14 +254,11 @@ fn locate_coordinates(fields: &[PcdField<'_>]) -> Result<Coordinates, Preprocess
 }
 
 /// `DATA ascii`: one non-blank line of `Σ COUNT` values per point.
-fn read_ascii_body(
-    body: &[u8],
-    fields: &[PcdField<'_>],
-    n: usize,
-    xyz: &Coordinates,
-) -> Result<Vec<[f64; 3]>, PreprocessError> {
+fn read_ascii_body(body: &[u8], rows: &Rows<'_>) -> Result<Vec<[f64; 3]>, PreprocessError> {
+    let (n, xyz) = (rows.points, &rows.xyz);
     let mut cloud = Vec::with_capacity(n.min(1 << 20));
-    let per_row = fields
+    let per_row = rows
+        .fields
         .iter()
         .try_fold(0usize, |sum, f| sum.checked_add(f.count))
         .ok_or_else(|| err("the sum of COUNT overflows".to_string()))?;
@@ -280,14 +290,10 @@ fn read_ascii_body(
 }
 
 /// `DATA binary`: `n` little-endian rows of `Σ SIZE · COUNT` bytes.
-fn read_binary_body(
-    body: &[u8],
-    fields: &[PcdField<'_>],
-    n: usize,
-    xyz: &Coordinates,
-) -> Result<Vec<[f64; 3]>, PreprocessError> {
+fn read_binary_body(body: &[u8], rows: &Rows<'_>) -> Result<Vec<[f64; 3]>, PreprocessError> {
+    let (n, xyz) = (rows.points, &rows.xyz);
     let mut cloud = Vec::with_capacity(n.min(1 << 20));
-    let stride = byte_offset(fields)
+    let stride = byte_offset(&rows.fields)
         .ok_or_else(|| err("the row size (SIZE × COUNT summed) overflows".to_string()))?;
     let need = n
         .checked_mul(stride)
