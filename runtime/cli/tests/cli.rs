@@ -1332,6 +1332,18 @@ fn download_fetches_and_converts_into_the_cache() {
 // ---------------------------------------------------------------------------------------
 // 7. solve
 
+/// `n` synthetic correspondences for `solve`: first which are outliers ([`outliers`]), then
+/// each row from `row(rng, is_outlier)`, in order.
+fn correspondences(
+    rng: &mut Rng,
+    n: usize,
+    mut row: impl FnMut(&mut Rng, bool) -> Vec<f64>,
+) -> (Vec<Vec<f64>>, Vec<bool>) {
+    let out = outliers(rng, n);
+    let rows = out.iter().map(|&o| row(rng, o)).collect();
+    (rows, out)
+}
+
 /// Which of `n` correspondences are outliers (30 % of them, seeded).
 fn outliers(rng: &mut Rng, n: usize) -> Vec<bool> {
     let mut out = vec![false; n];
@@ -1383,19 +1395,15 @@ fn solve(kind: &str, rows: &[Vec<f64>], outlier: &[bool], extra: &[&str]) -> Val
 fn solve_rigid_recovers_a_synthetic_transform() {
     let mut rng = Rng(11);
     let (r, t) = (rotation([0.3, -1.0, 0.5], 37.0), [0.4, -1.2, 2.5]);
-    let out = outliers(&mut rng, 60);
-    let rows: Vec<Vec<f64>> = out
-        .iter()
-        .map(|&o| {
-            let p: [f64; 3] = core::array::from_fn(|_| rng.uniform(-1.0, 1.0));
-            let q = if o {
-                core::array::from_fn(|_| rng.uniform(-3.0, 3.0))
-            } else {
-                apply(&r, t, p)
-            };
-            p.iter().chain(&q).copied().collect()
-        })
-        .collect();
+    let (rows, out) = correspondences(&mut rng, 60, |rng, o| {
+        let p: [f64; 3] = core::array::from_fn(|_| rng.uniform(-1.0, 1.0));
+        let q = if o {
+            core::array::from_fn(|_| rng.uniform(-3.0, 3.0))
+        } else {
+            apply(&r, t, p)
+        };
+        p.iter().chain(&q).copied().collect()
+    });
     let doc = solve("rigid", &rows, &out, &[]);
     assert!(
         rotation_error_deg(&json_m3(&doc["rotation"]), &r) < 0.5,
@@ -1437,16 +1445,12 @@ fn seen(rng: &mut Rng, outlier: bool, p: [f64; 3]) -> [f64; 2] {
 fn solve_pnp_recovers_a_synthetic_camera_pose() {
     let mut rng = Rng(12);
     let (r, t) = (rotation([1.0, 0.4, -0.2], 25.0), [0.3, -0.5, 1.5]);
-    let out = outliers(&mut rng, 60);
-    let rows: Vec<Vec<f64>> = out
-        .iter()
-        .map(|&o| {
-            let cam = camera_point(&mut rng);
-            let world = apply_inverse(&r, t, cam);
-            let px = seen(&mut rng, o, cam);
-            px.iter().chain(&world).copied().collect()
-        })
-        .collect();
+    let (rows, out) = correspondences(&mut rng, 60, |rng, o| {
+        let cam = camera_point(rng);
+        let world = apply_inverse(&r, t, cam);
+        let px = seen(rng, o, cam);
+        px.iter().chain(&world).copied().collect()
+    });
     let doc = solve("pnp", &rows, &out, &["--intrinsics", "500,500,320,240"]);
     assert!(
         rotation_error_deg(&json_m3(&doc["rotation"]), &r) < 0.5,
@@ -1459,17 +1463,13 @@ fn solve_pnp_recovers_a_synthetic_camera_pose() {
 fn solve_essential_recovers_a_synthetic_relative_pose() {
     let mut rng = Rng(13);
     let (r, t) = (rotation([0.2, 1.0, 0.1], 8.0), [1.0, 0.2, -0.1]);
-    let out = outliers(&mut rng, 60);
-    let rows: Vec<Vec<f64>> = out
-        .iter()
-        .map(|&o| {
-            let x1 = camera_point(&mut rng);
-            let x2 = apply(&r, t, x1);
-            assert!(x2[2] > 0.5, "the synthetic point is in front of camera 2");
-            let p2 = seen(&mut rng, o, x2);
-            project(x1).iter().chain(&p2).copied().collect()
-        })
-        .collect();
+    let (rows, out) = correspondences(&mut rng, 60, |rng, o| {
+        let x1 = camera_point(rng);
+        let x2 = apply(&r, t, x1);
+        assert!(x2[2] > 0.5, "the synthetic point is in front of camera 2");
+        let p2 = seen(rng, o, x2);
+        project(x1).iter().chain(&p2).copied().collect()
+    });
     let doc = solve(
         "essential",
         &rows,
