@@ -157,9 +157,12 @@ pub enum OutputFormat {
     Npy,
 }
 
-/// Model run options shared by the model commands.
+/// The model and how it runs: what the model commands share.
 #[derive(Args, Debug, Clone)]
 pub struct RunArgs {
+    /// Model options.
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Seed of the point encoder's serialization-order schedule and of RANSAC.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -207,10 +210,7 @@ pub struct MatchArgs {
     /// RANSAC inlier threshold in pixels for the relative pose.
     #[arg(long, value_name = "PX", default_value_t = 1.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
-    /// Model options.
-    #[command(flatten)]
-    pub model: ModelArgs,
-    /// Run options.
+    /// Model and run options.
     #[command(flatten)]
     pub run: RunArgs,
     /// Output options.
@@ -255,10 +255,7 @@ pub struct LocateArgs {
     /// RANSAC inlier threshold in pixels for the camera pose.
     #[arg(long, value_name = "PX", default_value_t = 8.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
-    /// Model options.
-    #[command(flatten)]
-    pub model: ModelArgs,
-    /// Run options.
+    /// Model and run options.
     #[command(flatten)]
     pub run: RunArgs,
     /// Output options.
@@ -300,10 +297,7 @@ pub struct RegisterArgs {
     /// RANSAC inlier threshold for the transform, in the clouds' units.
     #[arg(long, value_name = "D", default_value_t = 0.05, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
-    /// Model options.
-    #[command(flatten)]
-    pub model: ModelArgs,
-    /// Run options.
+    /// Model and run options.
     #[command(flatten)]
     pub run: RunArgs,
     /// Output options.

@@ -182,7 +182,7 @@ fn image_side(img: &RgbImage) -> Side<'_> {
 fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     let settings = settings(ctx, &a.run, VOXEL_SIZE)?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
-    let m = load(&a.model, ctx.verbosity, false)?;
+    let m = load(&a.run.model, ctx.verbosity, false)?;
     let user = a.queries.as_deref().map(pixel_queries).transpose()?;
     let (mode, mode_name) = match a.mode {
         MatchMode::Coarse => (Mode::Coarse, "coarse"),
@@ -232,7 +232,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
     let settings = settings(ctx, &a.run, a.voxel_size)?;
     let image = read_image(&a.image)?;
     let points = read_cloud(&a.cloud)?;
-    let m = load(&a.model, ctx.verbosity, false)?;
+    let m = load(&a.run.model, ctx.verbosity, false)?;
     let (request, label, paths) = if a.reverse {
         let queries = match &a.queries {
             Some(p) => Queries::Points(point_queries(p)?),
@@ -290,7 +290,7 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
         Some(p) => Queries::Points(point_queries(p)?),
         None => Queries::SourcePoints { max: a.max_queries },
     };
-    let m = load(&a.model, ctx.verbosity, false)?;
+    let m = load(&a.run.model, ctx.verbosity, false)?;
     let mode = if a.no_cycle {
         Mode::Coarse
     } else {
