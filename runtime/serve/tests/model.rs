@@ -218,16 +218,70 @@ fn assert_same(reply: &Reply, local: &MatchSet, what: &str) {
     }
 }
 
+/// The seed every client asks with, and how long a request may take.
+const SEED: u64 = 5;
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// The tiny config's network size (`IMG_SIZE`).
+const NET: (usize, usize) = (128, 96);
+
+/// A `unicorrn serve` child on the fixture model (with `server_args`), the same model loaded
+/// here with `load`, and a client asking with [`SEED`]: where both tests start. The child is
+/// stopped when this is dropped.
+struct Served {
+    child: Child,
+    local: ModelHandler,
+    client: Client,
+    /// The local forward options of the client's seed.
+    options: ForwardOptions,
+}
+
+impl Served {
+    fn start(name: &str, server_args: &[&str], load: &LoadOptions) -> Self {
+        let dir = fixture_dir();
+        let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
+        let service = unique_service(name);
+        let child = model_server(&service, &config, &weights, server_args);
+        let local = ModelHandler::load_with(&config, &weights, THREADS, 1024, load)
+            .expect("the fixture model loads");
+        let (client, options) = connect(&service, SEED);
+        Self {
+            child,
+            local,
+            client,
+            options,
+        }
+    }
+
+    /// img2img on the official grid, served and local: the same answer.
+    fn check_img2img_grid(
+        &mut self,
+        [pa, pb]: [&PreparedImage; 2],
+        images: [Image<'_>; 2],
+        what: &str,
+    ) {
+        let (reply, local_set) = img2img_grid(
+            &mut self.client,
+            images,
+            TIMEOUT,
+            self.local.model(),
+            [pa, pb],
+            &self.options,
+        );
+        assert_same(&reply, &local_set, what);
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 #[test]
 fn served_answers_equal_local_pipelines_in_every_direction() {
-    let dir = fixture_dir();
-    let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
-    let service = unique_service("model");
-    let mut child = model_server(&service, &config, &weights, &[]);
-
-    let local = ModelHandler::load(&config, &weights, THREADS, 1024).expect("tiny model");
-    let net = (128, 96);
-    let model = local.model();
+    let mut served = Served::start("model", &[], &LoadOptions::default());
     let inputs = Inputs::new();
     let Prepared {
         pa,
@@ -236,7 +290,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         cb,
         ra,
         rb,
-    } = inputs.prepared(net);
+    } = inputs.prepared(NET);
     let Inputs {
         w,
         h,
@@ -249,20 +303,15 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
     let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
-    let timeout = Duration::from_secs(120);
-    let seed = 5;
-    let (mut client, o) = connect(&service, seed);
 
-    // img2img on the official grid.
-    let (reply, local_set) = img2img_grid(
-        &mut client,
-        [image_a, image_b],
-        timeout,
-        model,
-        [&pa, &pb],
-        &o,
-    );
-    assert_same(&reply, &local_set, "img2img");
+    served.check_img2img_grid([&pa, &pb], [image_a, image_b], "img2img");
+    let Served {
+        child,
+        local,
+        client,
+        options: o,
+    } = &mut served;
+    let (model, timeout, seed) = (local.model(), TIMEOUT, SEED);
 
     // img2pcd with explicit pixels.
     let reply = client
@@ -270,7 +319,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
+        &locate(model, &pa, &cb, &pixel_local, o).expect("local"),
         "img2pcd",
     );
 
@@ -284,7 +333,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
             timeout,
         )
         .expect("pcd2img");
-    let local_set = locate_reverse(model, &ca, &pb, &point_q, &o).expect("local");
+    let local_set = locate_reverse(model, &ca, &pb, &point_q, o).expect("local");
     assert_same(&reply, &local_set, "pcd2img");
 
     // pcd2pcd with the cycle filter, queries every 25th source point.
@@ -296,7 +345,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .register(&cloud_a, &cloud_b, QuerySpec::Grid(25), timeout)
         .expect("pcd2pcd");
-    let local_set = register(model, &ra, &rb, &point_q, Some(0.5), &o).expect("local");
+    let local_set = register(model, &ra, &rb, &point_q, Some(0.5), o).expect("local");
     assert_same(&reply, &local_set, "pcd2pcd cycle");
 
     // img2img cycle mode with explicit queries.
@@ -308,7 +357,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .match_images(image_a, image_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2img cycle");
-    let local_set = match_cycle(model, &pa, &pb, Some(&pixel_local), 8, 1.0, &o).expect("local");
+    let local_set = match_cycle(model, &pa, &pb, Some(&pixel_local), 8, 1.0, o).expect("local");
     assert_same(&reply, &local_set, "img2img cycle");
 
     // img2img cycle mode on a grid: the official grid on the network image, as locally. The
@@ -326,7 +375,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         (128 / 8) * (96 / 8),
         "one row per network grid point"
     );
-    let local_set = match_cycle(model, &pa, &pb, None, 8, 160.0, &o).expect("local");
+    let local_set = match_cycle(model, &pa, &pb, None, 8, 160.0, o).expect("local");
     let kept = local_set.index.len();
     assert!(
         0 < kept && kept < reply.len(),
@@ -413,7 +462,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd at the corner (W, H)");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &corner_local, &o).expect("local"),
+        &locate(model, &pa, &cb, &corner_local, o).expect("local"),
         "img2pcd at the corner (W, H)",
     );
     // And a good request still gets the local answer.
@@ -422,12 +471,9 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd after the refusals");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &pixel_local, &o).expect("local"),
+        &locate(model, &pa, &cb, &pixel_local, o).expect("local"),
         "img2pcd after the refusals",
     );
-
-    let _ = child.kill();
-    let _ = child.wait();
 }
 
 /// `unicorrn serve --precision bf16`: the served bf16 model answers exactly what the same
@@ -435,16 +481,9 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
 /// in both processes; the bf16 products do not depend on the thread count).
 #[test]
 fn a_served_bf16_model_equals_the_local_bf16_model() {
-    let dir = fixture_dir();
-    let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
-    let service = unique_service("model-bf16");
-    let mut child = model_server(&service, &config, &weights, &["--bf16"]);
-
     let bf16 = LoadOptions::with_precision(Precision::Bf16);
-    let local = ModelHandler::load_with(&config, &weights, THREADS, 1024, &bf16).expect("tiny");
-    let model = local.model();
-    assert_eq!(model.precision(), Precision::Bf16);
-    let net = (128, 96);
+    let mut served = Served::start("model-bf16", &["--bf16"], &bf16);
+    assert_eq!(served.local.model().precision(), Precision::Bf16);
     let inputs = Inputs::new();
     let Prepared {
         pa,
@@ -453,7 +492,7 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         cb,
         ra,
         rb,
-    } = inputs.prepared(net);
+    } = inputs.prepared(NET);
     let Inputs {
         w,
         h,
@@ -463,26 +502,22 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         cloud_b,
     } = inputs;
     let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
-    let timeout = Duration::from_secs(120);
-    let seed = 5;
-    let (mut client, o) = connect(&service, seed);
 
-    let (reply, local_set) = img2img_grid(
-        &mut client,
-        [image_a, image_b],
-        timeout,
-        model,
-        [&pa, &pb],
-        &o,
-    );
-    assert_same(&reply, &local_set, "bf16 img2img");
+    served.check_img2img_grid([&pa, &pb], [image_a, image_b], "bf16 img2img");
+    let Served {
+        local,
+        client,
+        options: o,
+        ..
+    } = &mut served;
+    let (model, timeout) = (local.model(), TIMEOUT);
     let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
     let reply = client
         .locate(image_a, &cloud_b, QuerySpec::Grid(32), timeout)
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &grid, &o).expect("local"),
+        &locate(model, &pa, &cb, &grid, o).expect("local"),
         "bf16 img2pcd",
     );
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
@@ -491,10 +526,7 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         .expect("pcd2pcd");
     assert_same(
         &reply,
-        &register(model, &ra, &rb, &point_q, None, &o).expect("local"),
+        &register(model, &ra, &rb, &point_q, None, o).expect("local"),
         "bf16 pcd2pcd",
     );
-
-    let _ = child.kill();
-    let _ = child.wait();
 }
