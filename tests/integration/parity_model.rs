@@ -7,7 +7,9 @@
 use std::collections::BTreeSet;
 
 use unicorrn_decoder::matching::PositionStream;
-use unicorrn_model::{ForwardOptions, Input, ModelConfig, ModelError, SideTrace, Trace, UniCorrn};
+use unicorrn_model::{
+    ForwardOptions, Input, ModelConfig, ModelError, SideTrace, Trace, UniCorrn, Workspace,
+};
 use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::{PointBatch, Positions};
 use unicorrn_tensor::{Mat, Par};
@@ -27,7 +29,8 @@ fn run(
     let queries = fx.mat("input.query_pos");
     let mut rec = Recorder::default();
     let (out, trace) = model
-        .forward_traced(
+        .forward_in(
+            &mut Workspace::new(),
             src.input(),
             tgt.input(),
             queries.as_ref(),

@@ -18,7 +18,9 @@ fn run(model: &UniCorrn, ws: Option<&mut Workspace>, fx: &Fixture, par: Par) -> 
     };
     let (s, t, q) = (src.input(), tgt.input(), queries.as_ref());
     match ws {
-        Some(ws) => model.forward_in(ws, s, t, q, &options, &mut NoProbe),
+        Some(ws) => model
+            .forward_in(ws, s, t, q, &options, &mut NoProbe)
+            .map(|(c, _)| c),
         None => model.forward(s, t, q, &options, &mut NoProbe),
     }
     .unwrap_or_else(|e| panic!("{}: {e}", fx.name()))

@@ -7,16 +7,17 @@ use std::sync::{Arc, Mutex};
 
 use unicorrn_decoder::fusion::{FusionEncoder, FusionSide, cell_centres};
 use unicorrn_decoder::matching::{DecoderScratch, Memory, QueryDecoder, Source, corr_to_pixels};
-use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
+use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler};
 use unicorrn_nn::{Bf16Backend, LoadReport, Loader, NoProbe, Precision, Probe, WeightSource};
-use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
+use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder};
 use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
-use unicorrn_vit::{EncodedImage, ImageEncoder, VitScratch};
+use unicorrn_vit::{EncodedImage, ImageEncoder};
 
 use crate::io::{
     Correspondences, ForwardOptions, ImageInput, Input, LoadOptions, SideTrace, Trace,
 };
 use crate::timing::{Stage, StageClock, StageTimes};
+use crate::workspace::SideScratch;
 use crate::{ConfigError, ModelConfig, ModelError, Workspace};
 
 /// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
@@ -190,13 +191,15 @@ impl UniCorrn {
         options: &ForwardOptions,
         probe: &mut dyn Probe,
     ) -> Result<Correspondences, ModelError> {
-        self.forward_traced(src, tgt, queries, options, probe)
+        self.in_kept_workspace(|ws| self.forward_in(ws, src, tgt, queries, options, probe))
             .map(|(c, _)| c)
     }
 
     /// [`forward`](Self::forward) in the caller's working memory: `workspace` grows on its
     /// first forward and is reused by the next ones (keep one per thread that runs
-    /// forwards). Same results as [`forward`](Self::forward), bit for bit.
+    /// forwards). Same results as [`forward`](Self::forward), bit for bit, and also what each
+    /// side went through (the cloud levels with their serialization, patches and position
+    /// cache; the image grids).
     ///
     /// # Errors
     /// As [`forward`](Self::forward).
@@ -208,9 +211,8 @@ impl UniCorrn {
         queries: MatRef<'_>,
         options: &ForwardOptions,
         probe: &mut dyn Probe,
-    ) -> Result<Correspondences, ModelError> {
+    ) -> Result<(Correspondences, Trace), ModelError> {
         self.forward_observed(workspace, src, tgt, queries, options, probe, None)
-            .map(|(c, _)| c)
     }
 
     /// Frees the working memory the model keeps from its last forward (see [`Workspace`]);
@@ -230,24 +232,6 @@ impl UniCorrn {
             *slot = Some(workspace);
         }
         out
-    }
-
-    /// [`forward`](Self::forward), also returning what each side went through (the cloud
-    /// levels with their serialization, patches and position cache; the image grids).
-    ///
-    /// # Errors
-    /// As [`forward`](Self::forward).
-    pub fn forward_traced(
-        &self,
-        src: Input<'_>,
-        tgt: Input<'_>,
-        queries: MatRef<'_>,
-        options: &ForwardOptions,
-        probe: &mut dyn Probe,
-    ) -> Result<(Correspondences, Trace), ModelError> {
-        self.in_kept_workspace(|ws| {
-            self.forward_observed(ws, src, tgt, queries, options, probe, None)
-        })
     }
 
     /// [`forward`](Self::forward) with the wall time of each stage: `observer`, when given,
@@ -383,15 +367,17 @@ impl UniCorrn {
         clock: &mut StageClock<'_>,
     ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
         let par = options.par;
-        let (src_prefix, tgt_prefix) = (
-            pick(src, "img_src.", "pcd_src."),
-            pick(tgt, "img_tgt.", "pcd_tgt."),
-        );
-        let Workspace {
-            vit: [vit_a, vit_b],
-            pt: [pt_a, pt_b],
-            ..
-        } = ws;
+        let names = [
+            SideName {
+                side: "src",
+                prefix: pick(src, "img_src.", "pcd_src."),
+            },
+            SideName {
+                side: "tgt",
+                prefix: pick(tgt, "img_tgt.", "pcd_tgt."),
+            },
+        ];
+        let [side_a, side_b] = &mut ws.sides;
         // Two images of one size: on several threads each image goes through the ViT on its
         // own half of them, so that no thread waits at the end of an op for the other
         // (LayerNorm, GELU and the attention's row blocks split unevenly); on one thread
@@ -405,20 +391,27 @@ impl UniCorrn {
                 .run(Stage::ImageEncoder, || match par.halves() {
                     Some((pa, pb)) => {
                         let (ea, eb) = rayon::join(
-                            || self.image_encoder.forward(a, vit_a, pa, &mut NoProbe),
-                            || self.image_encoder.forward(b, vit_b, pb, &mut NoProbe),
+                            || {
+                                self.image_encoder
+                                    .forward(a, &mut side_a.vit, pa, &mut NoProbe)
+                            },
+                            || {
+                                self.image_encoder
+                                    .forward(b, &mut side_b.vit, pb, &mut NoProbe)
+                            },
                         );
                         Ok([ea?, eb?])
                     }
-                    None => self.image_encoder.forward_pair([a, b], vit_a, par),
+                    None => self
+                        .image_encoder
+                        .forward_pair([a, b], &mut side_a.vit, par),
                 })
                 .map_err(|e| ModelError::forward("img_encoder", e))?;
             return self.fuse_upsample(
                 ws,
-                Encoded::Image(enc_src),
-                Encoded::Image(enc_tgt),
+                [Encoded::Image(enc_src), Encoded::Image(enc_tgt)],
                 (src, tgt),
-                (src_prefix, tgt_prefix),
+                names,
                 par,
                 probe,
                 clock,
@@ -430,86 +423,50 @@ impl UniCorrn {
             && about_equal(a.len(), b.len())
         {
             let (enc_src, enc_tgt) = clock.run(Stage::PointEncoder, || {
+                let schedules = (&options.src_schedule, &options.tgt_schedule);
                 rayon::join(
-                    || {
-                        let mut scratch = (&mut *vit_a, &mut *pt_a);
-                        let (schedule, np) = (&options.src_schedule, &mut NoProbe);
-                        self.encode(src, "src", schedule, src_prefix, &mut scratch, pa, np)
-                    },
-                    || {
-                        let mut scratch = (&mut *vit_b, &mut *pt_b);
-                        let (schedule, np) = (&options.tgt_schedule, &mut NoProbe);
-                        self.encode(tgt, "tgt", schedule, tgt_prefix, &mut scratch, pb, np)
-                    },
+                    || self.encode(src, names[0], schedules.0, side_a, pa, &mut NoProbe),
+                    || self.encode(tgt, names[1], schedules.1, side_b, pb, &mut NoProbe),
                 )
             });
             return self.fuse_upsample(
                 ws,
-                enc_src?,
-                enc_tgt?,
+                [enc_src?, enc_tgt?],
                 (src, tgt),
-                (src_prefix, tgt_prefix),
+                names,
                 par,
                 probe,
                 clock,
             );
         }
-        let mut scratch = (vit_a, pt_a);
+        // One after the other, both in the first side's memory.
         let enc_src = clock.run(backbone_stage(src), || {
-            self.encode(
-                src,
-                "src",
-                &options.src_schedule,
-                src_prefix,
-                &mut scratch,
-                par,
-                probe,
-            )
+            self.encode(src, names[0], &options.src_schedule, side_a, par, probe)
         })?;
         let enc_tgt = clock.run(backbone_stage(tgt), || {
-            self.encode(
-                tgt,
-                "tgt",
-                &options.tgt_schedule,
-                tgt_prefix,
-                &mut scratch,
-                par,
-                probe,
-            )
+            self.encode(tgt, names[1], &options.tgt_schedule, side_a, par, probe)
         })?;
-
-        self.fuse_upsample(
-            ws,
-            enc_src,
-            enc_tgt,
-            (src, tgt),
-            (src_prefix, tgt_prefix),
-            par,
-            probe,
-            clock,
-        )
+        self.fuse_upsample(ws, [enc_src, enc_tgt], (src, tgt), names, par, probe, clock)
     }
 
     /// The encoded sides through the fusion encoder and their upsamplers.
     #[allow(
         clippy::too_many_arguments,
-        reason = "the working memory, both sides, their inputs and prefixes, threads, probe and clock"
+        reason = "the working memory, both sides, their inputs and names, threads, probe and clock"
     )]
     fn fuse_upsample(
         &self,
         ws: &mut Workspace,
-        mut enc_src: Encoded,
-        mut enc_tgt: Encoded,
+        [mut enc_src, mut enc_tgt]: [Encoded; 2],
         (src, tgt): (Input<'_>, Input<'_>),
-        (src_prefix, tgt_prefix): (&'static str, &'static str),
+        [src_name, tgt_name]: [SideName; 2],
         par: Par,
         probe: &mut dyn Probe,
         clock: &mut StageClock<'_>,
     ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
         let Workspace {
             fusion,
-            point_upsampler: [points_a, points_b],
-            image_upsampler: [image_a, image_b],
+            sides: [side_a, side_b],
             ..
         } = ws;
         let fused = clock
@@ -537,57 +494,18 @@ impl UniCorrn {
         if let (true, Some((pa, pb)), false) = (same_kind, par.halves(), probe.enabled()) {
             let (up_src, up_tgt) = clock.run(upsampler_stage(src), || {
                 rayon::join(
-                    || {
-                        let scratch = (&mut *image_a, &mut *points_a);
-                        self.upsample(
-                            &mut enc_src,
-                            &fused.src,
-                            "src",
-                            src_prefix,
-                            scratch,
-                            pa,
-                            &mut NoProbe,
-                        )
-                    },
-                    || {
-                        let scratch = (&mut *image_b, &mut *points_b);
-                        self.upsample(
-                            &mut enc_tgt,
-                            &fused.tgt,
-                            "tgt",
-                            tgt_prefix,
-                            scratch,
-                            pb,
-                            &mut NoProbe,
-                        )
-                    },
+                    || self.upsample(&mut enc_src, &fused.src, src_name, side_a, pa, &mut NoProbe),
+                    || self.upsample(&mut enc_tgt, &fused.tgt, tgt_name, side_b, pb, &mut NoProbe),
                 )
             });
             return Ok((enc_src, enc_tgt, up_src?, up_tgt?));
         }
+        // One after the other, both in the first side's memory.
         let up_src = clock.run(upsampler_stage(src), || {
-            let scratch = (&mut *image_a, &mut *points_a);
-            self.upsample(
-                &mut enc_src,
-                &fused.src,
-                "src",
-                src_prefix,
-                scratch,
-                par,
-                probe,
-            )
+            self.upsample(&mut enc_src, &fused.src, src_name, side_a, par, probe)
         })?;
         let up_tgt = clock.run(upsampler_stage(tgt), || {
-            let scratch = (&mut *image_a, &mut *points_a);
-            self.upsample(
-                &mut enc_tgt,
-                &fused.tgt,
-                "tgt",
-                tgt_prefix,
-                scratch,
-                par,
-                probe,
-            )
+            self.upsample(&mut enc_tgt, &fused.tgt, tgt_name, side_a, par, probe)
         })?;
         Ok((enc_src, enc_tgt, up_src, up_tgt))
     }
@@ -649,35 +567,30 @@ impl UniCorrn {
         })
     }
 
-    /// One side through its backbone.
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the side, its schedule and prefix, scratch, threads and probe are all distinct"
-    )]
+    /// One side through its backbone, in that side's memory.
     fn encode(
         &self,
         input: Input<'_>,
-        side: &'static str,
+        name: SideName,
         schedule: &OrderSchedule,
-        prefix: &'static str,
-        (vit_scratch, pt_scratch): &mut (&mut VitScratch, &mut PtScratch),
+        scratch: &mut SideScratch,
         par: Par,
         probe: &mut dyn Probe,
     ) -> Result<Encoded, ModelError> {
         let mut probe = Prefixed {
-            prefix,
+            prefix: name.prefix,
             inner: probe,
         };
         match input {
             Input::Image(image) => self
                 .image_encoder
-                .forward(image, vit_scratch, par, &mut probe)
+                .forward(image, &mut scratch.vit, par, &mut probe)
                 .map(Encoded::Image)
                 .map_err(|e| ModelError::forward("img_encoder", e)),
             Input::Cloud(cloud) => {
-                one_cloud(cloud, side)?;
+                one_cloud(cloud, name.side)?;
                 self.point_encoder
-                    .forward(cloud, schedule, pt_scratch, par, &mut probe)
+                    .forward(cloud, schedule, &mut scratch.pt, par, &mut probe)
                     .map(|c| Encoded::Cloud(Box::new(c)))
                     .map_err(|e| ModelError::forward("pcd_encoder", e))
             }
@@ -686,17 +599,12 @@ impl UniCorrn {
 
     /// One side's fused tokens onto the decoder's resolution (`H/4 × W/4`, or level 1), in
     /// `scratch` (the image upsampler's hidden activations, the point upsampler's buffers).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the side, its fused tokens, names, scratch, threads and probe are all distinct"
-    )]
     fn upsample(
         &self,
         encoded: &mut Encoded,
         fused: &Mat,
-        side: &'static str,
-        prefix: &'static str,
-        (image_hidden, points): (&mut Vec<f32>, &mut PointUpsamplerScratch),
+        name: SideName,
+        scratch: &mut SideScratch,
         par: Par,
         probe: &mut dyn Probe,
     ) -> Result<Upsampled, ModelError> {
@@ -705,14 +613,14 @@ impl UniCorrn {
                 let up = self
                     .image_upsampler
                     .forward_in(
-                        image_hidden,
+                        &mut scratch.image_upsampler,
                         image.tokens.as_ref(),
                         fused.as_ref(),
                         image.rows,
                         image.cols,
                         par,
                         probe,
-                        &format!("fenc.img_up.{side}"),
+                        &format!("fenc.img_up.{}", name.side),
                     )
                     .map_err(|e| ModelError::forward("feat_encoder.img_upsampler", e))?;
                 Ok(Upsampled {
@@ -723,12 +631,18 @@ impl UniCorrn {
             }
             Encoded::Cloud(cloud) => {
                 let mut probe = Prefixed {
-                    prefix,
+                    prefix: name.prefix,
                     inner: probe,
                 };
                 let feat = self
                     .point_upsampler
-                    .forward(fused.as_ref(), cloud, points, par, &mut probe)
+                    .forward(
+                        fused.as_ref(),
+                        cloud,
+                        &mut scratch.point_upsampler,
+                        par,
+                        &mut probe,
+                    )
                     .map_err(|e| ModelError::forward("feat_encoder.pcd_upsampler", e))?;
                 // The upsampler wrote the parent level (level 1 of the official model).
                 let parent = cloud.levels.len().saturating_sub(2);
@@ -768,6 +682,14 @@ fn backbone_stage(input: Input<'_>) -> Stage {
 }
 
 /// The stage a side's upsampler belongs to.
+/// One side's names: `src` or `tgt`, and the fixtures' key prefix of its backbone
+/// (`img_src.`, `pcd_tgt.`, …).
+#[derive(Clone, Copy, Debug)]
+struct SideName {
+    side: &'static str,
+    prefix: &'static str,
+}
+
 fn upsampler_stage(input: Input<'_>) -> Stage {
     match input {
         Input::Image(_) => Stage::ImageUpsampler,

@@ -18,12 +18,19 @@ use unicorrn_vit::VitScratch;
 #[derive(Debug, Default)]
 pub struct Workspace {
     /// Per side: the two sides may run at once, on half the threads each.
-    pub(crate) vit: [VitScratch; 2],
-    pub(crate) pt: [PtScratch; 2],
+    pub(crate) sides: [SideScratch; 2],
     pub(crate) fusion: FusionScratch,
-    pub(crate) point_upsampler: [PointUpsamplerScratch; 2],
-    pub(crate) image_upsampler: [Vec<f32>; 2],
     pub(crate) decoder: DecoderScratch,
+}
+
+/// One side's working memory: its backbone's and its upsampler's.
+#[derive(Debug, Default)]
+pub(crate) struct SideScratch {
+    pub(crate) vit: VitScratch,
+    pub(crate) pt: PtScratch,
+    pub(crate) point_upsampler: PointUpsamplerScratch,
+    /// The image upsampler's hidden activations.
+    pub(crate) image_upsampler: Vec<f32>,
 }
 
 impl Workspace {
