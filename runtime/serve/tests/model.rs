@@ -193,6 +193,16 @@ impl Inputs {
     }
 }
 
+impl Inputs {
+    /// Both images, as the client sends them.
+    fn images(&self) -> [Image<'_>; 2] {
+        [
+            image(self.w, self.h, &self.rgb_a),
+            image(self.w, self.h, &self.rgb_b),
+        ]
+    }
+}
+
 /// A `w × h` image of `rgb`, as the client sends it.
 fn image(w: u32, h: u32, rgb: &[u8]) -> Image<'_> {
     Image {
@@ -234,6 +244,9 @@ struct Served {
     client: Client,
     /// The local forward options of the client's seed.
     options: ForwardOptions,
+    /// What the tests send, and the same prepared at the network size for the local runs.
+    inputs: Inputs,
+    prepared: Prepared,
 }
 
 impl Served {
@@ -245,27 +258,26 @@ impl Served {
         let local = ModelHandler::load_with(&config, &weights, THREADS, 1024, load)
             .expect("the fixture model loads");
         let (client, options) = connect(&service, SEED);
+        let inputs = Inputs::new();
+        let prepared = inputs.prepared(NET);
         Self {
             child,
             local,
             client,
             options,
+            inputs,
+            prepared,
         }
     }
 
     /// img2img on the official grid, served and local: the same answer.
-    fn check_img2img_grid(
-        &mut self,
-        [pa, pb]: [&PreparedImage; 2],
-        images: [Image<'_>; 2],
-        what: &str,
-    ) {
+    fn check_img2img_grid(&mut self, what: &str) {
         let (reply, local_set) = img2img_grid(
             &mut self.client,
-            images,
+            self.inputs.images(),
             TIMEOUT,
             self.local.model(),
-            [pa, pb],
+            [&self.prepared.pa, &self.prepared.pb],
             &self.options,
         );
         assert_same(&reply, &local_set, what);
@@ -282,44 +294,37 @@ impl Drop for Served {
 #[test]
 fn served_answers_equal_local_pipelines_in_every_direction() {
     let mut served = Served::start("model", &[], &LoadOptions::default());
-    let inputs = Inputs::new();
-    let Prepared {
-        pa,
-        pb,
-        ca,
-        cb,
-        ra,
-        rb,
-    } = inputs.prepared(NET);
-    let Inputs {
-        w,
-        h,
-        rgb_a,
-        rgb_b,
-        cloud_a,
-        cloud_b,
-    } = inputs;
-    let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
-    let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
-    let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
-    let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
-
-    served.check_img2img_grid([&pa, &pb], [image_a, image_b], "img2img");
+    served.check_img2img_grid("img2img");
     let Served {
         child,
         local,
         client,
         options: o,
+        inputs,
+        prepared:
+            Prepared {
+                pa,
+                pb,
+                ca,
+                cb,
+                ra,
+                rb,
+            },
     } = &mut served;
     let (model, timeout, seed) = (local.model(), TIMEOUT, SEED);
+    let [image_a, image_b] = inputs.images();
+    let (w, h, cloud_a, cloud_b) = (inputs.w, inputs.h, &inputs.cloud_a, &inputs.cloud_b);
+    let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
+    let pixel_local = Queries2d::Integer(vec![[3, 4], [80, 60], [159, 119]]);
+    let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
 
     // img2pcd with explicit pixels.
     let reply = client
-        .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
+        .locate(image_a, cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &pixel_local, o).expect("local"),
+        &locate(model, pa, cb, &pixel_local, o).expect("local"),
         "img2pcd",
     );
 
@@ -327,13 +332,13 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let flat: Vec<f32> = point_q.iter().flatten().copied().collect();
     let reply = client
         .request(
-            Input::Cloud(&cloud_a),
+            Input::Cloud(cloud_a),
             Input::Image(image_b),
             QuerySpec::Explicit(&flat),
             timeout,
         )
         .expect("pcd2img");
-    let local_set = locate_reverse(model, &ca, &pb, &point_q, o).expect("local");
+    let local_set = locate_reverse(model, ca, pb, &point_q, o).expect("local");
     assert_same(&reply, &local_set, "pcd2img");
 
     // pcd2pcd with the cycle filter, queries every 25th source point.
@@ -343,9 +348,9 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         ..PipelineOptions::default()
     });
     let reply = client
-        .register(&cloud_a, &cloud_b, QuerySpec::Grid(25), timeout)
+        .register(cloud_a, cloud_b, QuerySpec::Grid(25), timeout)
         .expect("pcd2pcd");
-    let local_set = register(model, &ra, &rb, &point_q, Some(0.5), o).expect("local");
+    let local_set = register(model, ra, rb, &point_q, Some(0.5), o).expect("local");
     assert_same(&reply, &local_set, "pcd2pcd cycle");
 
     // img2img cycle mode with explicit queries.
@@ -357,7 +362,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .match_images(image_a, image_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2img cycle");
-    let local_set = match_cycle(model, &pa, &pb, Some(&pixel_local), 8, 1.0, o).expect("local");
+    let local_set = match_cycle(model, pa, pb, Some(&pixel_local), 8, 1.0, o).expect("local");
     assert_same(&reply, &local_set, "img2img cycle");
 
     // img2img cycle mode on a grid: the official grid on the network image, as locally. The
@@ -375,7 +380,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         (128 / 8) * (96 / 8),
         "one row per network grid point"
     );
-    let local_set = match_cycle(model, &pa, &pb, None, 8, 160.0, o).expect("local");
+    let local_set = match_cycle(model, pa, pb, None, 8, 160.0, o).expect("local");
     let kept = local_set.index.len();
     assert!(
         0 < kept && kept < reply.len(),
@@ -405,7 +410,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     assert_eq!(got, want, "img2pcd NaN point");
     let mut inf_cloud = cloud_a.clone();
     inf_cloud[3][2] = f32::INFINITY;
-    let got = refused(client.register(&inf_cloud, &cloud_b, QuerySpec::Grid(25), timeout));
+    let got = refused(client.register(&inf_cloud, cloud_b, QuerySpec::Grid(25), timeout));
     let want = (
         Status::Invalid,
         Some(ErrorCode::NonFinitePoint),
@@ -416,7 +421,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let mut nan_queries = flat.clone();
     nan_queries[4] = f32::NAN;
     let got = refused(client.request(
-        Input::Cloud(&cloud_a),
+        Input::Cloud(cloud_a),
         Input::Image(image_b),
         QuerySpec::Explicit(&nan_queries),
         timeout,
@@ -429,7 +434,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     );
     assert_eq!(got, want, "pcd2img NaN query");
     let outside = [3.0, 4.0, 160.5, 60.0];
-    let got = refused(client.locate(image_a, &cloud_b, QuerySpec::Explicit(&outside), timeout));
+    let got = refused(client.locate(image_a, cloud_b, QuerySpec::Explicit(&outside), timeout));
     let want = (
         Status::Invalid,
         Some(ErrorCode::QueryOutsideImage),
@@ -442,7 +447,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     assert_eq!(got, want, "img2img query outside the image");
     // Just past x = W: refused by the protocol's check, the same rule as the model's.
     let past_width = [3.0, 4.0, f32::from_bits((w as f32).to_bits() + 1), 60.0];
-    let got = refused(client.locate(image_a, &cloud_b, QuerySpec::Explicit(&past_width), timeout));
+    let got = refused(client.locate(image_a, cloud_b, QuerySpec::Explicit(&past_width), timeout));
     assert_eq!(got, want, "img2pcd query just past x = W");
     // A finite cloud too far out to normalise: the model is not run, the answer names it.
     let far: Vec<[f32; 3]> = cloud_b.iter().map(|p| p.map(|v| v * 1e20 + 1e20)).collect();
@@ -458,20 +463,20 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let corner = [w as f32, h as f32, 0.0, 0.0];
     let corner_local = Queries2d::Integer(vec![[w as i32, h as i32], [0, 0]]);
     let reply = client
-        .locate(image_a, &cloud_b, QuerySpec::Explicit(&corner), timeout)
+        .locate(image_a, cloud_b, QuerySpec::Explicit(&corner), timeout)
         .expect("img2pcd at the corner (W, H)");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &corner_local, o).expect("local"),
+        &locate(model, pa, cb, &corner_local, o).expect("local"),
         "img2pcd at the corner (W, H)",
     );
     // And a good request still gets the local answer.
     let reply = client
-        .locate(image_a, &cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
+        .locate(image_a, cloud_b, QuerySpec::Explicit(&pixel_q), timeout)
         .expect("img2pcd after the refusals");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &pixel_local, o).expect("local"),
+        &locate(model, pa, cb, &pixel_local, o).expect("local"),
         "img2pcd after the refusals",
     );
 }
@@ -484,49 +489,34 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
     let bf16 = LoadOptions::with_precision(Precision::Bf16);
     let mut served = Served::start("model-bf16", &["--bf16"], &bf16);
     assert_eq!(served.local.model().precision(), Precision::Bf16);
-    let inputs = Inputs::new();
-    let Prepared {
-        pa,
-        pb,
-        ca: _,
-        cb,
-        ra,
-        rb,
-    } = inputs.prepared(NET);
-    let Inputs {
-        w,
-        h,
-        rgb_a,
-        rgb_b,
-        cloud_a,
-        cloud_b,
-    } = inputs;
-    let (image_a, image_b) = (image(w, h, &rgb_a), image(w, h, &rgb_b));
-
-    served.check_img2img_grid([&pa, &pb], [image_a, image_b], "bf16 img2img");
+    served.check_img2img_grid("bf16 img2img");
     let Served {
         local,
         client,
         options: o,
+        inputs,
+        prepared: Prepared { pa, cb, ra, rb, .. },
         ..
     } = &mut served;
     let (model, timeout) = (local.model(), TIMEOUT);
+    let [image_a, _] = inputs.images();
+    let (w, h, cloud_a, cloud_b) = (inputs.w, inputs.h, &inputs.cloud_a, &inputs.cloud_b);
     let grid = Queries2d::Integer(grid_queries(w as usize, h as usize, 32).expect("grid"));
     let reply = client
-        .locate(image_a, &cloud_b, QuerySpec::Grid(32), timeout)
+        .locate(image_a, cloud_b, QuerySpec::Grid(32), timeout)
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, &pa, &cb, &grid, o).expect("local"),
+        &locate(model, pa, cb, &grid, o).expect("local"),
         "bf16 img2pcd",
     );
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
     let reply = client
-        .register(&cloud_a, &cloud_b, QuerySpec::Grid(25), timeout)
+        .register(cloud_a, cloud_b, QuerySpec::Grid(25), timeout)
         .expect("pcd2pcd");
     assert_same(
         &reply,
-        &register(model, &ra, &rb, &point_q, None, o).expect("local"),
+        &register(model, ra, rb, &point_q, None, o).expect("local"),
         "bf16 pcd2pcd",
     );
 }
