@@ -71,7 +71,14 @@ pub fn linear_store(
     par: Par,
 ) -> Result<(), TensorError> {
     check(&x, &weight, bias, &out)?;
-    matmul_transposed(x, weight, bias, out, store.accumulates(), par);
+    product(
+        x,
+        Right::Transposed(weight),
+        bias,
+        out,
+        store.accumulates(),
+        par,
+    );
     Ok(())
 }
 
@@ -88,7 +95,7 @@ pub fn matmul(
     par: Par,
 ) -> Result<(), TensorError> {
     check_plain(&a, &b, &out)?;
-    matmul_plain(a, b, out, store.accumulates(), par);
+    product(a, Right::Plain(b), None, out, store.accumulates(), par);
     Ok(())
 }
 
@@ -96,58 +103,6 @@ fn check_plain(a: &MatRef<'_>, b: &MatRef<'_>, out: &MatMut<'_>) -> Result<(), T
     TensorError::check_dim("rhs", "rows", a.cols(), b.rows())?;
     TensorError::check_dim("output", "rows", a.rows(), out.rows())?;
     TensorError::check_dim("output", "cols", b.cols(), out.cols())
-}
-
-fn matmul_plain(a: MatRef<'_>, b: MatRef<'_>, mut out: MatMut<'_>, accumulate: bool, par: Par) {
-    if out.rows() == 0 || out.cols() == 0 {
-        return;
-    }
-    if a.cols() == 0 {
-        if !accumulate {
-            out.fill(0.0);
-        }
-        return;
-    }
-    #[cfg(feature = "std")]
-    {
-        let (as_, a_stride) = a.raw_parts();
-        let (bs, b_stride) = b.raw_parts();
-        let (rows, cols) = (out.rows(), out.cols());
-        let (os, o_stride) = out.raw_parts_mut();
-        if let Some(isa) = crate::gemm::selected() {
-            let rhs = crate::gemm::Rhs::Plain {
-                b: bs,
-                stride: b_stride,
-            };
-            let lhs = crate::gemm::Lhs {
-                data: as_,
-                stride: a_stride,
-            };
-            own_gemm(
-                isa,
-                os,
-                rows,
-                cols,
-                o_stride,
-                lhs,
-                rhs,
-                a.cols(),
-                None,
-                accumulate,
-                par,
-            );
-            return;
-        }
-        let lhs = faer::MatRef::from_row_major_slice_with_stride(as_, a.rows(), a.cols(), a_stride);
-        let rhs = faer::MatRef::from_row_major_slice_with_stride(bs, b.rows(), b.cols(), b_stride);
-        let dst = row_major_mut(os, rows, cols, o_stride);
-        faer_matmul(dst, lhs, rhs, None, accumulate, par);
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        let _ = par;
-        portable_matmul(a, b, out, accumulate);
-    }
 }
 
 /// A right-hand side `B (k × m)` packed once for many products `a · B[depth, cols]` — an
@@ -291,7 +246,6 @@ pub fn matmul_packed(
     mut out: MatMut<'_>,
     store: Store,
 ) -> Result<(), TensorError> {
-    let accumulate = store.accumulates();
     if !b.fits(&depth, &cols) {
         return Err(TensorError::Invalid {
             param: "packed block",
@@ -319,6 +273,7 @@ pub fn matmul_packed(
                 stride: o_stride,
             };
             crate::counters::timed(multiply_adds, 1, || {
+                let accumulate = store.accumulates();
                 crate::gemm::gemm_packed(dst, lhs, packed, cols, depth, None, accumulate, 1);
             });
             Ok(())
@@ -451,10 +406,7 @@ fn slabs(
 )]
 fn own_gemm(
     isa: crate::gemm::Isa,
-    data: &mut [f32],
-    rows: usize,
-    cols: usize,
-    stride: usize,
+    dst: crate::gemm::Dst<'_>,
     lhs: crate::gemm::Lhs<'_>,
     rhs: crate::gemm::Rhs<'_>,
     k: usize,
@@ -462,17 +414,11 @@ fn own_gemm(
     accumulate: bool,
     par: Par,
 ) {
-    let multiply_adds = rows * cols * k;
+    let multiply_adds = dst.rows * dst.cols * k;
     let threads = if multiply_adds >= PARALLEL_MIN_FLOPS {
         par.degree()
     } else {
         1
-    };
-    let dst = crate::gemm::Dst {
-        data,
-        rows,
-        cols,
-        stride,
     };
     crate::counters::timed(multiply_adds, threads, || {
         crate::gemm::gemm(isa, dst, lhs, rhs, k, bias, accumulate, threads);
@@ -500,10 +446,19 @@ fn add_bias(mut out: MatMut<'_>, bias: &[f32]) {
     }
 }
 
-/// `out (+)= x · wᵀ + bias`, shapes already checked.
-fn matmul_transposed(
-    x: MatRef<'_>,
-    w: MatRef<'_>,
+/// The right operand of a product: `b` as stored (`a · b`), or a weight `w (out, in)` used
+/// transposed (`x · wᵀ`, as `torch.nn.Linear`).
+#[derive(Clone, Copy)]
+enum Right<'a> {
+    Plain(MatRef<'a>),
+    Transposed(MatRef<'a>),
+}
+
+/// `out (+)= a · right + bias`, shapes already checked: our GEMM where the CPU has one, else
+/// faer (with `std`) or the portable loops.
+fn product(
+    a: MatRef<'_>,
+    right: Right<'_>,
     bias: Option<&[f32]>,
     mut out: MatMut<'_>,
     accumulate: bool,
@@ -512,7 +467,7 @@ fn matmul_transposed(
     if out.rows() == 0 || out.cols() == 0 {
         return;
     }
-    if x.cols() == 0 {
+    if a.cols() == 0 {
         if !accumulate {
             out.fill(0.0);
         }
@@ -523,45 +478,55 @@ fn matmul_transposed(
     }
     #[cfg(feature = "std")]
     {
-        let (xs, x_stride) = x.raw_parts();
-        let (ws, w_stride) = w.raw_parts();
+        let (a_data, a_stride) = a.raw_parts();
         let (rows, cols) = (out.rows(), out.cols());
-        let (os, o_stride) = out.raw_parts_mut();
+        let (out_data, out_stride) = out.raw_parts_mut();
+        let (b, transposed) = match right {
+            Right::Plain(b) => (b, false),
+            Right::Transposed(w) => (w, true),
+        };
+        let (b_data, b_stride) = b.raw_parts();
         if let Some(isa) = crate::gemm::selected() {
-            let rhs = crate::gemm::Rhs::Transposed {
-                w: ws,
-                stride: w_stride,
+            let rhs = if transposed {
+                crate::gemm::Rhs::Transposed {
+                    w: b_data,
+                    stride: b_stride,
+                }
+            } else {
+                crate::gemm::Rhs::Plain {
+                    b: b_data,
+                    stride: b_stride,
+                }
             };
             let lhs = crate::gemm::Lhs {
-                data: xs,
-                stride: x_stride,
+                data: a_data,
+                stride: a_stride,
             };
-            own_gemm(
-                isa,
-                os,
+            let dst = crate::gemm::Dst {
+                data: out_data,
                 rows,
                 cols,
-                o_stride,
-                lhs,
-                rhs,
-                x.cols(),
-                bias,
-                accumulate,
-                par,
-            );
+                stride: out_stride,
+            };
+            own_gemm(isa, dst, lhs, rhs, a.cols(), bias, accumulate, par);
             return;
         }
-        let lhs = faer::MatRef::from_row_major_slice_with_stride(xs, x.rows(), x.cols(), x_stride);
+        let lhs =
+            faer::MatRef::from_row_major_slice_with_stride(a_data, a.rows(), a.cols(), a_stride);
+        let rhs =
+            faer::MatRef::from_row_major_slice_with_stride(b_data, b.rows(), b.cols(), b_stride);
         // `Wᵀ` as a view: no copy; faer packs it as it packs any operand.
-        let rhs = faer::MatRef::from_row_major_slice_with_stride(ws, w.rows(), w.cols(), w_stride)
-            .transpose();
-        let dst = row_major_mut(os, rows, cols, o_stride);
+        let rhs = if transposed { rhs.transpose() } else { rhs };
+        let dst = row_major_mut(out_data, rows, cols, out_stride);
         faer_matmul(dst, lhs, rhs, bias, accumulate, par);
     }
     #[cfg(not(feature = "std"))]
     {
         let _ = par;
-        portable_matmul_transposed(x, w, out.reborrow(), accumulate);
+        match right {
+            Right::Plain(b) => portable_matmul(a, b, out.reborrow(), accumulate),
+            Right::Transposed(w) => portable_matmul_transposed(a, w, out.reborrow(), accumulate),
+        }
         if let Some(b) = bias {
             add_bias(out, b);
         }

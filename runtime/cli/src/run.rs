@@ -125,7 +125,7 @@ pub(crate) fn write_viz_png(
     image: Result<RgbImage, viz::VizError>,
 ) -> Result<(), CliError> {
     let image = image.map_err(|e| CliError::new(format!("--viz: {e}")))?;
-    viz::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
+    unicorrn_model::write_png(path, &image).map_err(|e| CliError::new(format!("--viz: {e}")))
 }
 
 /// The request's settings from the run options: the one seed rule and the threads.

@@ -5,15 +5,15 @@
 //! * image ↔ cloud: [`matches_on_image`], a dot on each matched pixel coloured by *where* in
 //!   the cloud it matched ([`colour_for_xyz`]); [`points_on_image`] draws any dots;
 //! * cloud ↔ cloud: [`coloured_ply`], both clouds and an edge per match;
-//! * [`write_png`] saves a picture.
+//! * `unicorrn_model::write_png` saves a picture; the PLY's bytes come from
+//!   `unicorrn_model::write_coloured_ply`.
 //!
 //! The lines and dots are drawn by the private `raster` module, which clips every one to
 //! its canvas: coordinates outside it, huge or NaN, draw nothing there and never panic.
 
 use core::fmt;
-use std::path::{Path, PathBuf};
 
-use unicorrn_model::RgbImage;
+use unicorrn_model::{PreprocessError, RgbImage, write_coloured_ply};
 use unicorrn_pipeline::{Coords, MatchSet};
 
 use crate::output::{OutputError, check_lengths};
@@ -60,13 +60,8 @@ pub enum VizError {
         /// What overflowed.
         what: &'static str,
     },
-    /// The PNG could not be written.
-    Write {
-        /// Where.
-        path: PathBuf,
-        /// The encoder's or the file system's reason.
-        reason: String,
-    },
+    /// The picture's file format refused it (`unicorrn_model`'s writers).
+    Format(PreprocessError),
 }
 
 impl fmt::Display for VizError {
@@ -95,9 +90,7 @@ impl fmt::Display for VizError {
                 write!(f, "{points} dots but {colours} colours")
             }
             Self::TooLarge { what } => write!(f, "{what} is too large"),
-            Self::Write { path, reason } => {
-                write!(f, "cannot write {}: {reason}", path.display())
-            }
+            Self::Format(e) => write!(f, "{e}"),
         }
     }
 }
@@ -397,83 +390,28 @@ pub fn coloured_ply(
         .filter(|&n| i32::try_from(n).is_ok())
         .ok_or(too_large)?;
     let dx = target_shift(src, tgt);
-    let header = format!(
-        "ply\nformat binary_little_endian 1.0\n\
-         comment unicorrn matches: vertices [0, {s}) source, \
-         [{s}, {first_pair}) target moved by x += {dx}, then a (query, match) pair per match\n\
-         element vertex {vertices}\n\
-         property float x\nproperty float y\nproperty float z\n\
-         property uchar red\nproperty uchar green\nproperty uchar blue\n\
-         element edge {m}\n\
-         property int vertex1\nproperty int vertex2\n\
-         property uchar red\nproperty uchar green\nproperty uchar blue\n\
-         end_header\n",
-        s = src.len(),
-        m = set.len(),
-    );
-    let mut out = Vec::with_capacity(header.len() + 15 * vertices + 11 * set.len());
-    out.extend_from_slice(header.as_bytes());
-    let mut vertex = |p: [f64; 3], colour: [u8; 3]| {
-        for v in p {
-            // f32 on purpose: the format viewers read.
-            out.extend_from_slice(&(v as f32).to_le_bytes());
-        }
-        out.extend_from_slice(&colour);
-    };
     let shifted = |p: [f64; 3]| [p[0] + dx, p[1], p[2]];
-    for &p in src {
-        vertex(p, SOURCE_COLOUR);
-    }
-    for &p in tgt {
-        vertex(shifted(p), TARGET_COLOUR);
-    }
     let (lo, hi) = confidence_range(&set.confidence);
     let colours: Vec<[u8; 3]> = set
         .confidence
         .iter()
         .map(|&c| colour_for_confidence(c, lo, hi))
         .collect();
+    let mut points = Vec::with_capacity(vertices);
+    points.extend(src.iter().map(|&p| (p, SOURCE_COLOUR)));
+    points.extend(tgt.iter().map(|&p| (shifted(p), TARGET_COLOUR)));
     for ((&q, &m), &c) in queries.iter().zip(matches).zip(&colours) {
-        vertex(q, c);
-        vertex(shifted(m), c);
+        points.extend([(q, c), (shifted(m), c)]);
     }
-    for (i, c) in colours.iter().enumerate() {
-        // Below `vertices`, which fits in i32 (checked above).
-        let a = (first_pair + 2 * i) as i32;
-        out.extend_from_slice(&a.to_le_bytes());
-        out.extend_from_slice(&(a + 1).to_le_bytes());
-        out.extend_from_slice(c);
-    }
-    Ok(out)
-}
-
-/// Writes `image` to `path` as PNG (whatever the extension says).
-///
-/// # Errors
-/// [`VizError::Image`] for a bad buffer or a side past `u32::MAX`, [`VizError::Write`]
-/// naming the path when the file cannot be created or encoded.
-pub fn write_png(path: &Path, image: &RgbImage) -> Result<(), VizError> {
-    check_image("the picture", image)?;
-    let bad_size = || VizError::Image {
-        what: "the picture (PNG sides are at most u32::MAX)",
-        width: image.width,
-        height: image.height,
-        bytes: image.data.len(),
-    };
-    let width = u32::try_from(image.width).map_err(|_| bad_size())?;
-    let height = u32::try_from(image.height).map_err(|_| bad_size())?;
-    image::save_buffer_with_format(
-        path,
-        &image.data,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| VizError::Write {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })
+    let edges: Vec<([usize; 2], [u8; 3])> = (colours.iter().enumerate())
+        .map(|(i, &c)| ([first_pair + 2 * i, first_pair + 2 * i + 1], c))
+        .collect();
+    let comment = format!(
+        "unicorrn matches: vertices [0, {s}) source, [{s}, {first_pair}) target moved by \
+         x += {dx}, then a (query, match) pair per match",
+        s = src.len(),
+    );
+    write_coloured_ply(&comment, &points, &edges).map_err(VizError::Format)
 }
 
 #[cfg(test)]
@@ -709,22 +647,5 @@ mod tests {
         let edge = &ply[end + 7 * 15..];
         assert_eq!(edge[..8], [5, 0, 0, 0, 6, 0, 0, 0]);
         assert_eq!(edge[8..], VIRIDIS[8]);
-    }
-
-    #[test]
-    fn png_writes_and_names_the_path_on_failure() {
-        let dir = std::env::temp_dir().join(format!("unicorrn-viz-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("out.png");
-        let mut image = flat(3, 2, 10);
-        image.data[3..6].copy_from_slice(&[200, 100, 50]);
-        write_png(&path, &image).unwrap();
-        let back = image::open(&path).unwrap().to_rgb8();
-        assert_eq!((back.width(), back.height()), (3, 2));
-        assert_eq!(back.as_raw(), &image.data);
-        let missing = dir.join("no/such/dir/out.png");
-        let err = write_png(&missing, &image).unwrap_err();
-        assert!(err.to_string().contains("no/such/dir"), "{err}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1609,35 +1609,14 @@ fn served_requests_print_what_the_local_commands_print() {
     // Cycle mode on its default grid (8 px of the network image) and register with its cycle
     // filter: the served pipeline lays out the same queries as the local one. The tiny model's
     // round trips are far off, so the radii are wide enough to keep some queries, not all.
+    let matching = ["match", s(&a), s(&b)];
+    let registering = ["register", s(&src), s(&tgt), "--max-queries", "100"];
     let cases: [Vec<&str>; 5] = [
-        vec!["match", s(&a), s(&b), "--grid", "64"],
-        vec![
-            "match",
-            s(&a),
-            s(&b),
-            "--mode",
-            "cycle",
-            "--cycle-radius",
-            "160",
-        ],
-        vec![
-            "register",
-            s(&src),
-            s(&tgt),
-            "--max-queries",
-            "100",
-            "--cycle-radius",
-            "2",
-        ],
+        with(&matching, &["--grid", "64"]),
+        with(&matching, &["--mode", "cycle", "--cycle-radius", "160"]),
+        with(&registering, &["--cycle-radius", "2"]),
         vec!["locate", s(&a), s(&src), "--grid", "64"],
-        vec![
-            "register",
-            s(&src),
-            s(&tgt),
-            "--max-queries",
-            "100",
-            "--no-cycle",
-        ],
+        with(&registering, &["--no-cycle"]),
     ];
     for case in &cases {
         let served = request_json(&with(&remote, case));

@@ -76,7 +76,8 @@ pub use load::{
 pub use model::UniCorrn;
 pub use preprocess::{
     CLOUD_EXTENSIONS, CsvValue, NpyArray, NpyDtype, QueryTable, parse_csv_rows, parse_npy,
-    parse_query_table, read_cloud_file, read_pcd, write_csv, write_npy_f64,
+    parse_query_table, read_cloud_file, read_pcd, write_coloured_ply, write_csv, write_npy_f64,
+    write_png,
 };
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,

@@ -215,7 +215,14 @@ pub(crate) fn gemm(
         for pc in (0..k).step_by(KC) {
             let kc = KC.min(k - pc);
             let packed_b = aligned(&mut b_buf, panels * nr * kc);
-            pack_b_parallel(isa, rhs, pc, kc, jc, nc, nr, packed_b, threads);
+            let block = BBlock {
+                p0: pc,
+                kc,
+                j0: jc,
+                nc,
+                nr,
+            };
+            pack_b_parallel(isa, rhs, block, packed_b, threads);
             let shared = Shared {
                 isa,
                 lhs,
@@ -287,7 +294,14 @@ impl Packed {
                 let kc = KC.min(k - pc);
                 let start = self.offsets[self.slice(jb, pb)];
                 let out = &mut self.data[start..start + panels * nr * kc];
-                pack_b(isa, rhs, pc, kc, jc, nc, nr, out);
+                let block = BBlock {
+                    p0: pc,
+                    kc,
+                    j0: jc,
+                    nc,
+                    nr,
+                };
+                pack_b(isa, rhs, block, out);
             }
         }
     }
@@ -421,33 +435,39 @@ fn band(mut dst: Dst<'_>, row0: usize, s: Shared<'_>) {
     PACKED_A.set(a_buf);
 }
 
-/// [`pack_b`] with the panels shared out among `threads` threads.
-#[allow(
-    clippy::too_many_arguments,
-    reason = "the slice's bounds and the threads"
-)]
-fn pack_b_parallel(
-    isa: Isa,
-    rhs: Rhs<'_>,
+/// The block of `B` one packing covers: depths `p0 .. p0 + kc` and columns `j0 .. j0 + nc`,
+/// in panels of `nr` columns.
+#[derive(Clone, Copy, Debug)]
+struct BBlock {
     p0: usize,
     kc: usize,
     j0: usize,
     nc: usize,
     nr: usize,
-    out: &mut [f32],
-    threads: usize,
-) {
+}
+
+/// [`pack_b`] with the panels shared out among `threads` threads.
+fn pack_b_parallel(isa: Isa, rhs: Rhs<'_>, block: BBlock, out: &mut [f32], threads: usize) {
+    let BBlock { kc, j0, nc, nr, .. } = block;
     let panels = nc.div_ceil(nr);
     if threads <= 1 || panels < 2 {
-        pack_b(isa, rhs, p0, kc, j0, nc, nr, out);
+        pack_b(isa, rhs, block, out);
         return;
     }
     let first = panels / 2;
     let (left, right) = out.split_at_mut(first * nr * kc);
     let split = first * nr;
+    let (left_block, right_block) = (
+        BBlock { nc: split, ..block },
+        BBlock {
+            j0: j0 + split,
+            nc: nc - split,
+            ..block
+        },
+    );
     rayon::join(
-        || pack_b(isa, rhs, p0, kc, j0, split, nr, left),
-        || pack_b(isa, rhs, p0, kc, j0 + split, nc - split, nr, right),
+        || pack_b(isa, rhs, left_block, left),
+        || pack_b(isa, rhs, right_block, right),
     );
 }
 
@@ -522,19 +542,10 @@ fn pack_a(
     }
 }
 
-/// Packs depths `p0 .. p0 + kc` and columns `j0 .. j0 + nc` of `B` into panels of `nr`
-/// columns: panel `q` holds, for each depth, `nr` values (zero past the last column).
-#[allow(clippy::too_many_arguments, reason = "the slice's bounds")]
-fn pack_b(
-    isa: Isa,
-    rhs: Rhs<'_>,
-    p0: usize,
-    kc: usize,
-    j0: usize,
-    nc: usize,
-    nr: usize,
-    out: &mut [f32],
-) {
+/// Packs `block` of `B` into panels of `nr` columns: panel `q` holds, for each depth, `nr`
+/// values (zero past the last column).
+fn pack_b(isa: Isa, rhs: Rhs<'_>, block: BBlock, out: &mut [f32]) {
+    let BBlock { p0, kc, j0, nc, nr } = block;
     for (q, panel) in out.chunks_exact_mut(nr * kc).enumerate() {
         let first = j0 + q * nr;
         let width = nr.min(nc - q * nr);

@@ -58,6 +58,46 @@ impl PlanarImage {
     }
 }
 
+/// Writes `image` to `path` as PNG (whatever the extension says).
+///
+/// # Errors
+/// [`PreprocessError::Shape`] when the buffer does not hold `3 · width · height` bytes or a
+/// side is past `u32::MAX` (PNG's limit); [`PreprocessError::Io`] naming the path when the
+/// file cannot be created or encoded.
+pub fn write_png(path: &std::path::Path, image: &RgbImage) -> Result<(), PreprocessError> {
+    let need = image
+        .width
+        .checked_mul(image.height)
+        .and_then(|n| n.checked_mul(3));
+    let sides = (u32::try_from(image.width), u32::try_from(image.height));
+    let (Some(need), (Ok(width), Ok(height))) = (need, sides) else {
+        return Err(PreprocessError::Shape {
+            what: "rgb image (PNG sides are at most u32::MAX)",
+            expected: None,
+            actual: image.data.len(),
+        });
+    };
+    if need != image.data.len() {
+        return Err(PreprocessError::Shape {
+            what: "rgb image",
+            expected: Some(need),
+            actual: image.data.len(),
+        });
+    }
+    image::save_buffer_with_format(
+        path,
+        &image.data,
+        width,
+        height,
+        image::ExtendedColorType::Rgb8,
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| PreprocessError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
 fn check_shape(
     what: &'static str,
     width: usize,
@@ -309,6 +349,36 @@ pub fn normalize_resize_rgb8(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn png_writes_and_names_the_path_on_failure() {
+        let dir = std::env::temp_dir().join(format!("unicorrn-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out.png");
+        let mut data = vec![10u8; 3 * 2 * 3];
+        data[3..6].copy_from_slice(&[200, 100, 50]);
+        let image = RgbImage::new(3, 2, data).unwrap();
+        write_png(&path, &image).unwrap();
+        let back = image::open(&path).unwrap().to_rgb8();
+        assert_eq!((back.width(), back.height()), (3, 2));
+        assert_eq!(back.as_raw(), &image.data);
+        let missing = dir.join("no/such/dir/out.png");
+        let err = write_png(&missing, &image).unwrap_err();
+        assert!(err.to_string().contains("no/such/dir"), "{err}");
+        let short = RgbImage {
+            data: vec![0; 5],
+            ..image
+        };
+        assert!(matches!(
+            write_png(&path, &short),
+            Err(PreprocessError::Shape {
+                expected: Some(18),
+                actual: 5,
+                ..
+            })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn planar(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f32) -> PlanarImage {
         let mut data = Vec::new();

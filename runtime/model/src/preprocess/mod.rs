@@ -9,11 +9,13 @@ mod npy;
 mod queries;
 mod table;
 
-pub use cloud::{CLOUD_EXTENSIONS, read_cloud_file, read_npy, read_pcd, read_ply, read_xyz};
+pub use cloud::{
+    CLOUD_EXTENSIONS, read_cloud_file, read_npy, read_pcd, read_ply, read_xyz, write_coloured_ply,
+};
 pub use error::PreprocessError;
 pub use image::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, RgbImage, decode_image,
-    normalize_imagenet, normalize_imagenet_rgb8, normalize_resize_rgb8, resize_bilinear,
+    normalize_imagenet, normalize_imagenet_rgb8, normalize_resize_rgb8, resize_bilinear, write_png,
 };
 pub use npy::{NpyArray, NpyDtype, parse_npy, write_npy_f64};
 pub use queries::{

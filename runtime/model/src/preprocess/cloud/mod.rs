@@ -18,7 +18,7 @@ mod ply;
 
 pub use npy_xyz::{read_npy, read_xyz};
 pub use pcd::read_pcd;
-pub use ply::read_ply;
+pub use ply::{read_ply, write_coloured_ply};
 
 /// The error of a cloud reader: `format` names the reader, `problem` what it refused.
 fn bad(format: &'static str, problem: impl Into<String>) -> PreprocessError {

@@ -24,6 +24,70 @@ struct PlyElement<'h> {
     props: Vec<(Option<usize>, &'h str, &'h str)>,
 }
 
+/// A binary little-endian PLY of coloured vertices and coloured edges, as MeshLab and Open3D
+/// open it: `element vertex` (`float x y z`, `uchar red green blue`) and `element edge`
+/// (`int vertex1 vertex2`, `uchar red green blue`), with `comment` as a header comment
+/// line (when not empty). Coordinates are written as f32, what every viewer reads.
+///
+/// # Errors
+/// [`PreprocessError::Cloud`] when there are more than `i32::MAX` vertices (edges index
+/// them with `int`) or an edge names a vertex that is not there.
+pub fn write_coloured_ply(
+    comment: &str,
+    vertices: &[([f64; 3], [u8; 3])],
+    edges: &[([usize; 2], [u8; 3])],
+) -> Result<Vec<u8>, PreprocessError> {
+    if i32::try_from(vertices.len()).is_err() {
+        return Err(bad("ply", "more vertices than an int edge index can name"));
+    }
+    if let Some(k) = edges
+        .iter()
+        .position(|(e, _)| e.iter().any(|&v| v >= vertices.len()))
+    {
+        return Err(bad(
+            "ply",
+            std::format!(
+                "edge {k} names a vertex past the {} written",
+                vertices.len()
+            ),
+        ));
+    }
+    let comment = if comment.is_empty() {
+        std::string::String::new()
+    } else {
+        std::format!("comment {comment}\n")
+    };
+    let header = std::format!(
+        "ply\nformat binary_little_endian 1.0\n{comment}\
+         element vertex {}\n\
+         property float x\nproperty float y\nproperty float z\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\n\
+         element edge {}\n\
+         property int vertex1\nproperty int vertex2\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\n\
+         end_header\n",
+        vertices.len(),
+        edges.len(),
+    );
+    let mut out = Vec::with_capacity(header.len() + 15 * vertices.len() + 11 * edges.len());
+    out.extend_from_slice(header.as_bytes());
+    for (p, colour) in vertices {
+        for v in p {
+            // f32 on purpose: the format viewers read.
+            out.extend_from_slice(&(*v as f32).to_le_bytes());
+        }
+        out.extend_from_slice(colour);
+    }
+    for ([a, b], colour) in edges {
+        // Below the vertex count, which fits in i32 (checked above).
+        for v in [a, b] {
+            out.extend_from_slice(&(*v as i32).to_le_bytes());
+        }
+        out.extend_from_slice(colour);
+    }
+    Ok(out)
+}
+
 fn ply_scalar_size(ty: &str) -> Option<usize> {
     Some(match ty {
         "char" | "uchar" | "int8" | "uint8" => 1,
@@ -251,6 +315,24 @@ fn read_binary_body(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn coloured_ply_reads_back_and_checks_its_edges() {
+        let vertices = [([0.5, -1.0, 2.0], [1, 2, 3]), ([4.0, 5.0, 6.25], [7, 8, 9])];
+        let edges = [([0, 1], [10, 11, 12])];
+        let bytes = write_coloured_ply("two points", &vertices, &edges).unwrap();
+        let header_end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header = core::str::from_utf8(&bytes[..header_end]).unwrap();
+        assert!(header.contains("comment two points\nelement vertex 2\n"), "{header}");
+        assert!(header.contains("element edge 1\n"), "{header}");
+        assert_eq!(bytes.len(), header_end + 2 * 15 + 11);
+        let points = read_ply(&bytes).unwrap();
+        assert_eq!(points, vec![[0.5, -1.0, 2.0], [4.0, 5.0, 6.25]]);
+        assert_eq!(bytes[header_end + 12..header_end + 15], [1, 2, 3]);
+        assert_eq!(bytes[header_end + 30..], [0, 0, 0, 0, 1, 0, 0, 0, 10, 11, 12]);
+        let dangling = write_coloured_ply("", &vertices, &[([0, 2], [0; 3])]);
+        assert!(dangling.unwrap_err().to_string().contains("edge 0"));
+    }
 
     #[test]
     fn ply_big_endian_and_leading_elements_are_read() {
