@@ -3,6 +3,7 @@
 
 use unicorrn_tensor::{MatMut, MatRef, math};
 
+use crate::logits::Logits;
 use crate::rows::iter_rows;
 use crate::{AttentionError, Operand};
 
@@ -23,15 +24,34 @@ pub(crate) struct Plan {
     pub(crate) head_dim: usize,
 }
 
-/// `backend`, if any, after checking that it runs here (for AMX: asking Linux for the tile
-/// permission on the first call).
-pub(crate) fn check_backend(
-    backend: Option<crate::Bf16Backend>,
-) -> Result<Option<crate::Bf16Backend>, AttentionError> {
-    if let Some(b) = backend {
-        b.check()?;
+/// What [`GaussianParams`](crate::GaussianParams) and [`SdpaParams`](crate::SdpaParams)
+/// come to once checked: the number of heads (checked with the shapes, by [`check`] or
+/// [`check_memory`]), how logits are formed, and the bf16 backend, if any.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Params {
+    pub(crate) heads: usize,
+    pub(crate) logits: Logits,
+    /// Checked to run here.
+    pub(crate) bf16: Option<crate::Bf16Backend>,
+}
+
+impl Params {
+    /// Checks that `bf16`, if any, runs here (for AMX: asking Linux for the tile permission
+    /// on the first call).
+    pub(crate) fn new(
+        heads: usize,
+        logits: Logits,
+        bf16: Option<crate::Bf16Backend>,
+    ) -> Result<Self, AttentionError> {
+        if let Some(b) = bf16 {
+            b.check()?;
+        }
+        Ok(Self {
+            heads,
+            logits,
+            bf16,
+        })
     }
-    Ok(backend)
 }
 
 /// Checks every shape and scans every input; see the crate docs for the rules.

@@ -53,6 +53,11 @@ impl GaussianParams {
             ..self
         }
     }
+
+    /// The divisor, then the backend, checked (the heads are checked with the shapes).
+    fn checked(self) -> Result<check::Params, AttentionError> {
+        check::Params::new(self.heads, Logits::gaussian(self.divisor)?, self.bf16)
+    }
 }
 
 /// Gaussian attention, streaming: for every query `i` and head `h`,
@@ -92,7 +97,7 @@ pub fn gaussian_attention(
     scratch: &mut AttentionScratch,
     par: Par,
 ) -> Result<(), AttentionError> {
-    let problem = problem(q, k, values, outputs, params)?;
+    let problem = Problem::checked(q, k, values, outputs, params.checked()?)?;
     stream::attend(&problem, outputs, scratch, par)
 }
 
@@ -144,24 +149,23 @@ impl<'a> GaussianMemory<'a> {
         scratch: &mut AttentionScratch,
         par: Par,
     ) -> Result<Self, AttentionError> {
-        let logits = Logits::gaussian(params.divisor)?;
-        let bf16 = check::check_backend(params.bf16)?;
+        let params = params.checked()?;
         let plan = check::check_memory(k, values, params.heads)?;
         let values = values.to_vec();
         let memory = stream::Memory {
             k,
             values: &values,
             plan,
-            logits,
-            bf16,
+            logits: params.logits,
+            bf16: params.bf16,
         };
         let id = stream::prepare_memory(&memory, scratch, par)?;
         Ok(Self {
             k,
             values,
-            logits,
+            logits: params.logits,
             plan,
-            bf16,
+            bf16: params.bf16,
             id,
         })
     }
@@ -212,29 +216,9 @@ pub fn gaussian_attention_reference(
     outputs: &mut [MatMut<'_>],
     params: GaussianParams,
 ) -> Result<(), AttentionError> {
-    let problem = problem(q, k, values, outputs, params)?;
+    let problem = Problem::checked(q, k, values, outputs, params.checked()?)?;
     reference::attend(&problem, outputs);
     Ok(())
-}
-
-fn problem<'a>(
-    q: MatRef<'a>,
-    k: MatRef<'a>,
-    values: &'a [MatRef<'a>],
-    outputs: &[MatMut<'_>],
-    params: GaussianParams,
-) -> Result<Problem<'a>, AttentionError> {
-    let logits = Logits::gaussian(params.divisor)?;
-    let bf16 = check::check_backend(params.bf16)?;
-    let plan = check::check(q, k, values, outputs, params.heads)?;
-    Ok(Problem {
-        q,
-        k,
-        values,
-        plan,
-        logits,
-        bf16,
-    })
 }
 
 #[cfg(test)]

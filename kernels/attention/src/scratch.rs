@@ -376,27 +376,16 @@ mod tests {
     /// give the reference's answer, and the block sizes it grows to say which was used.
     #[test]
     fn default_blocks_take_short_sequences_whole() {
-        use crate::{SdpaParams, sdpa, sdpa_reference};
+        use crate::SdpaParams;
+        use crate::sdpa::tests::both;
         let filled = Mat::pseudo_random;
         for (keys, block) in [(300, 300), (1024, 1024), (1025, 256), (2000, 256)] {
             let q = filled(40, 8, 1);
             let k = filled(keys, 8, 2);
             let v = filled(keys, 6, 3);
             let params = SdpaParams::for_head_dim(2, 4);
-            let mut fast = Mat::zeros(40, 6);
-            let mut slow = Mat::zeros(40, 6);
             let mut scratch = AttentionScratch::new();
-            sdpa(
-                q.as_ref(),
-                k.as_ref(),
-                v.as_ref(),
-                fast.as_mut(),
-                params,
-                &mut scratch,
-                Par::Seq,
-            )
-            .unwrap();
-            sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), slow.as_mut(), params).unwrap();
+            let (fast, slow) = both(&q, &k, &v, params, &mut scratch);
             for (a, b) in fast.data().iter().zip(slow.data()) {
                 assert!((a - b).abs() < 1e-5, "{keys} keys: {a} vs {b}");
             }

@@ -48,6 +48,11 @@ impl SdpaParams {
             ..self
         }
     }
+
+    /// The scale, then the backend, checked (the heads are checked with the shapes).
+    fn checked(self) -> Result<check::Params, AttentionError> {
+        check::Params::new(self.heads, Logits::scaled_dot(self.scale)?, self.bf16)
+    }
 }
 
 /// Multi-head SDPA, streaming: `out_ih = Σ_j softmax_j(q_ih · k_jh · scale) v_jh`.
@@ -73,7 +78,7 @@ pub fn sdpa(
 ) -> Result<(), AttentionError> {
     let values = [v];
     let mut outputs = [out];
-    let problem = problem(q, k, &values, &outputs, params)?;
+    let problem = Problem::checked(q, k, &values, &outputs, params.checked()?)?;
     stream::attend(&problem, &mut outputs, scratch, par)
 }
 
@@ -90,37 +95,42 @@ pub fn sdpa_reference(
 ) -> Result<(), AttentionError> {
     let values = [v];
     let mut outputs = [out];
-    let problem = problem(q, k, &values, &outputs, params)?;
+    let problem = Problem::checked(q, k, &values, &outputs, params.checked()?)?;
     reference::attend(&problem, &mut outputs);
     Ok(())
 }
 
-fn problem<'a>(
-    q: MatRef<'a>,
-    k: MatRef<'a>,
-    values: &'a [MatRef<'a>],
-    outputs: &[MatMut<'_>],
-    params: SdpaParams,
-) -> Result<Problem<'a>, AttentionError> {
-    let logits = Logits::scaled_dot(params.scale)?;
-    let bf16 = check::check_backend(params.bf16)?;
-    let plan = check::check(q, k, values, outputs, params.heads)?;
-    Ok(Problem {
-        q,
-        k,
-        values,
-        plan,
-        logits,
-        bf16,
-    })
-}
-
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use unicorrn_tensor::{Mat, math};
 
     use super::*;
     use crate::Operand;
+
+    /// [`sdpa`] (on one thread, in `scratch`) and [`sdpa_reference`] on the same operands:
+    /// (streaming, reference) outputs.
+    pub(crate) fn both(
+        q: &Mat,
+        k: &Mat,
+        v: &Mat,
+        params: SdpaParams,
+        scratch: &mut AttentionScratch,
+    ) -> (Mat, Mat) {
+        let mut fast = Mat::zeros(q.rows(), v.cols());
+        let mut slow = Mat::zeros(q.rows(), v.cols());
+        sdpa(
+            q.as_ref(),
+            k.as_ref(),
+            v.as_ref(),
+            fast.as_mut(),
+            params,
+            scratch,
+            Par::Seq,
+        )
+        .unwrap();
+        sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), slow.as_mut(), params).unwrap();
+        (fast, slow)
+    }
 
     #[test]
     fn weights_by_hand() {
@@ -131,20 +141,8 @@ mod tests {
         let v = Mat::from_vec(alloc::vec![4.0, -8.0, 8.0, 4.0], 2, 2).unwrap();
         let params = SdpaParams::new(1, 0.5);
         let expected = [4.0 * 0.25 + 8.0 * 0.75, -8.0 * 0.25 + 4.0 * 0.75];
-        let mut fast = Mat::zeros(1, 2);
-        let mut slow = Mat::zeros(1, 2);
         let mut scratch = AttentionScratch::with_block_sizes(1, 1).unwrap();
-        sdpa(
-            q.as_ref(),
-            k.as_ref(),
-            v.as_ref(),
-            fast.as_mut(),
-            params,
-            &mut scratch,
-            Par::Seq,
-        )
-        .unwrap();
-        sdpa_reference(q.as_ref(), k.as_ref(), v.as_ref(), slow.as_mut(), params).unwrap();
+        let (fast, slow) = both(&q, &k, &v, params, &mut scratch);
         for (got, want) in fast.data().iter().zip(&expected) {
             assert!((got - want).abs() < 1e-5, "{fast:?}");
         }

@@ -15,7 +15,7 @@ use core::sync::atomic::{AtomicUsize, Ordering};
 use unicorrn_bf16_gemm::{F32View, F32ViewMut, product_bf16, round_to_bf16};
 use unicorrn_tensor::{MatMut, MatRef, Par, Store, linear, math, matmul, matmul_packed};
 
-use crate::check::Plan;
+use crate::check::{self, Plan};
 use crate::logits::Logits;
 use crate::rows::{iter_rows, row_mut};
 use crate::scratch::{Packs, PacksBf16, Tiles, Worker};
@@ -33,6 +33,25 @@ pub(crate) struct Problem<'a> {
 }
 
 impl<'a> Problem<'a> {
+    /// One whole call, validated ([`check::check`]).
+    pub(crate) fn checked(
+        q: MatRef<'a>,
+        k: MatRef<'a>,
+        values: &'a [MatRef<'a>],
+        outputs: &[MatMut<'_>],
+        params: check::Params,
+    ) -> Result<Self, AttentionError> {
+        let plan = check::check(q, k, values, outputs, params.heads)?;
+        Ok(Self {
+            q,
+            k,
+            values,
+            plan,
+            logits: params.logits,
+            bf16: params.bf16,
+        })
+    }
+
     /// The part that does not depend on the queries.
     pub(crate) fn memory(&self) -> Memory<'a> {
         Memory {
