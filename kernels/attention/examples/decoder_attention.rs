@@ -1,6 +1,7 @@
 //! Times one decoder attention call at the model's size (5000 queries × 12288 keys, D = 256,
 //! one head, value streams appearance 256 + coordinates 4), as the decoder makes it with the
-//! position stream pooled from coordinates, and prints GFLOP/s.
+//! position stream pooled from coordinates (a `GaussianMemory` prepared from the keys and
+//! values, then attended by the queries), and prints GFLOP/s.
 //!
 //! `cargo run --release -p unicorrn-attention --example decoder_attention [threads] [reps]
 //! [--queries N] [--keys N] [--blocks QUERY_BLOCK KEY_BLOCK] [--bf16 amx|avx512bf16|avx2|portable]`
@@ -9,7 +10,7 @@
 //! `--bf16` it also prints how far the outputs moved from the f32 ones.
 use std::time::Instant;
 
-use unicorrn_attention::{AttentionScratch, Bf16Backend, GaussianParams, gaussian_attention};
+use unicorrn_attention::{AttentionScratch, Bf16Backend, GaussianMemory, GaussianParams};
 use unicorrn_tensor::{Mat, MatMut, Par};
 
 fn filled(rows: usize, cols: usize, seed: u32, amplitude: f32) -> Mat {
@@ -91,16 +92,13 @@ fn main() {
         for _ in 0..reps {
             let mut views: Vec<MatMut<'_>> = outs.iter_mut().map(Mat::as_mut).collect();
             let t = Instant::now();
-            gaussian_attention(
-                q.as_ref(),
-                k.as_ref(),
-                &values,
-                &mut views,
-                params,
-                &mut scratch,
-                par,
-            )
-            .expect("shapes agree");
+            // As the decoder does: the memory (keys and values) prepared once per layer,
+            // then met by its queries (here all of them at once).
+            let memory = GaussianMemory::prepare(k.as_ref(), &values, params, &mut scratch, par)
+                .expect("keys and values agree");
+            memory
+                .attend(q.as_ref(), &mut views, &mut scratch, par)
+                .expect("shapes agree");
             best = best.min(t.elapsed().as_secs_f64());
         }
         (best, outs)

@@ -38,20 +38,23 @@ fn main() -> Result<(), AttentionError> {
     let mut reference = outputs.clone();
 
     let mut scratch = AttentionScratch::new(); // reuse it across calls
-    {
-        let mut views: Vec<_> = outputs.iter_mut().map(Mat::as_mut).collect();
-        gaussian_attention(
-            q.as_ref(),
-            k.as_ref(),
-            &values,
-            &mut views,
-            params,
-            &mut scratch,
-            Par::Seq,
-        )?;
-        let mut views: Vec<_> = reference.iter_mut().map(Mat::as_mut).collect();
-        gaussian_attention_reference(q.as_ref(), k.as_ref(), &values, &mut views, params)?;
-    }
+    // The calls write through one mutable view per output stream.
+    gaussian_attention(
+        q.as_ref(),
+        k.as_ref(),
+        &values,
+        &mut outputs.each_mut().map(Mat::as_mut),
+        params,
+        &mut scratch,
+        Par::Seq,
+    )?;
+    gaussian_attention_reference(
+        q.as_ref(),
+        k.as_ref(),
+        &values,
+        &mut reference.each_mut().map(Mat::as_mut),
+        params,
+    )?;
 
     for (i, (name, qx)) in [("on key 1", 1.0f32), ("between keys 2 and 3", 2.5)]
         .into_iter()
