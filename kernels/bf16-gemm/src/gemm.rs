@@ -63,39 +63,22 @@ enum Kernel {
 impl Kernel {
     fn new(backend: Backend) -> Result<Self, Bf16Error> {
         backend.check()?;
-        match backend {
-            Backend::Portable => Ok(Self::Portable),
+        // Each token's constructor repeats `check`'s test; should one fail anyway, the
+        // refusal names what the backend needs.
+        let (kernel, missing) = match backend {
+            Backend::Portable => return Ok(Self::Portable),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
-            Backend::Avx512Bf16 => {
-                crate::x86::Avx512::new()
-                    .map(Self::Avx512)
-                    .ok_or(Bf16Error::Unsupported {
-                        backend,
-                        missing: "AVX512-BF16",
-                    })
-            }
+            Backend::Avx512Bf16 => (crate::x86::Avx512::new().map(Self::Avx512), "AVX512-BF16"),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
-            Backend::Avx2 => {
-                crate::x86::Avx2::new()
-                    .map(Self::Avx2)
-                    .ok_or(Bf16Error::Unsupported {
-                        backend,
-                        missing: "AVX2 and FMA",
-                    })
-            }
+            Backend::Avx2 => (crate::x86::Avx2::new().map(Self::Avx2), "AVX2 and FMA"),
             #[cfg(all(feature = "std", target_arch = "x86_64"))]
-            Backend::Amx => crate::x86::Amx::new()
-                .map(Self::Amx)
-                .ok_or(Bf16Error::Unsupported {
-                    backend,
-                    missing: "AMX",
-                }),
+            Backend::Amx => (crate::x86::Amx::new().map(Self::Amx), "AMX"),
             #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-            Backend::Amx | Backend::Avx512Bf16 | Backend::Avx2 => Err(Bf16Error::Unsupported {
-                backend,
-                missing: "an x86-64 target with the `std` feature",
-            }),
-        }
+            Backend::Amx | Backend::Avx512Bf16 | Backend::Avx2 => {
+                (None, "an x86-64 target with the `std` feature")
+            }
+        };
+        kernel.ok_or(Bf16Error::Unsupported { backend, missing })
     }
 
     fn run(self, job: &Job<'_>, out: F32ViewMut<'_>) {
@@ -114,6 +97,30 @@ impl Kernel {
             Self::Amx(token) => crate::x86::amx::gemm(token, job, out),
         }
     }
+}
+
+/// The whole product `out (+)= x Wᵀ + b` as one job, its shapes checked, and the kernel
+/// that runs it.
+fn whole_product<'a>(
+    x: F32View<'a>,
+    w: &'a PackedBf16,
+    bias: Option<&'a [f32]>,
+    out: &F32ViewMut<'_>,
+    accumulate: bool,
+    backend: Backend,
+) -> Result<(Kernel, Job<'a>), Bf16Error> {
+    check(&x, w, bias, out)?;
+    let kernel = Kernel::new(backend)?;
+    let job = Job {
+        x: Lhs::Rows(x),
+        w,
+        panel0: 0,
+        kb0: 0,
+        kb: w.k_blocks(),
+        bias,
+        accumulate,
+    };
+    Ok((kernel, job))
 }
 
 fn check(
@@ -154,17 +161,7 @@ pub fn linear_bf16(
     accumulate: bool,
     backend: Backend,
 ) -> Result<(), Bf16Error> {
-    check(&x, w, bias, &out)?;
-    let kernel = Kernel::new(backend)?;
-    let job = Job {
-        x: Lhs::Rows(x),
-        w,
-        panel0: 0,
-        kb0: 0,
-        kb: w.k_blocks(),
-        bias,
-        accumulate,
-    };
+    let (kernel, job) = whole_product(x, w, bias, &out, accumulate, backend)?;
     kernel.run(&job, out);
     Ok(())
 }
@@ -278,17 +275,7 @@ pub fn linear_bf16_par(
             requirement: "at least 1",
         });
     }
-    check(&x, w, bias, &out)?;
-    let kernel = Kernel::new(backend)?;
-    let job = Job {
-        x: Lhs::Rows(x),
-        w,
-        panel0: 0,
-        kb0: 0,
-        kb: w.k_blocks(),
-        bias,
-        accumulate,
-    };
+    let (kernel, job) = whole_product(x, w, bias, &out, accumulate, backend)?;
     let (rows, cols) = (x.rows(), out.cols());
     let macs = rows
         .saturating_mul(cols)
