@@ -60,16 +60,7 @@ impl PackedBf16 {
         out_features: usize,
         in_features: usize,
     ) -> Result<Self, Bf16Error> {
-        let elements = out_features
-            .checked_mul(in_features)
-            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
-        if weight.len() != elements {
-            return Err(Bf16Error::Length {
-                tensor: "weight",
-                expected: elements,
-                actual: weight.len(),
-            });
-        }
+        let elements = weight_len(weight.len(), out_features, in_features)?;
         if elements == 0 {
             return Self::zeroed(out_features, in_features);
         }
@@ -103,9 +94,7 @@ impl PackedBf16 {
         out_features: usize,
         in_features: usize,
     ) -> Result<Self, Bf16Error> {
-        let elements = out_features
-            .checked_mul(in_features)
-            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
+        let elements = weight_elements(out_features, in_features)?;
         if bytes.len() / 2 != elements || !bytes.len().is_multiple_of(2) {
             return Err(Bf16Error::Length {
                 tensor: "weight",
@@ -148,22 +137,7 @@ impl PackedBf16 {
     /// # Errors
     /// As [`from_rows`](Self::from_rows); on error `self` is left empty (0 × 0).
     pub fn repack_rows(&mut self, w: F32View<'_>) -> Result<(), Bf16Error> {
-        self.reshape(w.rows(), w.cols())?;
-        let per_panel = self.lines_per_panel();
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if let Some(token) = crate::x86::Avx512::new() {
-            crate::x86::avx512::pack_rows(token, &w, &mut self.lines, per_panel);
-            return Ok(());
-        }
-        for o in 0..w.rows() {
-            let row = w.row(o).unwrap_or(&[]);
-            let base = (o / PANEL) * per_panel;
-            let n = o % PANEL;
-            for (k, &x) in row.iter().enumerate() {
-                self.lines[base + k / 2].0[2 * n + k % 2] = bf16_bits(x);
-            }
-        }
-        Ok(())
+        self.repack(w, Orientation::Rows)
     }
 
     /// [`from_columns`](Self::from_columns) in place of what this held, reusing its memory.
@@ -171,18 +145,39 @@ impl PackedBf16 {
     /// # Errors
     /// As [`from_columns`](Self::from_columns); on error `self` is left empty (0 × 0).
     pub fn repack_columns(&mut self, v: F32View<'_>) -> Result<(), Bf16Error> {
-        self.reshape(v.cols(), v.rows())?;
+        self.repack(v, Orientation::Columns)
+    }
+
+    /// Packs `m` as the weight, or its transpose (as `orientation` says), in place of what
+    /// this held: with the AVX-512 packers where they run, else value by value.
+    fn repack(&mut self, m: F32View<'_>, orientation: Orientation) -> Result<(), Bf16Error> {
+        let (out_features, in_features) = match orientation {
+            Orientation::Rows => (m.rows(), m.cols()),
+            Orientation::Columns => (m.cols(), m.rows()),
+        };
+        self.reshape(out_features, in_features)?;
         let per_panel = self.lines_per_panel();
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         if let Some(token) = crate::x86::Avx512::new() {
-            crate::x86::avx512::pack_columns(token, &v, &mut self.lines, per_panel);
+            match orientation {
+                Orientation::Rows => {
+                    crate::x86::avx512::pack_rows(token, &m, &mut self.lines, per_panel);
+                }
+                Orientation::Columns => {
+                    crate::x86::avx512::pack_columns(token, &m, &mut self.lines, per_panel);
+                }
+            }
             return Ok(());
         }
-        for k in 0..v.rows() {
-            let row = v.row(k).unwrap_or(&[]);
-            for (o, &x) in row.iter().enumerate() {
-                self.lines[(o / PANEL) * per_panel + k / 2].0[2 * (o % PANEL) + k % 2] =
-                    bf16_bits(x);
+        for r in 0..m.rows() {
+            let row = m.row(r).unwrap_or(&[]);
+            for (c, &x) in row.iter().enumerate() {
+                let (o, k) = match orientation {
+                    Orientation::Rows => (r, c),
+                    Orientation::Columns => (c, r),
+                };
+                let (line, lane) = slot(per_panel, o, k);
+                self.lines[line].0[lane] = bf16_bits(x);
             }
         }
         Ok(())
@@ -227,23 +222,13 @@ impl PackedBf16 {
         in_features: usize,
         bits: impl Fn(usize) -> u16,
     ) -> Result<Self, Bf16Error> {
-        let elements = out_features
-            .checked_mul(in_features)
-            .ok_or(Bf16Error::Overflow { tensor: "weight" })?;
-        if len != elements {
-            return Err(Bf16Error::Length {
-                tensor: "weight",
-                expected: elements,
-                actual: len,
-            });
-        }
+        weight_len(len, out_features, in_features)?;
         let mut packed = Self::zeroed(out_features, in_features)?;
         let per_panel = packed.lines_per_panel();
         for o in 0..out_features {
-            let (panel, n) = (o / PANEL, o % PANEL);
-            let base = panel * per_panel;
             for k in 0..in_features {
-                packed.lines[base + k / 2].0[2 * n + k % 2] = bits(o * in_features + k);
+                let (line, lane) = slot(per_panel, o, k);
+                packed.lines[line].0[lane] = bits(o * in_features + k);
             }
         }
         Ok(packed)
@@ -267,8 +252,8 @@ impl PackedBf16 {
         if o >= self.out_features || i >= self.in_features {
             return None;
         }
-        let line = (o / PANEL) * self.lines_per_panel() + i / 2;
-        Some(bf16::from_bits(self.lines[line].0[2 * (o % PANEL) + i % 2]))
+        let (line, lane) = slot(self.lines_per_panel(), o, i);
+        Some(bf16::from_bits(self.lines[line].0[lane]))
     }
 
     /// The stored weight as f32 (exact), row-major `(out_features, in_features)`: the
@@ -276,13 +261,12 @@ impl PackedBf16 {
     #[must_use]
     pub fn to_f32(&self) -> Vec<f32> {
         let mut w = Vec::with_capacity(self.out_features * self.in_features);
+        let per_panel = self.lines_per_panel();
         for o in 0..self.out_features {
-            let base = (o / PANEL) * self.lines_per_panel();
-            let n = o % PANEL;
-            w.extend(
-                (0..self.in_features)
-                    .map(|i| bits_to_f32(self.lines[base + i / 2].0[2 * n + i % 2])),
-            );
+            w.extend((0..self.in_features).map(|i| {
+                let (line, lane) = slot(per_panel, o, i);
+                bits_to_f32(self.lines[line].0[lane])
+            }));
         }
         w
     }
@@ -306,6 +290,41 @@ impl PackedBf16 {
     pub(crate) fn lines_per_panel(&self) -> usize {
         self.k_blocks * (KBLOCK / 2)
     }
+}
+
+/// Which way an f32 view holds the weight it is packed as.
+#[derive(Clone, Copy)]
+enum Orientation {
+    /// `W = m`: a row of `m` per output feature.
+    Rows,
+    /// `W = mᵀ`: a row of `m` per input feature (`V (keys, width)` for `P · V`).
+    Columns,
+}
+
+/// Where the weight's `W[o][k]` is stored: (line, lane), with `per_panel` lines a panel
+/// (see the module docs).
+fn slot(per_panel: usize, o: usize, k: usize) -> (usize, usize) {
+    ((o / PANEL) * per_panel + k / 2, 2 * (o % PANEL) + k % 2)
+}
+
+/// How many values a weight of this shape holds: `out_features · in_features`.
+fn weight_elements(out_features: usize, in_features: usize) -> Result<usize, Bf16Error> {
+    out_features
+        .checked_mul(in_features)
+        .ok_or(Bf16Error::Overflow { tensor: "weight" })
+}
+
+/// [`weight_elements`], after checking that `len` values were given for them.
+fn weight_len(len: usize, out_features: usize, in_features: usize) -> Result<usize, Bf16Error> {
+    let elements = weight_elements(out_features, in_features)?;
+    if len != elements {
+        return Err(Bf16Error::Length {
+            tensor: "weight",
+            expected: elements,
+            actual: len,
+        });
+    }
+    Ok(elements)
 }
 
 /// Lines the packed rows `rows` of `x` need: the rows padded to two groups (32).
