@@ -21,25 +21,6 @@ use unicorrn_bf16_gemm::{
     Backend, Bf16Error, F32View, F32ViewMut, PackedBf16, bf16, linear_bf16, round_to_bf16,
 };
 
-/// [`linear_bf16_par`], or (without `std`, where it does not exist) [`linear_bf16`].
-fn linear_par(
-    x: F32View<'_>,
-    w: &PackedBf16,
-    bias: Option<&[f32]>,
-    out: F32ViewMut<'_>,
-    accumulate: bool,
-    backend: Backend,
-    threads: usize,
-) -> Result<(), Bf16Error> {
-    #[cfg(feature = "std")]
-    return linear_bf16_par(x, w, bias, out, accumulate, backend, threads);
-    #[cfg(not(feature = "std"))]
-    {
-        let _ = threads;
-        linear_bf16(x, w, bias, out, accumulate, backend)
-    }
-}
-
 /// 2⁻²⁴: the f32 unit roundoff.
 const U: f64 = 1.0 / (1u64 << 24) as f64;
 /// 2⁻⁸: the bf16 unit roundoff.
@@ -90,18 +71,14 @@ impl Case {
         let x = F32View::with_row_stride(&self.x, self.rows, self.k, self.x_stride).expect("x");
         let o =
             F32ViewMut::with_row_stride(&mut out, self.rows, self.n, self.out_stride).expect("out");
-        if threads == 1 {
-            linear_bf16(x, w, self.bias.as_deref(), o, self.accumulate, backend)
-        } else {
-            linear_par(
-                x,
-                w,
-                self.bias.as_deref(),
-                o,
-                self.accumulate,
-                backend,
-                threads,
-            )
+        let (bias, accumulate) = (self.bias.as_deref(), self.accumulate);
+        match threads {
+            1 => linear_bf16(x, w, bias, o, accumulate, backend),
+            #[cfg(feature = "std")]
+            _ => linear_bf16_par(x, w, bias, o, accumulate, backend, threads),
+            // Without `std` there is only the one-thread call.
+            #[cfg(not(feature = "std"))]
+            _ => linear_bf16(x, w, bias, o, accumulate, backend),
         }
         .expect("linear_bf16");
         out
@@ -504,7 +481,7 @@ fn shape_errors_are_named() {
     );
     #[cfg(feature = "std")]
     {
-        let err = linear_par(
+        let err = linear_bf16_par(
             xv(4),
             &w,
             None,
