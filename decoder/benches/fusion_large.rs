@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use unicorrn_decoder::fusion::{FusionConfig, FusionEncoder, FusionScratch, FusionSide};
 use unicorrn_decoder::large_stage2_shapes;
-use unicorrn_decoder::upsample::{ImageUpsampler, ImageUpsamplerConfig};
+use unicorrn_decoder::upsample::{ImageTokens, ImageUpsampler, ImageUpsamplerConfig};
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
 use unicorrn_tensor::{Mat, Par};
 
@@ -71,10 +71,12 @@ fn main() {
         for (backbone, f) in [(&src, &fused.src), (&tgt, &fused.tgt)] {
             upsampler
                 .forward(
-                    backbone.as_ref(),
-                    f.as_ref(),
-                    h,
-                    w,
+                    ImageTokens {
+                        backbone: backbone.as_ref(),
+                        fused: f.as_ref(),
+                        height: h,
+                        width: w,
+                    },
                     par,
                     &mut NoProbe,
                     "img_up",

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use unicorrn_decoder::large_stage2_shapes;
 use unicorrn_decoder::matching::{
-    MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
+    DecoderInputs, MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
 };
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe};
 use unicorrn_tensor::{Mat, Par};
@@ -92,18 +92,20 @@ fn main() {
             let start = Instant::now();
             let matches = decoder
                 .forward(
-                    Source::Image {
-                        feat: src.as_ref(),
-                        height: h,
-                        width: w,
+                    DecoderInputs {
+                        source: Source::Image {
+                            feat: src.as_ref(),
+                            height: h,
+                            width: w,
+                        },
+                        memory: Memory::Image {
+                            feat: tgt.as_ref(),
+                            coord: coord.as_ref(),
+                            height: h,
+                            width: w,
+                        },
+                        queries: queries.as_ref(),
                     },
-                    Memory::Image {
-                        feat: tgt.as_ref(),
-                        coord: coord.as_ref(),
-                        height: h,
-                        width: w,
-                    },
-                    queries.as_ref(),
                     &options,
                     &mut NoProbe,
                     par,

@@ -10,7 +10,7 @@
 
 use proptest::prelude::*;
 use unicorrn_decoder::matching::{
-    MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
+    DecoderInputs, MatchingConfig, Memory, PositionStream, QueryDecoder, RunOptions, Source,
 };
 use unicorrn_nn::{Loader, MemoryWeights, NoProbe, Param, Probe};
 use unicorrn_tensor::{Mat, MatRef, Par};
@@ -137,25 +137,28 @@ fn decode(
     (src, mem, coord, queries): (&Mat, &Mat, &Mat, &Mat),
     options: &RunOptions,
 ) -> (Vec<f32>, Vec<f32>) {
-    let source = Source::Image {
-        feat: src.as_ref(),
-        height: 3,
-        width: 4,
+    let inputs = DecoderInputs {
+        source: Source::Image {
+            feat: src.as_ref(),
+            height: 3,
+            width: 4,
+        },
+        memory: Memory::Points {
+            feat: mem.as_ref(),
+            coord: coord.as_ref(),
+        },
+        queries: queries.as_ref(),
     };
-    let memory = Memory::Points {
-        feat: mem.as_ref(),
-        coord: coord.as_ref(),
-    };
-    let m = d
-        .forward(
-            source,
-            memory,
-            queries.as_ref(),
-            options,
-            &mut NoProbe,
-            Par::Seq,
-        )
-        .unwrap();
+    corr_and_info(d, inputs, options)
+}
+
+/// One decoder call without a probe: its correspondences and confidences.
+fn corr_and_info(
+    d: &QueryDecoder,
+    inputs: DecoderInputs<'_>,
+    options: &RunOptions,
+) -> (Vec<f32>, Vec<f32>) {
+    let m = d.forward(inputs, options, &mut NoProbe, Par::Seq).unwrap();
     (m.corr.into_vec(), m.info)
 }
 
@@ -227,9 +230,11 @@ proptest! {
         let mut grab = Grab("out.gm_intermediates.0", Vec::new());
         let m = d
             .forward(
-                Source::Points { feat: feat.as_ref(), coord: coord.as_ref() },
-                Memory::Points { feat: feat.as_ref(), coord: coord.as_ref() },
-                queries.as_ref(),
+                DecoderInputs {
+                    source: Source::Points { feat: feat.as_ref(), coord: coord.as_ref() },
+                    memory: Memory::Points { feat: feat.as_ref(), coord: coord.as_ref() },
+                    queries: queries.as_ref(),
+                },
                 &RunOptions::default(),
                 &mut grab,
                 Par::Seq,
@@ -341,7 +346,13 @@ fn bad_inputs_are_named_errors() {
     let coord = Mat::zeros(5, 3);
     let q2 = Mat::zeros(3, 2);
     let run = |source: Source<'_>, memory: Memory<'_>, q: &Mat, o: &RunOptions| {
-        d.forward(source, memory, q.as_ref(), o, &mut NoProbe, Par::Seq)
+        let queries = q.as_ref();
+        let inputs = DecoderInputs {
+            source,
+            memory,
+            queries,
+        };
+        d.forward(inputs, o, &mut NoProbe, Par::Seq)
     };
     let image = Source::Image {
         feat: src.as_ref(),
@@ -441,17 +452,12 @@ fn decode_with(
         position_stream,
         ..RunOptions::default()
     };
-    let m = d
-        .forward(
-            source,
-            memory,
-            queries.as_ref(),
-            &options,
-            &mut NoProbe,
-            Par::Seq,
-        )
-        .unwrap();
-    (m.corr.into_vec(), m.info)
+    let inputs = DecoderInputs {
+        source,
+        memory,
+        queries: queries.as_ref(),
+    };
+    corr_and_info(d, inputs, &options)
 }
 
 /// Largest `|a − b|` over `max(1, max |b|)`.

@@ -10,7 +10,9 @@
 )]
 
 use unicorrn_decoder::fusion::{FusionEncoder, FusionScratch, FusionSide, cell_centres};
-use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
+use unicorrn_decoder::upsample::{
+    ImageTokens, ImageUpsampler, PointUpsampler, PointUpsamplerScratch,
+};
 use unicorrn_nn::{Loader, Probe};
 use unicorrn_ptv3::{EncodedCloud, Positions, PtEncoder, PtScratch};
 use unicorrn_tensor::{Mat, MatRef, Par};
@@ -170,10 +172,12 @@ fn check(fx: &Fixture, m: &Modules, table: &mut ParityTable) -> usize {
                 let up = m
                     .image_up
                     .forward(
-                        tokens.as_ref(),
-                        fused_side.as_ref(),
-                        th,
-                        tw,
+                        ImageTokens {
+                            backbone: tokens.as_ref(),
+                            fused: fused_side.as_ref(),
+                            height: th,
+                            width: tw,
+                        },
                         Par::Seq,
                         &mut rec,
                         &format!("fenc.img_up.{side}"),

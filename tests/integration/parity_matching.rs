@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use unicorrn_decoder::matching::{
-    Distance, Memory, PositionStream, QueryDecoder, RunOptions, Source,
+    DecoderInputs, Distance, Memory, PositionStream, QueryDecoder, RunOptions, Source,
 };
 use unicorrn_nn::Loader;
 use unicorrn_tensor::Par;
@@ -108,9 +108,14 @@ fn run(
         }
     };
     let queries = fx.mat("input.query_pos");
+    let inputs = DecoderInputs {
+        source,
+        memory,
+        queries: queries.as_ref(),
+    };
     let mut rec = Recorder::default();
     let matches = decoder
-        .forward(source, memory, queries.as_ref(), options, &mut rec, par)
+        .forward(inputs, options, &mut rec, par)
         .unwrap_or_else(|e| panic!("{name}: {e}"));
     if !tgt_img {
         let denorm = fx

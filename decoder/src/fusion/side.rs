@@ -25,16 +25,19 @@ pub(super) enum Side<'a> {
         rope: RopeTable,
         segments: Vec<Range<usize>>,
     },
-    Points {
-        level: &'a Level,
-        level_index: usize,
-        patches: &'a Patches,
-        positions: &'a mut PositionCache,
-        rope3d: Rope3d,
-        /// RoPE 3D of the float coordinates, one table per cloud, point order.
-        cross: Vec<RopeTable>,
-        segments: Vec<Range<usize>>,
-    },
+    Points(PointSide<'a>),
+}
+
+/// A point side: the encoder's last level and what every block reads of it.
+pub(super) struct PointSide<'a> {
+    level: &'a Level,
+    level_index: usize,
+    patches: &'a Patches,
+    positions: &'a mut PositionCache,
+    rope3d: Rope3d,
+    /// RoPE 3D of the float coordinates, one table per cloud, point order.
+    cross: Vec<RopeTable>,
+    segments: Vec<Range<usize>>,
 }
 
 /// A side as one block sees it.
@@ -164,7 +167,7 @@ impl<'a> Side<'a> {
             .iter()
             .map(|r| rope3d.table(&level.coord[r.clone()], par))
             .collect::<Result<_, _>>()?;
-        Ok(Self::Points {
+        Ok(Self::Points(PointSide {
             level,
             level_index,
             patches,
@@ -172,31 +175,32 @@ impl<'a> Side<'a> {
             rope3d,
             cross,
             segments,
-        })
+        }))
     }
 
     pub(super) fn is_points(&self) -> bool {
-        matches!(self, Self::Points { .. })
+        matches!(self, Self::Points(_))
     }
 
     /// The tokens entering the input projection.
     pub(super) fn input(&self) -> MatRef<'_> {
         match self {
             Self::Image { tokens, .. } => *tokens,
-            Self::Points { level, .. } => level.feat.as_ref(),
+            Self::Points(p) => p.level.feat.as_ref(),
         }
     }
 
     pub(super) fn coord_map(&self) -> Option<&Mat> {
         match self {
             Self::Image { coord_map, .. } => Some(coord_map),
-            Self::Points { .. } => None,
+            Self::Points(_) => None,
         }
     }
 
     fn segments(&self) -> &[Range<usize>] {
         match self {
-            Self::Image { segments, .. } | Self::Points { segments, .. } => segments,
+            Self::Image { segments, .. } => segments,
+            Self::Points(p) => &p.segments,
         }
     }
 
@@ -213,24 +217,32 @@ impl<'a> Side<'a> {
                 cross: core::slice::from_ref(rope),
                 kind: LayerKind::Image { rope },
             }),
-            Self::Points {
-                level,
-                level_index,
-                patches,
-                positions,
-                rope3d,
-                cross,
-                segments,
-            } => {
-                let rows = level.serialization.rows();
-                let row = rows.get(block.row()).ok_or_else(|| {
-                    input(
-                        "point cloud",
-                        format!("no serialization row {} ({} rows)", block.row(), rows.len()),
-                    )
-                })?;
-                let (order, inverse) = (row.order(), row.inverse());
-                let cached = positions.try_get_or_insert_with(*level_index, block.row(), || {
+            Self::Points(p) => p.layer(block, sorted_cross, par),
+        }
+    }
+}
+
+impl PointSide<'_> {
+    /// [`Side::layer`] of a point side.
+    fn layer(
+        &mut self,
+        block: &FusionBlock,
+        sorted_cross: bool,
+        par: Par,
+    ) -> Result<LayerSide<'_>, ForwardError> {
+        let level = self.level;
+        let rows = level.serialization.rows();
+        let row = rows.get(block.row()).ok_or_else(|| {
+            input(
+                "point cloud",
+                format!("no serialization row {} ({} rows)", block.row(), rows.len()),
+            )
+        })?;
+        let (order, inverse) = (row.order(), row.inverse());
+        let patches = self.patches;
+        let cached =
+            self.positions
+                .try_get_or_insert_with(self.level_index, block.row(), || {
                     patches
                         .pad()
                         .iter()
@@ -239,37 +251,33 @@ impl<'a> Side<'a> {
                         .map(Positions::Coord)
                         .ok_or_else(|| input("serialized order", "index out of range".into()))
                 })?;
-                let self_rope = block.serialized().rope_table(cached, par)?;
-                let cross_sorted = if sorted_cross {
-                    segments
+        let self_rope = block.serialized().rope_table(cached, par)?;
+        let cross_sorted = if sorted_cross {
+            self.segments
+                .iter()
+                .map(|r| {
+                    let c = order[r.clone()]
                         .iter()
-                        .map(|r| {
-                            let c = order[r.clone()]
-                                .iter()
-                                .map(|&p| level.coord.get(p).copied())
-                                .collect::<Option<Vec<_>>>()
-                                .ok_or_else(|| {
-                                    input("serialized order", "index out of range".into())
-                                })?;
-                            Ok(rope3d.table(&c, par)?)
-                        })
-                        .collect::<Result<_, ForwardError>>()?
-                } else {
-                    Vec::new()
-                };
-                Ok(LayerSide {
-                    segments,
-                    cross,
-                    kind: LayerKind::Points {
-                        order,
-                        inverse,
-                        patches,
-                        self_rope,
-                        cross_sorted,
-                    },
+                        .map(|&p| level.coord.get(p).copied())
+                        .collect::<Option<Vec<_>>>()
+                        .ok_or_else(|| input("serialized order", "index out of range".into()))?;
+                    Ok(self.rope3d.table(&c, par)?)
                 })
-            }
-        }
+                .collect::<Result<_, ForwardError>>()?
+        } else {
+            Vec::new()
+        };
+        Ok(LayerSide {
+            segments: &self.segments,
+            cross: &self.cross,
+            kind: LayerKind::Points {
+                order,
+                inverse,
+                patches,
+                self_rope,
+                cross_sorted,
+            },
+        })
     }
 }
 

@@ -154,22 +154,9 @@ impl Default for RunOptions {
 mod tests {
     use super::*;
 
-    fn large() -> MatchingConfig {
-        MatchingConfig {
-            in_dim: 512,
-            query_dim: 256,
-            pos_dim: 256,
-            depth: 8,
-            heads: 1,
-            mlp_ratio: 4.0,
-            k: 4,
-            cell_size: 4,
-        }
-    }
-
     #[test]
     fn large_sizes() {
-        let c = large();
+        let c = MatchingConfig::LARGE;
         assert!(c.check().is_ok());
         assert_eq!(
             (c.head_dim(), c.mlp_tgt_hidden(), c.mlp_hidden_hidden()),
@@ -195,14 +182,14 @@ mod tests {
         assert_eq!(
             field(MatchingConfig {
                 heads: 3,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "NUM_HEADS"
         );
         assert_eq!(
             field(MatchingConfig {
                 heads: 0,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "NUM_HEADS"
         );
@@ -210,29 +197,35 @@ mod tests {
             field(MatchingConfig {
                 query_dim: 10,
                 heads: 1,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "DEC_EMBED_DIM"
         );
         assert_eq!(
             field(MatchingConfig {
                 mlp_ratio: f64::NAN,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "MLP_RATIO"
         );
         assert_eq!(
             field(MatchingConfig {
                 depth: 0,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "DEC_DEPTH"
         );
-        assert_eq!(field(MatchingConfig { k: 0, ..large() }), "K");
+        assert_eq!(
+            field(MatchingConfig {
+                k: 0,
+                ..MatchingConfig::LARGE
+            }),
+            "K"
+        );
         assert_eq!(
             field(MatchingConfig {
                 cell_size: 0,
-                ..large()
+                ..MatchingConfig::LARGE
             }),
             "PATCH_SIZE / UPSCALE_FACTOR"
         );

@@ -14,7 +14,8 @@ use unicorrn_tensor::{Mat, MatRef, Par, TensorError};
 use crate::matching::block::{ChunkScratch, ChunkState, DecoderBlock, MemorySide, PositionValues};
 use crate::matching::sample::{sample_image, sample_points};
 use crate::matching::{
-    GM_WIDTH, MatchingConfig, MatchingError, Memory, Modality, PositionStream, RunOptions, Source,
+    DecoderInputs, GM_WIDTH, MatchingConfig, MatchingError, Memory, Modality, PositionStream,
+    RunOptions, Source,
 };
 
 /// The decoder's answer for every query.
@@ -143,9 +144,9 @@ impl QueryDecoder {
         })
     }
 
-    /// Decodes `queries` against `memory`: `queries (Q, 2)` pixels `(x, y)` of the network
-    /// image for an image source, `(Q, 3)` points in the source cloud's frame for a point
-    /// source.
+    /// Decodes `inputs.queries` against `inputs.memory`: `queries (Q, 2)` pixels `(x, y)` of
+    /// the network image for an image source, `(Q, 3)` points in the source cloud's frame
+    /// for a point source.
     ///
     /// `probe` receives the fixture's intermediates (`dec.desc_proj.{src,tgt}`,
     /// `dec.mem_pos_embed`, `dec.src_desc_knn_idx` (indices as f32), `out.desc_src`,
@@ -158,15 +159,13 @@ impl QueryDecoder {
     /// errors for non-finite values, an empty memory or source, or `σ = 0`.
     pub fn forward(
         &self,
-        source: Source<'_>,
-        memory: Memory<'_>,
-        queries: MatRef<'_>,
+        inputs: DecoderInputs<'_>,
         options: &RunOptions,
         probe: &mut dyn Probe,
         par: Par,
     ) -> Result<Matches, MatchingError> {
         let mut scratch = DecoderScratch::default();
-        self.forward_in(&mut scratch, source, memory, queries, options, probe, par)
+        self.forward_in(&mut scratch, inputs, options, probe, par)
     }
 
     /// [`forward`](Self::forward) with the layers' working memory in `scratch` (the memory
@@ -175,16 +174,10 @@ impl QueryDecoder {
     ///
     /// # Errors
     /// As [`forward`](Self::forward).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "forward's arguments and the working memory"
-    )]
     pub fn forward_in(
         &self,
         scratch: &mut DecoderScratch,
-        source: Source<'_>,
-        memory: Memory<'_>,
-        queries: MatRef<'_>,
+        inputs: DecoderInputs<'_>,
         options: &RunOptions,
         probe: &mut dyn Probe,
         par: Par,
@@ -194,7 +187,12 @@ impl QueryDecoder {
             chunk: scratch,
             hidden,
         } = scratch;
-        self.check_inputs(&source, &memory, queries, options)?;
+        self.check_inputs(&inputs, options)?;
+        let DecoderInputs {
+            source,
+            memory,
+            queries,
+        } = inputs;
         let cfg = &self.config;
         let (nq, r) = (queries.rows(), cfg.pos_dim);
         let (src, tgt) = (source.modality(), memory.modality());
@@ -361,11 +359,14 @@ impl QueryDecoder {
 
     fn check_inputs(
         &self,
-        source: &Source<'_>,
-        memory: &Memory<'_>,
-        queries: MatRef<'_>,
+        inputs: &DecoderInputs<'_>,
         options: &RunOptions,
     ) -> Result<(), MatchingError> {
+        let DecoderInputs {
+            source,
+            memory,
+            queries,
+        } = inputs;
         let input = |input, problem| Err(MatchingError::Input { input, problem });
         let c = self.config.in_dim;
         if options.query_chunk == 0 {

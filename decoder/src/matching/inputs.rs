@@ -47,7 +47,7 @@ pub enum Source<'a> {
     },
 }
 
-impl Source<'_> {
+impl<'a> Source<'a> {
     /// The side's modality.
     pub fn modality(&self) -> Modality {
         match self {
@@ -56,7 +56,7 @@ impl Source<'_> {
         }
     }
 
-    pub(crate) fn feat(&self) -> MatRef<'_> {
+    pub(crate) fn feat(&self) -> MatRef<'a> {
         match self {
             Self::Image { feat, .. } | Self::Points { feat, .. } => *feat,
         }
@@ -87,24 +87,50 @@ pub enum Memory<'a> {
     },
 }
 
-impl Memory<'_> {
+impl<'a> Memory<'a> {
     /// The side's modality.
     pub fn modality(&self) -> Modality {
-        match self {
-            Self::Image { .. } => Modality::Image,
-            Self::Points { .. } => Modality::Points,
+        self.as_source().modality()
+    }
+
+    pub(crate) fn feat(&self) -> MatRef<'a> {
+        self.as_source().feat()
+    }
+
+    /// The same grid or cloud as a query side holds it: a memory side is a source side
+    /// plus, for an image, its cell centres.
+    fn as_source(&self) -> Source<'a> {
+        match *self {
+            Self::Image {
+                feat,
+                height,
+                width,
+                ..
+            } => Source::Image {
+                feat,
+                height,
+                width,
+            },
+            Self::Points { feat, coord } => Source::Points { feat, coord },
         }
     }
 
-    pub(crate) fn feat(&self) -> MatRef<'_> {
-        match self {
-            Self::Image { feat, .. } | Self::Points { feat, .. } => *feat,
-        }
-    }
-
-    pub(crate) fn coord(&self) -> MatRef<'_> {
+    pub(crate) fn coord(&self) -> MatRef<'a> {
         match self {
             Self::Image { coord, .. } | Self::Points { coord, .. } => *coord,
         }
     }
+}
+
+/// Everything one decoder call matches: the query side, the memory side and the queries,
+/// which are positions on the query side.
+#[derive(Clone, Copy, Debug)]
+pub struct DecoderInputs<'a> {
+    /// The query (source) side.
+    pub source: Source<'a>,
+    /// The memory (target) side.
+    pub memory: Memory<'a>,
+    /// `(Q, 2)` pixels `(x, y)` of the network image for an image source, `(Q, 3)` points
+    /// in the source cloud's frame for a point source.
+    pub queries: MatRef<'a>,
 }

@@ -11,7 +11,8 @@
 //! the correspondence through the target modality's invertible position embedding.
 //!
 //! * [`config`](MatchingConfig): the `DECODER.*` shape and the run-time [`RunOptions`].
-//! * [`inputs`](Source): what each side hands over ([`Source`], [`Memory`]).
+//! * [`inputs`](Source): what each side hands over ([`Source`], [`Memory`]), and with the
+//!   queries, what one call decodes ([`DecoderInputs`]).
 //! * `sample`: the starting descriptors. `block`: one dual-stream block.
 //! * [`QueryDecoder`]: loading, the chunked driver, the output heads.
 
@@ -26,6 +27,6 @@ pub(crate) use config::GM_WIDTH;
 pub use config::{MatchingConfig, PositionStream, RunOptions};
 pub use decoder::{DecoderScratch, Matches, QueryDecoder, corr_to_pixels};
 pub use error::MatchingError;
-pub use inputs::{Memory, Modality, Source};
+pub use inputs::{DecoderInputs, Memory, Modality, Source};
 /// The distance form of the 3D descriptor sampling ([`RunOptions::knn_distance`]).
 pub use unicorrn_knn::Distance;

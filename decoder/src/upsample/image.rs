@@ -43,6 +43,20 @@ pub struct UpsampledImage {
     pub width: usize,
 }
 
+/// What the upsampler reads of one image: the backbone's and the fusion's tokens over the
+/// same `height × width` token grid.
+#[derive(Clone, Copy, Debug)]
+pub struct ImageTokens<'a> {
+    /// `(h·w, BBONE_CHANNEL)`: the ViT output after `enc_norm`.
+    pub backbone: MatRef<'a>,
+    /// `(h·w, ENC_CHANNEL)`: the fused tokens after `dec_norm`.
+    pub fused: MatRef<'a>,
+    /// Token grid rows `h`.
+    pub height: usize,
+    /// Token grid columns `w`.
+    pub width: usize,
+}
+
 /// `img_upsampler.head_local_features.{fc1, fc2}`.
 #[derive(Clone, Debug)]
 pub struct ImageUpsampler {
@@ -91,37 +105,19 @@ impl ImageUpsampler {
         &self.config
     }
 
-    /// Upsamples one image: `backbone (h·w, BBONE_CHANNEL)` (the ViT output after
-    /// `enc_norm`) and `fused (h·w, ENC_CHANNEL)` (after `dec_norm`) on an `h × w` token grid.
-    /// `probe` receives `{name}.feat_f`.
+    /// Upsamples one image's `tokens`. `probe` receives `{name}.feat_f`.
     ///
     /// # Errors
     /// [`ForwardError`] when the token counts or widths disagree with the grid and config.
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "two token sets, the grid, threads and probe are all distinct"
-    )]
     pub fn forward(
         &self,
-        backbone: MatRef<'_>,
-        fused: MatRef<'_>,
-        height: usize,
-        width: usize,
+        tokens: ImageTokens<'_>,
         par: Par,
         probe: &mut dyn Probe,
         name: &str,
     ) -> Result<UpsampledImage, ForwardError> {
         let mut hidden = Vec::new();
-        self.forward_in(
-            &mut hidden,
-            backbone,
-            fused,
-            height,
-            width,
-            par,
-            probe,
-            name,
-        )
+        self.forward_in(&mut hidden, tokens, par, probe, name)
     }
 
     /// [`forward`](Self::forward) with the MLP's hidden activations in `hidden`, kept by the
@@ -129,21 +125,20 @@ impl ImageUpsampler {
     ///
     /// # Errors
     /// As [`forward`](Self::forward).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "forward's arguments and the working memory"
-    )]
     pub fn forward_in(
         &self,
         hidden: &mut Vec<f32>,
-        backbone: MatRef<'_>,
-        fused: MatRef<'_>,
-        height: usize,
-        width: usize,
+        tokens: ImageTokens<'_>,
         par: Par,
         probe: &mut dyn Probe,
         name: &str,
     ) -> Result<UpsampledImage, ForwardError> {
+        let ImageTokens {
+            backbone,
+            fused,
+            height,
+            width,
+        } = tokens;
         let c = &self.config;
         let n = height.checked_mul(width).ok_or(TensorError::Overflow {
             tensor: "image grid",

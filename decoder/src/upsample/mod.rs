@@ -9,7 +9,7 @@
 mod image;
 mod points;
 
-pub use image::{ImageUpsampler, ImageUpsamplerConfig, UpsampledImage, pixel_shuffle};
+pub use image::{ImageTokens, ImageUpsampler, ImageUpsamplerConfig, UpsampledImage, pixel_shuffle};
 pub use points::{PointUpsampler, PointUpsamplerConfig, PointUpsamplerScratch};
 
 /// The configurations of both upsamplers.

@@ -6,8 +6,12 @@ use core::time::Duration;
 use std::sync::{Arc, Mutex};
 
 use unicorrn_decoder::fusion::{FusionEncoder, FusionSide, cell_centres};
-use unicorrn_decoder::matching::{DecoderScratch, Memory, QueryDecoder, Source, corr_to_pixels};
-use unicorrn_decoder::upsample::{ImageUpsampler, PointUpsampler, PointUpsamplerScratch};
+use unicorrn_decoder::matching::{
+    DecoderInputs, DecoderScratch, Memory, QueryDecoder, Source, corr_to_pixels,
+};
+use unicorrn_decoder::upsample::{
+    ImageTokens, ImageUpsampler, PointUpsampler, PointUpsamplerScratch,
+};
 use unicorrn_nn::{Bf16Backend, LoadReport, Loader, NoProbe, Precision, Probe, WeightSource};
 use unicorrn_ptv3::{EncodedCloud, OrderSchedule, PointBatch, PtEncoder, PtScratch};
 use unicorrn_tensor::{Mat, MatRef, Par, about_equal};
@@ -635,9 +639,11 @@ impl UniCorrn {
             .decoder
             .forward_in(
                 scratch,
-                source,
-                memory,
-                queries,
+                DecoderInputs {
+                    source,
+                    memory,
+                    queries,
+                },
                 &options.run_options(),
                 probe,
                 par,
@@ -706,10 +712,12 @@ impl UniCorrn {
                     .image_upsampler
                     .forward_in(
                         image_hidden,
-                        image.tokens.as_ref(),
-                        fused.as_ref(),
-                        image.rows,
-                        image.cols,
+                        ImageTokens {
+                            backbone: image.tokens.as_ref(),
+                            fused: fused.as_ref(),
+                            height: image.rows,
+                            width: image.cols,
+                        },
                         par,
                         probe,
                         &format!("fenc.img_up.{side}"),
