@@ -11,6 +11,17 @@ use crate::VitConfig;
 /// LayerNorm eps of every norm in the image encoder.
 pub(crate) const EPS: f32 = 1e-6;
 
+/// The working memory of [`VitBlock::forward`] (grows to the largest input, then reused by
+/// every block and call).
+#[derive(Debug, Default)]
+pub struct VitBlockScratch {
+    /// The LayerNorm outputs.
+    normed: Vec<f32>,
+    /// The Mlp's hidden activations.
+    hidden: Vec<f32>,
+    attention: AttentionBuffers,
+}
+
 /// One pre-norm ViT block: `x += Attn(LN1 x)`, `x += Mlp(LN2 x)`.
 #[derive(Clone, Debug)]
 pub struct VitBlock {
@@ -40,14 +51,12 @@ impl VitBlock {
         &self,
         x: MatMut<'_>,
         rope: &RopeTable,
-        normed: &mut Vec<f32>,
-        hidden: &mut Vec<f32>,
-        attention: &mut AttentionBuffers,
+        scratch: &mut VitBlockScratch,
         par: Par,
     ) -> Result<(), ForwardError> {
         // One image of all the rows (at least 1 long, so that no rows is no work).
         let tokens = x.rows().max(1);
-        self.forward_batched(x, tokens, rope, normed, hidden, attention, par)
+        self.forward_batched(x, tokens, rope, scratch, par)
     }
 
     /// [`forward`](Self::forward) for several images of `tokens` tokens each, stacked in `x`:
@@ -55,20 +64,19 @@ impl VitBlock {
     ///
     /// # Errors
     /// [`ForwardError`] on a shape mismatch.
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the tokens, their grouping, the table, three buffers and the threads"
-    )]
     pub fn forward_batched(
         &self,
         mut x: MatMut<'_>,
         tokens: usize,
         rope: &RopeTable,
-        normed: &mut Vec<f32>,
-        hidden: &mut Vec<f32>,
-        attention: &mut AttentionBuffers,
+        scratch: &mut VitBlockScratch,
         par: Par,
     ) -> Result<(), ForwardError> {
+        let VitBlockScratch {
+            normed,
+            hidden,
+            attention,
+        } = scratch;
         let mut n = scratch_mat(normed, x.rows(), x.cols())?;
         self.norm1.forward(x.as_ref(), n.reborrow())?;
         self.attn.forward_add_batched(

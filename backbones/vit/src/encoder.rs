@@ -1,12 +1,12 @@
 use alloc::format;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{AttentionBuffers, ForwardError, LayerNorm, Probe, WeightPath};
+use unicorrn_nn::{ForwardError, LayerNorm, Probe, WeightPath};
 use unicorrn_rope::RopeVit2d;
 use unicorrn_tensor::{Mat, Par};
 
 use crate::block::EPS;
-use crate::{Image, PatchEmbed, VitBlock, VitConfig};
+use crate::{Image, PatchEmbed, VitBlock, VitBlockScratch, VitConfig};
 
 /// The image encoder: patch embedding, `depth` blocks, `enc_norm`.
 #[derive(Clone, Debug)]
@@ -22,9 +22,7 @@ pub struct ImageEncoder {
 #[derive(Debug, Default)]
 pub struct VitScratch {
     patches: Vec<f32>,
-    normed: Vec<f32>,
-    hidden: Vec<f32>,
-    attention: AttentionBuffers,
+    blocks: VitBlockScratch,
 }
 
 impl VitScratch {
@@ -110,14 +108,7 @@ impl ImageEncoder {
         // One rotary table for every block, head, query and key of this image.
         let rope = self.rope.table(&PatchEmbed::positions(rows, cols), par)?;
         for (i, block) in self.blocks.iter().enumerate() {
-            block.forward(
-                x.as_mut(),
-                &rope,
-                &mut scratch.normed,
-                &mut scratch.hidden,
-                &mut scratch.attention,
-                par,
-            )?;
+            block.forward(x.as_mut(), &rope, &mut scratch.blocks, par)?;
             if probe.enabled() {
                 probe.record(&format!("enc.block{i}"), x.as_ref());
             }
@@ -169,15 +160,7 @@ impl ImageEncoder {
         }
         let rope = self.rope.table(&PatchEmbed::positions(rows, cols), par)?;
         for block in &self.blocks {
-            block.forward_batched(
-                x.as_mut(),
-                tokens,
-                &rope,
-                &mut scratch.normed,
-                &mut scratch.hidden,
-                &mut scratch.attention,
-                par,
-            )?;
+            block.forward_batched(x.as_mut(), tokens, &rope, &mut scratch.blocks, par)?;
         }
         self.enc_norm.forward_inplace(x.as_mut())?;
         let mut data = x.into_vec();

@@ -23,7 +23,7 @@ mod encoder;
 mod image;
 mod patch_embed;
 
-pub use block::VitBlock;
+pub use block::{VitBlock, VitBlockScratch};
 pub use config::{VitConfig, large_stage2_shapes};
 pub use encoder::{EncodedImage, ImageEncoder, VitScratch};
 pub use image::Image;
