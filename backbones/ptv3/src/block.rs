@@ -9,7 +9,7 @@ use unicorrn_tensor::{MatMut, MatRef, Par, TensorError};
 
 use crate::attention::{PatchAttentionBuffers, Serialized};
 use crate::conv::ConvScratch;
-use crate::{NeighbourMap, Patches, SerializedAttention, SparseConv3d};
+use crate::{ConvSpec, NeighbourMap, Patches, SerializedAttention, SparseConv3d};
 
 /// LayerNorm eps of the encoder's norms (the upsampler's blocks use 1e-6).
 pub const ENCODER_EPS: f32 = 1e-5;
@@ -85,7 +85,15 @@ impl PtBlock {
         let cpe = path.at("cpe");
         let mlp = path.at("mlp").at(0);
         Ok(Self {
-            cpe_conv: SparseConv3d::load(&cpe.at(0), c, c, CPE_KERNEL, true),
+            cpe_conv: SparseConv3d::load(
+                &cpe.at(0),
+                ConvSpec {
+                    in_channels: c,
+                    out_channels: c,
+                    kernel: CPE_KERNEL,
+                    bias: true,
+                },
+            ),
             cpe_linear: Linear::load(&cpe.at(1), c, c, true),
             cpe_norm: LayerNorm::load(&cpe.at(2), c, eps),
             norm1: LayerNorm::load(&path.at("norm1").at(0), c, eps),

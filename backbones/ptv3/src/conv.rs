@@ -30,6 +30,28 @@ pub struct SparseConv3d {
     out_channels: usize,
 }
 
+/// What loading a [`SparseConv3d`] must know besides its path: the sizes of its tensors and
+/// whether it has a bias.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvSpec {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Kernel side `K`.
+    pub kernel: usize,
+    /// Whether `bias (out)` is loaded.
+    pub bias: bool,
+}
+
+impl ConvSpec {
+    /// The KRSC weight's shape `(out, K, K, K, in)`.
+    fn weight_shape(&self) -> [usize; 5] {
+        let k = self.kernel;
+        [self.out_channels, k, k, k, self.in_channels]
+    }
+}
+
 /// The KRSC weight, or one packed bf16 `(out, in)` weight per flat tap (no f32 copy kept).
 #[derive(Clone, Debug)]
 enum ConvWeight {
@@ -48,31 +70,14 @@ pub struct ConvScratch {
 }
 
 impl SparseConv3d {
-    /// Loads `path.weight (out, K, K, K, in)` and, if `bias`, `path.bias (out)`, in the
+    /// Loads `path.weight (out, K, K, K, in)` and, if `spec.bias`, `path.bias (out)`, in the
     /// load's precision: a bf16 load packs every tap and drops the f32 weight.
-    pub fn load(
-        path: &WeightPath<'_>,
-        in_channels: usize,
-        out_channels: usize,
-        kernel: usize,
-        bias: bool,
-    ) -> Self {
-        let shape = [out_channels, kernel, kernel, kernel, in_channels];
-        let weight = match path.bf16_backend() {
-            None => path.param("weight", &shape),
-            Some(_) => path.param_to_pack("weight", &shape),
-        };
-        let bias = bias.then(|| path.param("bias", &[out_channels]));
-        let conv = Self {
-            weight: ConvWeight::F32(weight),
-            bias,
-            kernel,
-            in_channels,
-            out_channels,
-        };
+    pub fn load(path: &WeightPath<'_>, spec: ConvSpec) -> Self {
         let Some(backend) = path.bf16_backend() else {
-            return conv;
+            return Self::load_f32(path, spec);
         };
+        let weight = path.param_to_pack("weight", &spec.weight_shape());
+        let conv = Self::with_loaded_bias(path, spec, weight);
         match conv.pack_taps() {
             Ok(taps) => {
                 let packed = Self {
@@ -95,20 +100,20 @@ impl SparseConv3d {
 
     /// Loads the convolution in f32 whatever the load's precision: for the stem, whose input
     /// is the raw coordinate stream (3 channels, a negligible share of the work).
-    pub fn load_f32(
-        path: &WeightPath<'_>,
-        in_channels: usize,
-        out_channels: usize,
-        kernel: usize,
-        bias: bool,
-    ) -> Self {
-        let shape = [out_channels, kernel, kernel, kernel, in_channels];
+    pub fn load_f32(path: &WeightPath<'_>, spec: ConvSpec) -> Self {
+        let weight = path.param("weight", &spec.weight_shape());
+        Self::with_loaded_bias(path, spec, weight)
+    }
+
+    /// An f32 convolution over the loaded `weight`, with the bias (if `spec.bias`) read from
+    /// `path`.
+    fn with_loaded_bias(path: &WeightPath<'_>, spec: ConvSpec, weight: Param) -> Self {
         Self {
-            weight: ConvWeight::F32(path.param("weight", &shape)),
-            bias: bias.then(|| path.param("bias", &[out_channels])),
-            kernel,
-            in_channels,
-            out_channels,
+            weight: ConvWeight::F32(weight),
+            bias: spec.bias.then(|| path.param("bias", &[spec.out_channels])),
+            kernel: spec.kernel,
+            in_channels: spec.in_channels,
+            out_channels: spec.out_channels,
         }
     }
 

@@ -12,8 +12,8 @@ use crate::block::{BlockContext, BlockScratch, CPE_KERNEL, ENCODER_EPS};
 use crate::conv::ConvScratch;
 use crate::schedule::RowPermutation;
 use crate::{
-    NeighbourMap, OrderSchedule, Patches, PointBatch, PositionCache, Positions, PtBlock, PtConfig,
-    SerializedPooling, SparseConv3d,
+    ConvSpec, NeighbourMap, OrderSchedule, Patches, PointBatch, PositionCache, Positions, PtBlock,
+    PtConfig, SerializedPooling, SparseConv3d,
 };
 
 /// Kernel side of the stem convolution.
@@ -145,10 +145,12 @@ impl PtEncoder {
             // The stem reads the raw coordinates: f32 in every precision.
             stem_conv: SparseConv3d::load_f32(
                 &stem.at("conv"),
-                config.in_channels,
-                c0,
-                STEM_KERNEL,
-                false,
+                ConvSpec {
+                    in_channels: config.in_channels,
+                    out_channels: c0,
+                    kernel: STEM_KERNEL,
+                    bias: false,
+                },
             ),
             stem_norm: LayerNorm::load(&stem.at("norm"), c0, ENCODER_EPS),
             stages,

@@ -5,7 +5,7 @@ use proptest::prelude::*;
 
 use unicorrn_nn::{Bf16Backend, Loader, MemoryWeights, NoProbe, Param, Precision};
 use unicorrn_ptv3::{
-    NeighbourMap, OrderSchedule, PointBatch, PtConfig, PtEncoder, PtScratch, SparseConv3d,
+    ConvSpec, NeighbourMap, OrderSchedule, PointBatch, PtConfig, PtEncoder, PtScratch, SparseConv3d,
 };
 use unicorrn_tensor::{Mat, Par};
 
@@ -194,15 +194,21 @@ fn a_bf16_load_packs_the_sparse_conv_and_keeps_the_stem_f32() {
     );
     weights.insert("stem.weight", Param::owned(shape, w).unwrap());
     let loader = Loader::bf16(&weights, Bf16Backend::Portable);
-    let conv = SparseConv3d::load(&loader.root().at("conv"), cin, cout, kernel, true);
-    let stem = SparseConv3d::load_f32(&loader.root().at("stem"), cin, cout, kernel, false);
+    let spec = |bias| ConvSpec {
+        in_channels: cin,
+        out_channels: cout,
+        kernel,
+        bias,
+    };
+    let conv = SparseConv3d::load(&loader.root().at("conv"), spec(true));
+    let stem = SparseConv3d::load_f32(&loader.root().at("stem"), spec(false));
     loader.finish(&[]).unwrap();
     assert_eq!(conv.precision(), Precision::Bf16);
     assert_eq!(stem.precision(), Precision::F32);
     let f32_conv = {
         let loader = Loader::new(&weights);
-        let c = SparseConv3d::load(&loader.root().at("conv"), cin, cout, kernel, true);
-        let _ = SparseConv3d::load(&loader.root().at("stem"), cin, cout, kernel, false);
+        let c = SparseConv3d::load(&loader.root().at("conv"), spec(true));
+        let _ = SparseConv3d::load(&loader.root().at("stem"), spec(false));
         loader.finish(&[]).unwrap();
         c
     };
