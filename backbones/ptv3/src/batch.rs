@@ -3,7 +3,7 @@
 use alloc::vec::Vec;
 use core::fmt;
 
-use unicorrn_serialize::MAX_DEPTH;
+use unicorrn_serialize::{MAX_DEPTH, OffsetsError};
 use unicorrn_tensor::Mat;
 
 /// Largest grid coordinate the 16-bit serialization depth can hold.
@@ -28,15 +28,9 @@ pub enum PointBatchError {
         /// Rows of the tensor.
         actual: usize,
     },
-    /// The cumulative end indices go down between two clouds.
-    OffsetDecreasing {
-        /// The cloud whose end index is below its predecessor's.
-        cloud: usize,
-        /// Its end index.
-        offset: usize,
-        /// The end index of the cloud before it.
-        previous: usize,
-    },
+    /// The offsets go down between two clouds (`OffsetsError::Decreasing`) or do not end at
+    /// the number of points (`OffsetsError::Total`).
+    Offsets(OffsetsError),
     /// Two consecutive offsets are equal: this cloud is empty.
     EmptyCloud {
         /// The cloud.
@@ -47,13 +41,6 @@ pub enum PointBatchError {
         /// The cloud.
         cloud: usize,
         /// Its number of points.
-        points: usize,
-    },
-    /// The last offset is not the number of points.
-    OffsetTotal {
-        /// The last offset.
-        last: usize,
-        /// Number of points.
         points: usize,
     },
     /// A coordinate or feature is NaN or infinite.
@@ -93,22 +80,12 @@ impl fmt::Display for PointBatchError {
                 f,
                 "`{tensor}` has {actual} rows, expected one per point ({expected})"
             ),
-            Self::OffsetDecreasing {
-                cloud,
-                offset,
-                previous,
-            } => write!(
-                f,
-                "offset of cloud {cloud} is {offset}, below the previous offset {previous}"
-            ),
+            Self::Offsets(e) => e.fmt(f),
             Self::EmptyCloud { cloud } => write!(f, "cloud {cloud} is empty"),
             Self::TooFewPoints { cloud, points } => write!(
                 f,
                 "cloud {cloud} has {points} point(s), at least {MIN_POINTS_PER_CLOUD} are needed"
             ),
-            Self::OffsetTotal { last, points } => {
-                write!(f, "last offset is {last} but there are {points} points")
-            }
             Self::NonFinite {
                 tensor,
                 point,
@@ -183,11 +160,11 @@ impl PointBatch {
         let mut start = 0;
         for (cloud, &end) in offsets.iter().enumerate() {
             if end < start {
-                return Err(PointBatchError::OffsetDecreasing {
+                return Err(PointBatchError::Offsets(OffsetsError::Decreasing {
                     cloud,
                     offset: end,
                     previous: start,
-                });
+                }));
             }
             if end == start {
                 return Err(PointBatchError::EmptyCloud { cloud });
@@ -201,10 +178,10 @@ impl PointBatch {
             start = end;
         }
         if start != n {
-            return Err(PointBatchError::OffsetTotal {
+            return Err(PointBatchError::Offsets(OffsetsError::Total {
                 last: start,
                 points: n,
-            });
+            }));
         }
         check_finite("coord", coord.iter().map(|c| c.as_slice()))?;
         check_finite("feat", (0..n).map(|i| feat.row(i)))?;
@@ -370,15 +347,18 @@ mod tests {
         );
         assert_eq!(
             PointBatch::from_points(c.clone(), g.clone(), vec![3, 2, 4]),
-            Err(PointBatchError::OffsetDecreasing {
+            Err(PointBatchError::Offsets(OffsetsError::Decreasing {
                 cloud: 1,
                 offset: 2,
                 previous: 3
-            })
+            }))
         );
         assert_eq!(
             PointBatch::from_points(c.clone(), g.clone(), vec![3]),
-            Err(PointBatchError::OffsetTotal { last: 3, points: 4 })
+            Err(PointBatchError::Offsets(OffsetsError::Total {
+                last: 3,
+                points: 4
+            }))
         );
         assert_eq!(
             PointBatch::from_points(c.clone(), g[..3].to_vec(), vec![4]),

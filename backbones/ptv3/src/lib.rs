@@ -70,3 +70,5 @@ pub use neighbours::{MAX_KERNEL, NeighbourMap, Tap};
 pub use patches::Patches;
 pub use pooling::{Pooled, SerializedPooling};
 pub use schedule::{IDENTITY, OrderSchedule, ROWS, RowPermutation};
+// What `PointBatchError::Offsets` carries, so that a caller needs no other crate to match it.
+pub use unicorrn_serialize::OffsetsError;

@@ -14,22 +14,8 @@ pub enum SerializeError {
     NoCurves,
     /// The offsets list is empty: a batch needs at least one cloud.
     NoClouds,
-    /// The cumulative end indices go down between two clouds.
-    OffsetDecreasing {
-        /// The cloud whose end index is smaller than its predecessor's.
-        cloud: usize,
-        /// Its end index.
-        offset: usize,
-        /// The end index of the cloud before it.
-        previous: usize,
-    },
-    /// The last cumulative end index is not the number of points.
-    OffsetTotal {
-        /// The last offset.
-        last: usize,
-        /// The number of grid points.
-        points: usize,
-    },
+    /// The offsets go down between two clouds or do not end at the number of points.
+    Offsets(OffsetsError),
     /// A grid coordinate is negative (grid coordinates are voxel indices from the minimum).
     NegativeCoordinate {
         /// Index of the point.
@@ -102,17 +88,7 @@ impl fmt::Display for SerializeError {
             Self::NoPoints => write!(f, "no points to serialize"),
             Self::NoCurves => write!(f, "no serialization curves given"),
             Self::NoClouds => write!(f, "offsets are empty: a batch needs at least one cloud"),
-            Self::OffsetDecreasing {
-                cloud,
-                offset,
-                previous,
-            } => write!(
-                f,
-                "offset of cloud {cloud} is {offset}, below the previous offset {previous}"
-            ),
-            Self::OffsetTotal { last, points } => {
-                write!(f, "last offset is {last} but there are {points} points")
-            }
+            Self::Offsets(e) => e.fmt(f),
             Self::NegativeCoordinate { point, axis, value } => {
                 write!(
                     f,
@@ -167,3 +143,53 @@ impl fmt::Display for SerializeError {
 }
 
 impl core::error::Error for SerializeError {}
+
+impl From<OffsetsError> for SerializeError {
+    fn from(e: OffsetsError) -> Self {
+        Self::Offsets(e)
+    }
+}
+
+/// Why a non-empty list of cumulative end indices (PTv3's `offset`) cannot describe a batch
+/// of points. Shared by every check of such a list, so that they name the same faults in the
+/// same words.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum OffsetsError {
+    /// The cumulative end indices go down between two clouds.
+    Decreasing {
+        /// The cloud whose end index is smaller than its predecessor's.
+        cloud: usize,
+        /// Its end index.
+        offset: usize,
+        /// The end index of the cloud before it.
+        previous: usize,
+    },
+    /// The last cumulative end index is not the number of points.
+    Total {
+        /// The last offset.
+        last: usize,
+        /// The number of points.
+        points: usize,
+    },
+}
+
+impl fmt::Display for OffsetsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Decreasing {
+                cloud,
+                offset,
+                previous,
+            } => write!(
+                f,
+                "offset of cloud {cloud} is {offset}, below the previous offset {previous}"
+            ),
+            Self::Total { last, points } => {
+                write!(f, "last offset is {last} but there are {points} points")
+            }
+        }
+    }
+}
+
+impl core::error::Error for OffsetsError {}

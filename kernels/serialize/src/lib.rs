@@ -53,7 +53,7 @@ mod serialization;
 mod sort;
 
 pub use curve::{CURVES, Curve, MAX_DEPTH};
-pub use error::SerializeError;
+pub use error::{OffsetsError, SerializeError};
 pub use offsets::{batch_ids, check_offsets};
 pub use pooling::Pooling;
 pub use serialization::{Row, Serialization, grid_depth, serialize, serialize_at_depth};

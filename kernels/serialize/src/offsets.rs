@@ -4,15 +4,15 @@
 use alloc::vec::Vec;
 use core::ops::Range;
 
-use crate::error::SerializeError;
+use crate::error::{OffsetsError, SerializeError};
 
 /// Checks that `offsets` describes `points` points: at least one cloud, non-decreasing,
 /// last offset equal to `points`. Empty clouds are allowed, as in the official
 /// `offset2batch` (they simply own no points and no batch id appears for them).
 ///
 /// # Errors
-/// [`SerializeError::NoClouds`], [`SerializeError::OffsetDecreasing`] or
-/// [`SerializeError::OffsetTotal`].
+/// [`SerializeError::NoClouds`], or [`SerializeError::Offsets`] for offsets that go down or
+/// do not end at `points`.
 pub fn check_offsets(offsets: &[usize], points: usize) -> Result<(), SerializeError> {
     let Some(&last) = offsets.last() else {
         return Err(SerializeError::NoClouds);
@@ -20,16 +20,17 @@ pub fn check_offsets(offsets: &[usize], points: usize) -> Result<(), SerializeEr
     let mut previous = 0;
     for (cloud, &offset) in offsets.iter().enumerate() {
         if offset < previous {
-            return Err(SerializeError::OffsetDecreasing {
+            return Err(OffsetsError::Decreasing {
                 cloud,
                 offset,
                 previous,
-            });
+            }
+            .into());
         }
         previous = offset;
     }
     if last != points {
-        return Err(SerializeError::OffsetTotal { last, points });
+        return Err(OffsetsError::Total { last, points }.into());
     }
     Ok(())
 }
@@ -74,15 +75,18 @@ mod tests {
         assert_eq!(batch_ids(&[], 0), Err(SerializeError::NoClouds));
         assert_eq!(
             batch_ids(&[3, 2, 4], 4),
-            Err(SerializeError::OffsetDecreasing {
+            Err(SerializeError::Offsets(OffsetsError::Decreasing {
                 cloud: 1,
                 offset: 2,
                 previous: 3
-            })
+            }))
         );
         assert_eq!(
             batch_ids(&[1, 3], 4),
-            Err(SerializeError::OffsetTotal { last: 3, points: 4 })
+            Err(SerializeError::Offsets(OffsetsError::Total {
+                last: 3,
+                points: 4
+            }))
         );
     }
 }

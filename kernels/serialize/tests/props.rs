@@ -4,8 +4,8 @@ use std::collections::HashMap;
 
 use proptest::prelude::*;
 use unicorrn_serialize::{
-    CURVES, Curve, MAX_DEPTH, Serialization, SerializeError, batch_ids, grid_depth, reference,
-    serialize, serialize_at_depth,
+    CURVES, Curve, MAX_DEPTH, OffsetsError, Serialization, SerializeError, batch_ids, grid_depth,
+    reference, serialize, serialize_at_depth,
 };
 
 fn encode(curve: Curve, c: [u32; 3], depth: u32) -> u64 {
@@ -359,7 +359,10 @@ fn out_of_range_grids_are_named_errors() {
     );
     assert_eq!(
         serialize(&[[1, 2, 3]], &[0, 2], &CURVES),
-        Err(SerializeError::OffsetTotal { last: 2, points: 1 })
+        Err(SerializeError::Offsets(OffsetsError::Total {
+            last: 2,
+            points: 1
+        }))
     );
     assert_eq!(
         serialize_at_depth(&[[1, 2, 3]], &[1], &CURVES, 17),
