@@ -321,15 +321,25 @@ mod tests {
         let vertices = [([0.5, -1.0, 2.0], [1, 2, 3]), ([4.0, 5.0, 6.25], [7, 8, 9])];
         let edges = [([0, 1], [10, 11, 12])];
         let bytes = write_coloured_ply("two points", &vertices, &edges).unwrap();
-        let header_end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header_end = bytes
+            .windows(11)
+            .position(|w| w == b"end_header\n")
+            .unwrap()
+            + 11;
         let header = core::str::from_utf8(&bytes[..header_end]).unwrap();
-        assert!(header.contains("comment two points\nelement vertex 2\n"), "{header}");
+        assert!(
+            header.contains("comment two points\nelement vertex 2\n"),
+            "{header}"
+        );
         assert!(header.contains("element edge 1\n"), "{header}");
         assert_eq!(bytes.len(), header_end + 2 * 15 + 11);
         let points = read_ply(&bytes).unwrap();
         assert_eq!(points, vec![[0.5, -1.0, 2.0], [4.0, 5.0, 6.25]]);
         assert_eq!(bytes[header_end + 12..header_end + 15], [1, 2, 3]);
-        assert_eq!(bytes[header_end + 30..], [0, 0, 0, 0, 1, 0, 0, 0, 10, 11, 12]);
+        assert_eq!(
+            bytes[header_end + 30..],
+            [0, 0, 0, 0, 1, 0, 0, 0, 10, 11, 12]
+        );
         let dangling = write_coloured_ply("", &vertices, &[([0, 2], [0; 3])]);
         assert!(dangling.unwrap_err().to_string().contains("edge 0"));
     }
