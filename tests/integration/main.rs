@@ -11,6 +11,7 @@ mod configs;
 mod fuzz_regressions;
 mod hostile_readers;
 mod load;
+mod modelnet;
 mod parity_fusion;
 mod parity_matching;
 mod parity_model;

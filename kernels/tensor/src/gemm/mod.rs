@@ -215,14 +215,7 @@ pub(crate) fn gemm(
         for pc in (0..k).step_by(KC) {
             let kc = KC.min(k - pc);
             let packed_b = aligned(&mut b_buf, panels * nr * kc);
-            let block = BBlock {
-                p0: pc,
-                kc,
-                j0: jc,
-                nc,
-                nr,
-            };
-            pack_b_parallel(isa, rhs, block, packed_b, threads);
+            pack_b_parallel(isa, rhs, BBlock::new(jc, nc, pc, kc, nr), packed_b, threads);
             let shared = Shared {
                 isa,
                 lhs,
@@ -294,14 +287,7 @@ impl Packed {
                 let kc = KC.min(k - pc);
                 let start = self.offsets[self.slice(jb, pb)];
                 let out = &mut self.data[start..start + panels * nr * kc];
-                let block = BBlock {
-                    p0: pc,
-                    kc,
-                    j0: jc,
-                    nc,
-                    nr,
-                };
-                pack_b(isa, rhs, block, out);
+                pack_b(isa, rhs, BBlock::new(jc, nc, pc, kc, nr), out);
             }
         }
     }
@@ -444,6 +430,13 @@ struct BBlock {
     j0: usize,
     nc: usize,
     nr: usize,
+}
+
+impl BBlock {
+    /// Depths `p0 .. p0 + kc` of the columns `j0 .. j0 + nc`, in panels of `nr`.
+    fn new(j0: usize, nc: usize, p0: usize, kc: usize, nr: usize) -> Self {
+        Self { p0, kc, j0, nc, nr }
+    }
 }
 
 /// [`pack_b`] with the panels shared out among `threads` threads.

@@ -1,71 +1,27 @@
-//! The official ModelNet sample pair (copied from `shared/assets/modelnet_pair/` into
-//! `tests/data/`): rigid registration of its ground-truth correspondences, and the grid and
-//! normalisation pre-processing against the stored arrays.
-
-use std::path::PathBuf;
+//! The official ModelNet sample pair (`tests/assets/modelnet_pair/`, copied from
+//! `shared/assets/`): rigid registration of its ground-truth correspondences, and the grid
+//! and normalisation pre-processing against the stored arrays, read with the runtime's own
+//! NPY and PLY readers.
 
 use glam::DVec3;
 use unicorrn_geometry::metrics::{rotation_error_deg, translation_error};
 use unicorrn_geometry::{
     RansacOptions, RigidTransform, denormalize, kabsch, normalize_coord, rigid_ransac, voxel_coords,
 };
+use unicorrn_model::{parse_npy, read_ply};
 
 fn data(name: &str) -> Vec<u8> {
-    let path: PathBuf = [env!("CARGO_MANIFEST_DIR"), "tests", "data", name]
-        .iter()
-        .collect();
+    let path = unicorrn_tests::repo_root()
+        .join("tests/assets/modelnet_pair")
+        .join(name);
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// A minimal `.npy` reader: little-endian f4 / f8 / i8, C order. Returns (shape, values).
+/// An `.npy` array of the pair: its shape and its values as f64.
 fn npy(name: &str) -> (Vec<usize>, Vec<f64>) {
     let bytes = data(name);
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "{name}: not an npy file");
-    let (header_len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        _ => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-    };
-    let header = core::str::from_utf8(&bytes[start..start + header_len]).expect("ascii header");
-    assert!(
-        header.contains("'fortran_order': False"),
-        "{name}: Fortran order"
-    );
-    let shape_text = header
-        .split("'shape': (")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .expect("shape");
-    let shape: Vec<usize> = shape_text
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().expect("dim"))
-        .collect();
-    let body = &bytes[start + header_len..];
-    let values: Vec<f64> = if header.contains("'<f4'") {
-        body.chunks_exact(4)
-            .map(|c| f64::from(f32::from_le_bytes(c.try_into().expect("4"))))
-            .collect()
-    } else if header.contains("'<f8'") {
-        body.chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
-            .collect()
-    } else if header.contains("'<i8'") {
-        body.chunks_exact(8)
-            .map(|c| i64::from_le_bytes(c.try_into().expect("8")) as f64)
-            .collect()
-    } else {
-        panic!("{name}: unsupported dtype in {header}")
-    };
-    assert_eq!(
-        values.len(),
-        shape.iter().product::<usize>(),
-        "{name}: size"
-    );
-    (shape, values)
+    let array = parse_npy(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+    (array.shape.clone(), array.values_f64())
 }
 
 fn npy_points_f32(name: &str) -> Vec<[f32; 3]> {
@@ -76,7 +32,15 @@ fn npy_points_f32(name: &str) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// All numbers in the JSON value following `"key":` (flattening nested arrays).
+/// The points of a PLY of the pair, as the f32 it stores.
+fn ply_points_f32(name: &str) -> Vec<[f32; 3]> {
+    let points = read_ply(&data(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    points.iter().map(|p| p.map(|v| v as f32)).collect()
+}
+
+/// All numbers in the JSON value following `"key":` (flattening nested arrays), parsed
+/// from their text: exact, where `serde_json` without `float_roundtrip` may be one ulp off
+/// (the test compares the f32 statistics exactly).
 fn json_numbers(json: &str, key: &str) -> Vec<f64> {
     let rest = json
         .split(&format!("\"{key}\""))
@@ -232,34 +196,10 @@ fn grid_sample_reproduces_the_stored_grid_coords() {
     }
 }
 
-fn read_ply_xyz(name: &str) -> Vec<[f32; 3]> {
-    let bytes = data(name);
-    let marker = b"end_header\n";
-    let end = bytes
-        .windows(marker.len())
-        .position(|w| w == marker)
-        .expect("header")
-        + marker.len();
-    let header = core::str::from_utf8(&bytes[..end]).expect("ascii");
-    assert!(header.contains("binary_little_endian") && header.contains("property float z"));
-    let n: usize = header
-        .lines()
-        .find_map(|l| l.strip_prefix("element vertex "))
-        .and_then(|s| s.trim().parse().ok())
-        .expect("vertex count");
-    let body = &bytes[end..];
-    assert_eq!(body.len(), n * 12, "only x, y, z float properties expected");
-    body.chunks_exact(12)
-        .map(|c| {
-            core::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().expect("4")))
-        })
-        .collect()
-}
-
 #[test]
 fn normalize_coord_of_the_raw_cloud_gives_the_stored_frame() {
     let meta = meta();
-    let raw = read_ply_xyz("src.ply");
+    let raw = ply_points_f32("src.ply");
     let stored = npy_points_f32("src_pcd.npy");
     assert_eq!(raw.len(), stored.len());
     let (norm, got) = normalize_coord(&raw).expect("normalize");
