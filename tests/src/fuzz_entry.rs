@@ -100,8 +100,8 @@ pub fn xyz(bytes: &[u8]) {
 }
 
 /// A query file, read from a per-process scratch file (in `/dev/shm` where there is one:
-/// no disk traffic per execution), since the reader takes a path and picks the format by
-/// its contents.
+/// no disk traffic per execution) that is removed afterwards, since the reader takes a
+/// path and picks the format by its contents.
 pub fn queries(bytes: &[u8]) {
     static SCRATCH: OnceLock<PathBuf> = OnceLock::new();
     let path = SCRATCH.get_or_init(|| {
@@ -121,6 +121,8 @@ pub fn queries(bytes: &[u8]) {
         Ok(QueryFile::Points(p)) => drop(p),
         Err(_) => {}
     }
+    // Nothing is left behind in /dev/shm (a test run calls this for every seed).
+    let _ = std::fs::remove_file(path);
 }
 
 /// A correspondence CSV with 4, 5 or 6 columns: a parse has rows, each as wide as asked

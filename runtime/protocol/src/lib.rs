@@ -60,7 +60,9 @@ pub use header::{
     RequestHeader, ResponseHeader, SECTION_ALIGN, Section, Status,
 };
 pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
-pub use rules::{network_scale, pixel_query_inside, point_index_inside, point_query_valid};
+pub use rules::{
+    grid_to_image, network_scale, pixel_query_inside, point_index_inside, point_query_valid,
+};
 pub use validate::{
     ImageView, Limits, Options, Queries, Side, ValidRequest, first_non_finite, validate_request,
 };

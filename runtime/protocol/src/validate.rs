@@ -18,7 +18,7 @@ use crate::error::{ErrorCode, Field, Violation};
 use crate::header::{
     Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, PixelFormat, QueryMode, RequestHeader, Section,
 };
-use crate::rules::{network_scale, pixel_query_inside, point_index_inside};
+use crate::rules::{grid_to_image, pixel_query_inside, point_index_inside};
 use crate::{MAGIC, PROTOCOL_VERSION};
 
 /// What a server accepts. Requests past any of these are refused with their own code.
@@ -223,13 +223,14 @@ impl ValidRequest<'_> {
             ) => {
                 let columns = (width / step) as usize;
                 let (row, column) = (i / columns, i % columns);
-                // Network pixels scaled to the source image and truncated, in f32 with the
-                // one scale: the model's `upscale_int_queries`.
-                let scale =
-                    |image: u32, network: u32| network_scale(image as usize, network as usize);
-                let (sx, sy) = (scale(image.width, width), scale(image.height, height));
-                out[0] = ((column * step as usize) as f32 * sx) as i32 as f32;
-                out[1] = ((row * step as usize) as f32 * sy) as i32 as f32;
+                // Network pixels mapped back onto the source image by the official cycle
+                // rule, as the model's `upscale_int_queries` maps them.
+                let back = |q: usize, image: u32, network: u32| {
+                    // On the network grid: `q ≤ network`, which fits i32.
+                    grid_to_image(q as i32, image as usize, network as usize) as f32
+                };
+                out[0] = back(column * step as usize, image.width, width);
+                out[1] = back(row * step as usize, image.height, height);
             }
             (Queries::NetworkGrid { .. }, Side::Cloud(_)) => return None,
         }

@@ -4,6 +4,8 @@
 //! The reference divides an int32 query tensor by a Python float and writes the f32
 //! result back into the int32 tensor, so scaled integer queries are truncated toward zero.
 //! The Python scale `W1/W` is an f64 that torch casts to f32 before the f32 arithmetic.
+//! The one exception: the official cycle mode maps its kept grid queries back with NumPy,
+//! an f64 product truncated into int32 ([`upscale_int_queries`]).
 
 use std::vec::Vec;
 
@@ -75,7 +77,8 @@ pub fn downscale_int_queries(
 }
 
 /// Integer network-resolution queries scaled back to a `width × height` image:
-/// `trunc(q · (W1/W))` per axis (§8.4 step 3).
+/// `trunc(q · (W1/W))` per axis, in f64 as the official cycle mode's NumPy computes it
+/// ([`unicorrn_protocol::grid_to_image`]; §8.4 step 3).
 ///
 /// # Errors
 /// [`PreprocessError::QueryOutsideImage`] for a query outside the network image;
@@ -89,10 +92,10 @@ pub fn upscale_int_queries(
     if width == 0 || height == 0 {
         return Err(PreprocessError::EmptyImage);
     }
-    let (sx, sy) = (scale(width, net_w), scale(height, net_h));
+    let back = unicorrn_protocol::grid_to_image;
     Ok(queries
         .iter()
-        .map(|&[x, y]| [(x as f32 * sx) as i32, (y as f32 * sy) as i32])
+        .map(|&[x, y]| [back(x, width, net_w), back(y, height, net_h)])
         .collect())
 }
 
@@ -149,6 +152,9 @@ mod tests {
         let q = upscale_int_queries(&[[3, 5], [511, 383]], (400, 300), (512, 384)).unwrap();
         // 3·0.78125 = 2.34 → 2, 5·0.78125 = 3.9 → 3, 511·… = 399.2 → 399, 383·… = 299.2 → 299.
         assert_eq!(q, vec![[2, 3], [399, 299]]);
+        // The official cycle mode's f64 product: 120 · 400/384 is 125 (124 in f32).
+        let q = upscale_int_queries(&[[0, 120], [512, 240]], (640, 400), (512, 384)).unwrap();
+        assert_eq!(q, vec![[0, 125], [640, 250]]);
         let p = upscale_predictions(&[[3.0, 5.0]], (400, 300), (512, 384));
         assert_eq!(p, vec![[2.34375, 3.90625]]);
     }
