@@ -16,7 +16,7 @@ use crate::error::Violation;
 pub const MAGIC: u32 = u32::from_le_bytes(*b"UCRN");
 
 /// The version this crate speaks. A server answers any other with
-/// [`ErrorCode::UnsupportedVersion`].
+/// [`ErrorCode::UnsupportedVersion`](crate::ErrorCode::UnsupportedVersion).
 pub const PROTOCOL_VERSION: u32 = 1;
 
 /// `flags` bit: img2img in cycle mode (both ways, keep queries that come back), or pcd2pcd
@@ -132,11 +132,11 @@ pub struct ResponseHeader {
     pub request_id: u64,
     /// A [`Status`].
     pub status: u32,
-    /// An [`ErrorCode`] (0 unless the status is an error).
+    /// An [`ErrorCode`](crate::ErrorCode) (0 unless the status is an error).
     pub error_code: u32,
     /// The offending value (a count, an offset, an index…), 0 when there is none.
     pub error_detail: u64,
-    /// A [`Field`]: where the error is (0 when there is none).
+    /// A [`Field`](crate::Field): where the error is (0 when there is none).
     pub error_field: u32,
     /// The request's [`Direction`].
     pub direction: u32,
