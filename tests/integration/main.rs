@@ -8,6 +8,7 @@
 mod architecture;
 mod bf16_model;
 mod configs;
+mod encode;
 mod fuzz_regressions;
 mod hostile_readers;
 mod load;

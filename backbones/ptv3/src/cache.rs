@@ -34,6 +34,17 @@ impl PositionCache {
         Self::default()
     }
 
+    /// Bytes of the stored positions.
+    pub fn heap_bytes(&self) -> usize {
+        self.entries
+            .values()
+            .map(|p| match p {
+                Positions::Grid(g) => size_of_val(&**g),
+                Positions::Coord(c) => size_of_val(&**c),
+            })
+            .sum()
+    }
+
     /// The positions of `(level, row)`, if stored.
     pub fn get(&self, level: usize, row: usize) -> Option<&Positions> {
         self.entries.get(&(level, row))

@@ -75,6 +75,19 @@ pub struct Level {
 }
 
 impl Level {
+    /// Bytes of everything it holds: features, coordinates, serialization, pooling map,
+    /// patches and neighbour map.
+    pub fn heap_bytes(&self) -> usize {
+        size_of_val(self.feat.data())
+            + size_of_val(&*self.coord)
+            + size_of_val(&*self.grid)
+            + size_of_val(&*self.offsets)
+            + self.serialization.heap_bytes()
+            + self.pooling_inverse.as_deref().map_or(0, size_of_val)
+            + self.patches.as_ref().map_or(0, Patches::heap_bytes)
+            + self.neighbours.as_ref().map_or(0, NeighbourMap::heap_bytes)
+    }
+
     /// `order_perm`: the index in [`CURVES`] of every row's curve.
     pub fn order_perm(&self) -> [usize; 4] {
         let mut out = [0; 4];
@@ -96,6 +109,11 @@ pub struct EncodedCloud {
 }
 
 impl EncodedCloud {
+    /// Bytes of every level and the position cache (what keeping it costs).
+    pub fn heap_bytes(&self) -> usize {
+        self.levels.iter().map(Level::heap_bytes).sum::<usize>() + self.positions.heap_bytes()
+    }
+
     /// The last level (`enc.out`).
     pub fn output(&self) -> Option<&Level> {
         self.levels.last()

@@ -41,6 +41,14 @@ pub struct NeighbourMap {
 pub const MAX_KERNEL: usize = 9;
 
 impl NeighbourMap {
+    /// Bytes of its `(input, output)` pairs.
+    pub fn heap_bytes(&self) -> usize {
+        self.taps
+            .iter()
+            .map(|t| size_of_val(&*t.input) + size_of_val(&*t.output))
+            .sum()
+    }
+
     /// Builds the map of the points `grid` (batched by `offsets`) for kernel side `kernel`.
     ///
     /// # Errors

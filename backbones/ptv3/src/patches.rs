@@ -22,6 +22,11 @@ pub struct Patches {
 }
 
 impl Patches {
+    /// Bytes of its index tables.
+    pub fn heap_bytes(&self) -> usize {
+        size_of_val(&*self.pad) + size_of_val(&*self.unpad) + size_of_val(&*self.cu_seqlens)
+    }
+
     /// The patches of a level with cumulative cloud ends `offsets`, for the module's
     /// maximum patch size `patch_size`.
     ///

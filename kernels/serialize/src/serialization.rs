@@ -241,6 +241,17 @@ impl Serialization {
         &self.offsets
     }
 
+    /// Bytes of its codes, orders and inverses (what a cache of it holds).
+    #[must_use]
+    pub fn heap_bytes(&self) -> usize {
+        let rows: usize = self
+            .rows
+            .iter()
+            .map(|r| size_of_val(&*r.code) + size_of_val(&*r.order) + size_of_val(&*r.inverse))
+            .sum();
+        rows + size_of_val(&*self.offsets)
+    }
+
     /// The cloud (batch) id of every point.
     #[must_use]
     pub fn batch(&self) -> Vec<usize> {

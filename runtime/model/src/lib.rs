@@ -73,7 +73,7 @@ pub use io::{
 pub use load::{
     LoadFileError, Loaded, load_checkpoint, open_checkpoint, parameter_count, read_config,
 };
-pub use model::UniCorrn;
+pub use model::{Encoding, UniCorrn};
 pub use preprocess::{
     CLOUD_EXTENSIONS, CsvValue, NpyArray, NpyDtype, QueryTable, parse_csv_rows, parse_npy,
     parse_query_table, read_cloud_file, read_pcd, write_coloured_ply, write_csv, write_npy_f64,

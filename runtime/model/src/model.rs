@@ -69,9 +69,75 @@ impl Probe for Prefixed<'_> {
 }
 
 /// One side after its backbone.
+#[derive(Clone, Debug)]
 enum Encoded {
     Image(EncodedImage),
     Cloud(Box<EncodedCloud>),
+}
+
+impl Encoded {
+    fn is_image(&self) -> bool {
+        matches!(self, Self::Image(_))
+    }
+}
+
+impl Encoding {
+    /// `side` as encoded with `schedule` (kept for a cloud only).
+    fn new(side: Encoded, schedule: &OrderSchedule) -> Self {
+        let schedule = (!side.is_image()).then(|| schedule.clone());
+        Self { side, schedule }
+    }
+}
+
+/// One image or cloud after its backbone ([`UniCorrn::encode`]): everything the fusion
+/// encoder and the upsamplers need of it, so that one side can be paired with many others
+/// ([`UniCorrn::correspond`]) without running its backbone again.
+///
+/// Its backbone depends on this one input only; a cloud's also on the serialization
+/// schedule it was encoded with ([`schedule`](Self::schedule)), which `correspond` checks.
+/// `Send + Sync`: one encoding serves pairs on many threads.
+#[derive(Clone, Debug)]
+pub struct Encoding {
+    side: Encoded,
+    /// A cloud's serialization schedule; `None` for an image.
+    schedule: Option<OrderSchedule>,
+}
+
+impl Encoding {
+    /// `"img"` or `"pcd"`, as [`Input::kind`].
+    pub fn kind(&self) -> &'static str {
+        if self.side.is_image() { "img" } else { "pcd" }
+    }
+
+    /// Bytes of the features, coordinates and index tables it holds: what keeping it in a
+    /// cache costs (the few words of its own struct aside).
+    pub fn bytes(&self) -> usize {
+        match &self.side {
+            Encoded::Image(image) => size_of_val(image.tokens.data()),
+            Encoded::Cloud(cloud) => cloud.heap_bytes(),
+        }
+    }
+
+    /// The serialization schedule a cloud was encoded with; `None` for an image.
+    pub fn schedule(&self) -> Option<&OrderSchedule> {
+        self.schedule.as_ref()
+    }
+
+    /// The backbone token grid `(rows, cols)` of an image; `None` for a cloud.
+    pub fn image_grid(&self) -> Option<(usize, usize)> {
+        match &self.side {
+            Encoded::Image(image) => Some((image.rows, image.cols)),
+            Encoded::Cloud(_) => None,
+        }
+    }
+
+    /// The points of a cloud at its input resolution; `None` for an image.
+    pub fn points(&self) -> Option<usize> {
+        match &self.side {
+            Encoded::Cloud(cloud) => Some(cloud.levels.first().map_or(0, |l| l.coord.len())),
+            Encoded::Image(_) => None,
+        }
+    }
 }
 
 /// One side after its upsampler: the decoder's features and, for a cloud, their
@@ -255,6 +321,119 @@ impl UniCorrn {
         .map(|(c, trace)| (c, trace.times))
     }
 
+    /// One side through its backbone: what [`correspond`](Self::correspond) pairs with
+    /// any other encoding. A cloud is serialized by `schedule` (the source of a
+    /// [`forward`](Self::forward) uses `options.src_schedule`, the target
+    /// `options.tgt_schedule`); an image ignores it. Runs in the model's kept workspace.
+    ///
+    /// # Errors
+    /// [`ModelError::Input`] for a cloud input with other than one cloud;
+    /// [`ModelError::Forward`] naming the backbone that refused the input.
+    pub fn encode(
+        &self,
+        input: Input<'_>,
+        schedule: &OrderSchedule,
+        par: Par,
+    ) -> Result<Encoding, ModelError> {
+        let name = SideName {
+            side: "input",
+            prefix: pick(input, "img_src.", "pcd_src."),
+        };
+        self.in_kept_workspace(|ws| {
+            self.encode_side(input, name, schedule, &mut ws.sides[0], par, &mut NoProbe)
+        })
+        .map(|side| Encoding::new(side, schedule))
+    }
+
+    /// Both sides of a pair through their backbones, as [`forward`](Self::forward) runs
+    /// them: two images of one size share the work (each on half the threads, or batched
+    /// on one thread), two clouds of about one size run side by side. Each result equals
+    /// [`encode`](Self::encode)'s bit for bit; this is only faster for a pair seen once.
+    ///
+    /// # Errors
+    /// As [`encode`](Self::encode), naming the side (`src`, `tgt`).
+    pub fn encode_pair(
+        &self,
+        src: Input<'_>,
+        tgt: Input<'_>,
+        options: &ForwardOptions,
+    ) -> Result<[Encoding; 2], ModelError> {
+        let names = side_names(src, tgt);
+        let mut clock = StageClock::new(None);
+        let [a, b] = self.in_kept_workspace(|ws| {
+            self.encode_sides(ws, (src, tgt), names, options, &mut NoProbe, &mut clock)
+        })?;
+        Ok([
+            Encoding::new(a, &options.src_schedule),
+            Encoding::new(b, &options.tgt_schedule),
+        ])
+    }
+
+    /// Matches `queries` of the `src` encoding into `tgt` (fusion encoder, upsamplers,
+    /// decoder): `encode(src)`, `encode(tgt)` and then `correspond` give what
+    /// [`forward`](Self::forward) gives, bit for bit. The encodings are not changed (the
+    /// fusion works on copies), so one encoding serves any number of pairs, in either role.
+    /// The schedules of `options` are unused: each encoding carries its own.
+    ///
+    /// # Errors
+    /// [`ModelError::Input`] for queries whose width does not fit the source;
+    /// [`ModelError::Forward`] naming the module that refused the encodings (an encoding
+    /// made by a model of another width, say).
+    pub fn correspond(
+        &self,
+        src: &Encoding,
+        tgt: &Encoding,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+    ) -> Result<Correspondences, ModelError> {
+        check_query_width(src.side.is_image(), queries)?;
+        let names = encoded_names(&src.side, &tgt.side);
+        self.in_kept_workspace(|ws| {
+            self.correspond_encoded(
+                ws,
+                [src.side.clone(), tgt.side.clone()],
+                names,
+                queries,
+                options,
+                &mut NoProbe,
+                StageClock::new(None),
+            )
+        })
+        .map(|(c, _)| c)
+    }
+
+    /// [`forward_bidirectional`](Self::forward_bidirectional) over two image encodings:
+    /// `queries` of `src` into `tgt`, and their predictions back into `src`.
+    ///
+    /// # Errors
+    /// As [`correspond`](Self::correspond), and [`ModelError::Input`] when either
+    /// encoding is a cloud's.
+    pub fn correspond_bidirectional(
+        &self,
+        src: &Encoding,
+        tgt: &Encoding,
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+    ) -> Result<(Correspondences, Correspondences), ModelError> {
+        let Some((rows, cols)) = tgt.image_grid() else {
+            return Err(both_images());
+        };
+        if src.image_grid().is_none() {
+            return Err(both_images());
+        }
+        check_query_width(true, queries)?;
+        let patch = self.image_encoder.config().patch_size;
+        self.in_kept_workspace(|ws| {
+            self.bidirectional(
+                ws,
+                [src.side.clone(), tgt.side.clone()],
+                queries,
+                (cols * patch, rows * patch),
+                options,
+            )
+        })
+    }
+
     #[allow(
         clippy::too_many_arguments,
         reason = "forward's arguments, the working memory and the stage observer"
@@ -270,24 +449,30 @@ impl UniCorrn {
         observer: Option<&mut dyn FnMut(Stage, Duration)>,
     ) -> Result<(Correspondences, Trace), ModelError> {
         // Checked before the backbones run: the decoder would refuse them only at the end.
-        let query_width = pick_width(src);
-        if queries.cols() != query_width {
-            return Err(ModelError::Input {
-                input: "queries",
-                problem: format!(
-                    "a{} source takes queries of {query_width} columns, found {}",
-                    if query_width == 2 {
-                        "n image"
-                    } else {
-                        " cloud"
-                    },
-                    queries.cols()
-                ),
-            });
-        }
+        check_query_width(matches!(src, Input::Image(_)), queries)?;
         let mut clock = StageClock::new(observer);
+        let names = side_names(src, tgt);
+        let encoded = self.encode_sides(ws, (src, tgt), names, options, probe, &mut clock)?;
+        self.correspond_encoded(ws, encoded, names, queries, options, probe, clock)
+    }
+
+    /// Two encoded sides through fusion, upsamplers and decoder, with the trace of both.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the working memory, both sides and their names, the queries, options, probe and clock"
+    )]
+    fn correspond_encoded(
+        &self,
+        ws: &mut Workspace,
+        encoded: [Encoded; 2],
+        names: [SideName; 2],
+        queries: MatRef<'_>,
+        options: &ForwardOptions,
+        probe: &mut dyn Probe,
+        mut clock: StageClock<'_>,
+    ) -> Result<(Correspondences, Trace), ModelError> {
         let (enc_src, enc_tgt, up_src, up_tgt) =
-            self.encode_fuse_upsample(ws, src, tgt, options, probe, &mut clock)?;
+            self.fuse_upsample(ws, encoded, names, options.par, probe, &mut clock)?;
         if probe.enabled() {
             // The fixtures record the upsampled cell centres once (of the first image side).
             if let Some(up) = [&up_src, &up_tgt].into_iter().find(|u| u.coord.is_none()) {
@@ -323,62 +508,57 @@ impl UniCorrn {
         queries: MatRef<'_>,
         options: &ForwardOptions,
     ) -> Result<(Correspondences, Correspondences), ModelError> {
-        if queries.cols() != 2 {
-            return Err(ModelError::Input {
-                input: "queries",
-                problem: format!(
-                    "an image source takes queries of 2 columns, found {}",
-                    queries.cols()
-                ),
-            });
-        }
+        check_query_width(true, queries)?;
+        let (src, tgt_size) = (Input::Image(src), (tgt.width(), tgt.height()));
+        let tgt = Input::Image(tgt);
         self.in_kept_workspace(|ws| {
-            let probe: &mut dyn Probe = &mut NoProbe;
             let mut clock = StageClock::new(None);
-            let (_, _, up_src, up_tgt) = self.encode_fuse_upsample(
-                ws,
-                Input::Image(src),
-                Input::Image(tgt),
-                options,
-                probe,
-                &mut clock,
-            )?;
-            let forward =
-                self.decode(&mut ws.decoder, &up_src, &up_tgt, queries, options, probe)?;
-            let back_queries = corr_to_pixels(&forward.corr, tgt.width(), tgt.height());
-            let backward = self.decode(
-                &mut ws.decoder,
-                &up_tgt,
-                &up_src,
-                back_queries.as_ref(),
-                options,
-                probe,
-            )?;
-            Ok((forward, backward))
+            let names = side_names(src, tgt);
+            let encoded =
+                self.encode_sides(ws, (src, tgt), names, options, &mut NoProbe, &mut clock)?;
+            self.bidirectional(ws, encoded, queries, tgt_size, options)
         })
     }
 
-    /// Both sides through their backbones, the fusion encoder and their upsamplers.
-    fn encode_fuse_upsample(
+    /// Fusion and upsamplers once, then the decoder both ways; `tgt_size` is the target's
+    /// network image `(width, height)` in pixels.
+    fn bidirectional(
         &self,
         ws: &mut Workspace,
-        src: Input<'_>,
-        tgt: Input<'_>,
+        encoded: [Encoded; 2],
+        queries: MatRef<'_>,
+        (width, height): (usize, usize),
+        options: &ForwardOptions,
+    ) -> Result<(Correspondences, Correspondences), ModelError> {
+        let probe: &mut dyn Probe = &mut NoProbe;
+        let mut clock = StageClock::new(None);
+        let names = encoded_names(&encoded[0], &encoded[1]);
+        let (_, _, up_src, up_tgt) =
+            self.fuse_upsample(ws, encoded, names, options.par, probe, &mut clock)?;
+        let forward = self.decode(&mut ws.decoder, &up_src, &up_tgt, queries, options, probe)?;
+        let back_queries = corr_to_pixels(&forward.corr, width, height);
+        let backward = self.decode(
+            &mut ws.decoder,
+            &up_tgt,
+            &up_src,
+            back_queries.as_ref(),
+            options,
+            probe,
+        )?;
+        Ok((forward, backward))
+    }
+
+    /// Both sides through their backbones, side by side where that is faster.
+    fn encode_sides(
+        &self,
+        ws: &mut Workspace,
+        (src, tgt): (Input<'_>, Input<'_>),
+        names: [SideName; 2],
         options: &ForwardOptions,
         probe: &mut dyn Probe,
         clock: &mut StageClock<'_>,
-    ) -> Result<(Encoded, Encoded, Upsampled, Upsampled), ModelError> {
+    ) -> Result<[Encoded; 2], ModelError> {
         let par = options.par;
-        let names = [
-            SideName {
-                side: "src",
-                prefix: pick(src, "img_src.", "pcd_src."),
-            },
-            SideName {
-                side: "tgt",
-                prefix: pick(tgt, "img_tgt.", "pcd_tgt."),
-            },
-        ];
         let [side_a, side_b] = &mut ws.sides;
         // Two images of one size: on several threads each image goes through the ViT on its
         // own half of them, so that no thread waits at the end of an op for the other
@@ -409,15 +589,7 @@ impl UniCorrn {
                         .forward_pair([a, b], &mut side_a.vit, par),
                 })
                 .map_err(|e| ModelError::forward("img_encoder", e))?;
-            return self.fuse_upsample(
-                ws,
-                [Encoded::Image(enc_src), Encoded::Image(enc_tgt)],
-                (src, tgt),
-                names,
-                par,
-                probe,
-                clock,
-            );
+            return Ok([Encoded::Image(enc_src), Encoded::Image(enc_tgt)]);
         }
         // Two clouds of about one size: each through the point encoder on half the threads.
         if let (Input::Cloud(a), Input::Cloud(b), Some((pa, pb)), false) =
@@ -427,40 +599,27 @@ impl UniCorrn {
             let (enc_src, enc_tgt) = clock.run(Stage::PointEncoder, || {
                 let schedules = (&options.src_schedule, &options.tgt_schedule);
                 rayon::join(
-                    || self.encode(src, names[0], schedules.0, side_a, pa, &mut NoProbe),
-                    || self.encode(tgt, names[1], schedules.1, side_b, pb, &mut NoProbe),
+                    || self.encode_side(src, names[0], schedules.0, side_a, pa, &mut NoProbe),
+                    || self.encode_side(tgt, names[1], schedules.1, side_b, pb, &mut NoProbe),
                 )
             });
-            return self.fuse_upsample(
-                ws,
-                [enc_src?, enc_tgt?],
-                (src, tgt),
-                names,
-                par,
-                probe,
-                clock,
-            );
+            return Ok([enc_src?, enc_tgt?]);
         }
         // One after the other, both in the first side's memory.
         let enc_src = clock.run(backbone_stage(src), || {
-            self.encode(src, names[0], &options.src_schedule, side_a, par, probe)
+            self.encode_side(src, names[0], &options.src_schedule, side_a, par, probe)
         })?;
         let enc_tgt = clock.run(backbone_stage(tgt), || {
-            self.encode(tgt, names[1], &options.tgt_schedule, side_a, par, probe)
+            self.encode_side(tgt, names[1], &options.tgt_schedule, side_a, par, probe)
         })?;
-        self.fuse_upsample(ws, [enc_src, enc_tgt], (src, tgt), names, par, probe, clock)
+        Ok([enc_src, enc_tgt])
     }
 
     /// The encoded sides through the fusion encoder and their upsamplers.
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the working memory, both sides, their inputs and names, threads, probe and clock"
-    )]
     fn fuse_upsample(
         &self,
         ws: &mut Workspace,
         [mut enc_src, mut enc_tgt]: [Encoded; 2],
-        (src, tgt): (Input<'_>, Input<'_>),
         [src_name, tgt_name]: [SideName; 2],
         par: Par,
         probe: &mut dyn Probe,
@@ -494,7 +653,7 @@ impl UniCorrn {
             _ => false,
         };
         if let (true, Some((pa, pb)), false) = (same_kind, par.halves(), probe.enabled()) {
-            let (up_src, up_tgt) = clock.run(upsampler_stage(src), || {
+            let (up_src, up_tgt) = clock.run(upsampler_stage(&enc_src), || {
                 rayon::join(
                     || self.upsample(&mut enc_src, &fused.src, src_name, side_a, pa, &mut NoProbe),
                     || self.upsample(&mut enc_tgt, &fused.tgt, tgt_name, side_b, pb, &mut NoProbe),
@@ -503,10 +662,10 @@ impl UniCorrn {
             return Ok((enc_src, enc_tgt, up_src?, up_tgt?));
         }
         // One after the other, both in the first side's memory.
-        let up_src = clock.run(upsampler_stage(src), || {
+        let up_src = clock.run(upsampler_stage(&enc_src), || {
             self.upsample(&mut enc_src, &fused.src, src_name, side_a, par, probe)
         })?;
-        let up_tgt = clock.run(upsampler_stage(tgt), || {
+        let up_tgt = clock.run(upsampler_stage(&enc_tgt), || {
             self.upsample(&mut enc_tgt, &fused.tgt, tgt_name, side_a, par, probe)
         })?;
         Ok((enc_src, enc_tgt, up_src, up_tgt))
@@ -572,7 +731,7 @@ impl UniCorrn {
     }
 
     /// One side through its backbone, in that side's memory.
-    fn encode(
+    fn encode_side(
         &self,
         input: Input<'_>,
         name: SideName,
@@ -696,10 +855,60 @@ struct SideName {
     prefix: &'static str,
 }
 
-fn upsampler_stage(input: Input<'_>) -> Stage {
-    match input {
-        Input::Image(_) => Stage::ImageUpsampler,
-        Input::Cloud(_) => Stage::PointUpsampler,
+fn upsampler_stage(encoded: &Encoded) -> Stage {
+    if encoded.is_image() {
+        Stage::ImageUpsampler
+    } else {
+        Stage::PointUpsampler
+    }
+}
+
+/// The names of a pair's sides: `src` and `tgt`, with the fixtures' prefixes of their kind.
+fn side_names(src: Input<'_>, tgt: Input<'_>) -> [SideName; 2] {
+    names_of(
+        matches!(src, Input::Image(_)),
+        matches!(tgt, Input::Image(_)),
+    )
+}
+
+fn encoded_names(src: &Encoded, tgt: &Encoded) -> [SideName; 2] {
+    names_of(src.is_image(), tgt.is_image())
+}
+
+fn names_of(src_is_image: bool, tgt_is_image: bool) -> [SideName; 2] {
+    let prefix = |image, img, pcd| if image { img } else { pcd };
+    [
+        SideName {
+            side: "src",
+            prefix: prefix(src_is_image, "img_src.", "pcd_src."),
+        },
+        SideName {
+            side: "tgt",
+            prefix: prefix(tgt_is_image, "img_tgt.", "pcd_tgt."),
+        },
+    ]
+}
+
+/// Queries of an image source are pixels `(x, y)`, of a cloud source points `(x, y, z)`.
+fn check_query_width(src_is_image: bool, queries: MatRef<'_>) -> Result<(), ModelError> {
+    let width = if src_is_image { 2 } else { 3 };
+    if queries.cols() == width {
+        return Ok(());
+    }
+    Err(ModelError::Input {
+        input: "queries",
+        problem: format!(
+            "a{} source takes queries of {width} columns, found {}",
+            if src_is_image { "n image" } else { " cloud" },
+            queries.cols()
+        ),
+    })
+}
+
+fn both_images() -> ModelError {
+    ModelError::Input {
+        input: "encodings",
+        problem: "matching both ways takes two image encodings".into(),
     }
 }
 
@@ -707,14 +916,6 @@ fn pick(input: Input<'_>, image: &'static str, cloud: &'static str) -> &'static 
     match input {
         Input::Image(_) => image,
         Input::Cloud(_) => cloud,
-    }
-}
-
-/// Query columns for a source: pixels `(x, y)` or points `(x, y, z)`.
-fn pick_width(src: Input<'_>) -> usize {
-    match src {
-        Input::Image(_) => 2,
-        Input::Cloud(_) => 3,
     }
 }
 
