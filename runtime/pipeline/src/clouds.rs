@@ -6,6 +6,7 @@ use unicorrn_nn::NoProbe;
 use unicorrn_ptv3::OrderSchedule;
 use unicorrn_tensor::Mat;
 
+use crate::encodings;
 use crate::finite;
 use crate::images::{query_mat, to_image_pixels, to_network};
 use crate::{Coords, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d};
@@ -82,12 +83,12 @@ pub fn locate(
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
     let net = to_network(queries, image)?;
-    let out = model.forward(
-        Input::Image(&image.network),
-        Input::Cloud(&cloud.batch),
+    let out = encodings::correspond(
+        model,
+        image.into(),
+        cloud.into(),
         query_mat(&net)?.as_ref(),
         options,
-        &mut NoProbe,
     )?;
     let out = finite::model_output(out, "the model (image → cloud)")?;
     let matches = cloud.denormalize(&rows3(&out.corr));
@@ -113,12 +114,12 @@ pub fn locate_reverse(
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
     let normalised = normalise_queries(cloud, queries)?;
-    let out = model.forward(
-        Input::Cloud(&cloud.batch),
-        Input::Image(&image.network),
+    let out = encodings::correspond(
+        model,
+        cloud.into(),
+        image.into(),
         points_mat(&normalised)?.as_ref(),
         options,
-        &mut NoProbe,
     )?;
     let out = finite::model_output(out, "the model (cloud → image)")?;
     let preds = to_image_pixels(&out.corr, image.network_size(), image.original_size());
@@ -148,12 +149,12 @@ pub fn register(
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
     let normalised = normalise_queries(src, queries)?;
-    let forward = model.forward(
-        Input::Cloud(&src.batch),
-        Input::Cloud(&tgt.batch),
+    let forward = encodings::correspond(
+        model,
+        src.into(),
+        tgt.into(),
         points_mat(&normalised)?.as_ref(),
         options,
-        &mut NoProbe,
     )?;
     let forward = finite::model_output(forward, "the model (source cloud → target cloud)")?;
     let matches = tgt.denormalize(&rows3(&forward.corr));

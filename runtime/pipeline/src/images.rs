@@ -9,6 +9,7 @@ use unicorrn_model::{
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Mat;
 
+use crate::encodings;
 use crate::fine::{self, FineOptions};
 use crate::finite;
 use crate::{Coords, InputName, MatchSet, PipelineError, PreparedImage};
@@ -148,12 +149,12 @@ pub fn match_coarse(
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
     let net_queries = to_network(queries, a)?;
-    let out = model.forward(
-        Input::Image(&a.network),
-        Input::Image(&b.network),
+    let out = encodings::correspond(
+        model,
+        a.into(),
+        b.into(),
         query_mat(&net_queries)?.as_ref(),
         options,
-        &mut NoProbe,
     )?;
     let out = finite::model_output(out, "the model (image A → image B)")?;
     let preds = to_image_pixels(&out.corr, b.network_size(), b.original_size());
@@ -288,8 +289,9 @@ pub fn match_cycle(
         .iter()
         .map(|&[x, y]| [x as f32, y as f32])
         .collect();
+    let [ea, eb] = encodings::pair(model, a.into(), b.into(), options)?;
     let (fwd, back) =
-        model.forward_bidirectional(&a.network, &b.network, query_mat(&qf)?.as_ref(), options)?;
+        model.correspond_bidirectional(&ea, &eb, query_mat(&qf)?.as_ref(), options)?;
     let fwd = finite::model_output(fwd, "the model (image A → image B)")?;
     // A NaN returned match would silently fail the radius test: refused as well.
     let back = finite::model_output(back, "the model (back from image B → image A)")?;

@@ -13,7 +13,8 @@
 //!   and [`relative_pose`] turn one into a pose.
 //! * One [`Request`] (two [`Side`]s, [`Queries`], a [`Mode`], [`Settings`]) is what the
 //!   `unicorrn` commands and the server both make; [`run`] prepares its sides and calls the
-//!   pipeline of its direction, returning a [`Response`]. The official defaults
+//!   pipeline of its direction, returning a [`Response`]; [`run_with`] takes and gives back
+//!   the sides' encodings ([`SideEncodings`]), for callers that see an input again. The official defaults
 //!   ([`PIXEL_GRID_STEP`], [`CYCLE_RADIUS_PX`], [`VOXEL_SIZE`], …) live there once.
 //! * [`PipelineError`] names the stage and the input that was refused ([`InputName`]).
 #![forbid(unsafe_code)]
@@ -24,6 +25,7 @@
 )]
 
 mod clouds;
+mod encodings;
 mod error;
 pub mod fine;
 mod finite;
@@ -43,5 +45,6 @@ pub use prepare::{
 };
 pub use request::{
     CYCLE_GRID_STEP, CYCLE_RADIUS_3D, CYCLE_RADIUS_PX, MAX_POINT_QUERIES, Mode, PIXEL_GRID_STEP,
-    Prepared, Queries, Request, Response, Settings, Side, Which, evenly_spaced, run,
+    Prepared, Queries, Request, Response, Settings, Side, SideEncodings, Which, evenly_spaced, run,
+    run_with,
 };

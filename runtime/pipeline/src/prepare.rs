@@ -2,8 +2,13 @@
 //! (spec §8.1, §8.6): images normalised then resized to the network size, clouds
 //! normalised to the unit sphere and put on the 2 cm grid.
 
+use std::sync::{Arc, OnceLock};
+
 use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
-use unicorrn_model::{CloudInput, ImageInput, RgbImage, normalize_resize_rgb8};
+use unicorrn_model::{
+    CloudInput, Encoding, ImageInput, Input, OrderSchedule, Par, RgbImage, UniCorrn,
+    normalize_resize_rgb8,
+};
 
 use crate::{InputName, PipelineError};
 
@@ -19,6 +24,10 @@ pub struct PreparedImage {
     /// The 8-bit image at its own size (coarse-to-fine crops come from it). Kept as RGB8,
     /// 3 bytes a pixel, not as normalised f32 (12 bytes a pixel).
     pub full: RgbImage,
+    /// Its backbone output, once made: by [`PreparedImage::encode`], by the first pipeline
+    /// that needs it, or handed over by [`PreparedImage::keep_encoding`]. Every later pair
+    /// uses it instead of running the image encoder again.
+    encoding: OnceLock<Arc<Encoding>>,
 }
 
 impl PreparedImage {
@@ -30,6 +39,32 @@ impl PreparedImage {
     /// `(width, height)` of the network image.
     pub fn network_size(&self) -> (usize, usize) {
         (self.network.width(), self.network.height())
+    }
+
+    /// Runs the image encoder, unless it has run, and keeps its output for every pair the
+    /// image is in.
+    ///
+    /// # Errors
+    /// [`PipelineError::Model`] when the encoder refuses the image.
+    pub fn encode(&self, model: &UniCorrn, par: Par) -> Result<Arc<Encoding>, PipelineError> {
+        if let Some(kept) = self.encoding.get() {
+            return Ok(Arc::clone(kept));
+        }
+        let input = Input::Image(&self.network);
+        let encoding = Arc::new(model.encode(input, &OrderSchedule::default(), par)?);
+        self.keep_encoding(Arc::clone(&encoding));
+        Ok(encoding)
+    }
+
+    /// Its encoding, if made.
+    pub fn encoding(&self) -> Option<&Arc<Encoding>> {
+        self.encoding.get()
+    }
+
+    /// Keeps `encoding` (made before, of this same image) as its encoding, unless it has one
+    /// already; returns whether it was kept. The caller vouches that it is this image's.
+    pub fn keep_encoding(&self, encoding: Arc<Encoding>) -> bool {
+        self.encoding.set(encoding).is_ok()
     }
 }
 
@@ -51,7 +86,11 @@ pub fn prepare_image(
     let network = resized
         .into_vit()
         .map_err(|e| PipelineError::input(InputName::Image, e.to_string()))?;
-    Ok(PreparedImage { network, full })
+    Ok(PreparedImage {
+        network,
+        full,
+        encoding: OnceLock::new(),
+    })
 }
 
 /// Which side of which problem a cloud is on: the official pre-processing grids the
@@ -71,6 +110,10 @@ pub struct PreparedCloud {
     pub batch: CloudInput,
     /// What normalisation removed (`p = p_n · length + centroid`).
     pub meta: NormMeta,
+    /// Its point encoder's output, once made (as the image's): the pipelines use it when
+    /// it was made with the serialization schedule they give the cloud's side, and run the
+    /// encoder otherwise.
+    encoding: OnceLock<Arc<Encoding>>,
 }
 
 impl PreparedCloud {
@@ -108,6 +151,42 @@ impl PreparedCloud {
     /// Number of points.
     pub fn len(&self) -> usize {
         self.batch.len()
+    }
+
+    /// Runs the point encoder with `schedule`, unless its kept encoding was made with it,
+    /// and keeps the output if it has none (a source side is serialized with its request's
+    /// `seed`, a target with `seed + 1`: see
+    /// [`Settings::forward_options`](crate::Settings::forward_options)).
+    ///
+    /// # Errors
+    /// [`PipelineError::Model`] when the encoder refuses the cloud.
+    pub fn encode(
+        &self,
+        model: &UniCorrn,
+        schedule: &OrderSchedule,
+        par: Par,
+    ) -> Result<Arc<Encoding>, PipelineError> {
+        if let Some(kept) = self
+            .encoding
+            .get()
+            .filter(|e| e.schedule() == Some(schedule))
+        {
+            return Ok(Arc::clone(kept));
+        }
+        let encoding = Arc::new(model.encode(Input::Cloud(&self.batch), schedule, par)?);
+        self.keep_encoding(Arc::clone(&encoding));
+        Ok(encoding)
+    }
+
+    /// Its encoding, if made.
+    pub fn encoding(&self) -> Option<&Arc<Encoding>> {
+        self.encoding.get()
+    }
+
+    /// Keeps `encoding` (made before, of this same prepared cloud) as its encoding, unless
+    /// it has one already; returns whether it was kept.
+    pub fn keep_encoding(&self, encoding: Arc<Encoding>) -> bool {
+        self.encoding.set(encoding).is_ok()
     }
 
     /// `true` for a cloud without points (never built by [`prepare_cloud`]).
@@ -167,5 +246,9 @@ pub fn prepare_cloud(
     let n = normalised.len();
     let batch = CloudInput::from_points(normalised, grid, vec![n])
         .map_err(|e| PipelineError::input(what, e.to_string()))?;
-    Ok(PreparedCloud { batch, meta })
+    Ok(PreparedCloud {
+        batch,
+        meta,
+        encoding: OnceLock::new(),
+    })
 }

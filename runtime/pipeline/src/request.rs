@@ -4,10 +4,12 @@
 //! make (image→image, image→cloud, cloud→image, cloud→cloud).
 
 use std::fmt;
+use std::sync::Arc;
 
 use unicorrn_geometry::NormMeta;
-use unicorrn_model::{ForwardOptions, OrderSchedule, Par, UniCorrn};
+use unicorrn_model::{Encoding, ForwardOptions, OrderSchedule, Par, UniCorrn};
 
+use crate::encodings::Sided;
 use crate::fine::FineOptions;
 use crate::{
     CloudRole, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d,
@@ -211,6 +213,13 @@ enum Ready {
 }
 
 impl Ready {
+    fn sided(&self) -> Sided<'_> {
+        match self {
+            Self::Image(i) => i.into(),
+            Self::Cloud(c) => c.into(),
+        }
+    }
+
     fn summary(&self) -> Prepared {
         match self {
             Self::Image(i) => {
@@ -270,6 +279,16 @@ pub fn evenly_spaced(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, P
     Ok((0..max).map(|i| points[i * points.len() / max]).collect())
 }
 
+/// The backbone outputs of a request's two sides: offered to [`run_with`] by a caller that
+/// kept them from an earlier request on the same inputs, and handed back by it.
+#[derive(Clone, Debug, Default)]
+pub struct SideEncodings {
+    /// The source side's.
+    pub source: Option<Arc<Encoding>>,
+    /// The target side's.
+    pub target: Option<Arc<Encoding>>,
+}
+
 /// Runs `request` through the pipeline of its direction.
 ///
 /// # Errors
@@ -277,6 +296,26 @@ pub fn evenly_spaced(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, P
 /// [`PipelineError::Input`] for queries or a mode the direction does not take; the
 /// pipeline's own errors otherwise.
 pub fn run(model: &UniCorrn, request: &Request<'_>) -> Result<Response, PipelineError> {
+    run_with(model, request, SideEncodings::default()).map(|(response, _)| response)
+}
+
+/// [`run`], with the sides' encodings from an earlier request where the caller kept them:
+/// a side with an offered encoding skips its backbone. The answer is the same, bit for bit.
+/// Returns, with the response, each side's encoding under this request's settings (the
+/// offered one or the one made), for the caller to keep. An offered encoding that does not
+/// fit its side (an image's for a cloud, a cloud's made with another schedule) is not used.
+///
+/// The caller vouches that an offered encoding is of the same input, prepared the same
+/// way: for a cloud, next to the same kind of other side (2D-3D and 3D-3D grid it
+/// differently) with the same voxel size.
+///
+/// # Errors
+/// As [`run`].
+pub fn run_with(
+    model: &UniCorrn,
+    request: &Request<'_>,
+    offered: SideEncodings,
+) -> Result<(Response, SideEncodings), PipelineError> {
     let Request {
         source,
         target,
@@ -300,6 +339,12 @@ pub fn run(model: &UniCorrn, request: &Request<'_>) -> Result<Response, Pipeline
         settings.voxel_size,
     )?;
     let forward = settings.forward_options();
+    if let Some(e) = offered.source {
+        src.sided().offer(e, &forward.src_schedule);
+    }
+    if let Some(e) = offered.target {
+        tgt.sided().offer(e, &forward.tgt_schedule);
+    }
     let matches = match (&src, &tgt) {
         (Ready::Image(a), Ready::Image(b)) => match_images(model, a, b, queries, *mode, &forward)?,
         (Ready::Image(a), Ready::Cloud(b)) => {
@@ -331,11 +376,16 @@ pub fn run(model: &UniCorrn, request: &Request<'_>) -> Result<Response, Pipeline
             )?
         }
     };
-    Ok(Response {
+    let encodings = SideEncodings {
+        source: src.sided().fitting(&forward.src_schedule),
+        target: tgt.sided().fitting(&forward.tgt_schedule),
+    };
+    let response = Response {
         matches,
         source: src.summary(),
         target: tgt.summary(),
-    })
+    };
+    Ok((response, encodings))
 }
 
 fn only_coarse(mode: Mode, direction: &str) -> Result<(), PipelineError> {
