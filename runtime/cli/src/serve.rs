@@ -12,8 +12,8 @@ use unicorrn_pipeline::{
 };
 use unicorrn_serve::protocol::Limits;
 use unicorrn_serve::{
-    Capacity, Client, DEFAULT_SERVICE, Image, Input, ModelHandler, PipelineOptions, QuerySpec,
-    Reply, Server, ServerConfig,
+    Capacity, Client, DEFAULT_CACHE_MIB, DEFAULT_SERVICE, Image, Input, ModelHandler,
+    PipelineOptions, QuerySpec, Reply, Server, ServerConfig,
 };
 
 use crate::CliError;
@@ -49,6 +49,16 @@ pub struct ServeArgs {
         allow_hyphen_values = true
     )]
     pub max_request_mib: u64,
+    /// The feature cache, in MiB: encodings of the inputs clients tag with a frame id
+    /// (protocol version 2), the least recently used dropped first; 0 turns it off.
+    #[arg(
+        long,
+        value_name = "MIB",
+        default_value_t = DEFAULT_CACHE_MIB as u64,
+        value_parser = clap::value_parser!(u64).range(0..=1 << 30),
+        allow_hyphen_values = true
+    )]
+    pub cache_mib: u64,
     /// Most queries per request.
     #[arg(
         long,
@@ -111,7 +121,9 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         Some(b) => format!("bf16 on {b}"),
         None => "f32".to_owned(),
     };
-    let handler = ModelHandler::new(m.model, ctx.threads, args.query_chunk);
+    let cache_bytes = usize::try_from(args.cache_mib.saturating_mul(1 << 20)).unwrap_or(usize::MAX);
+    let mut handler =
+        ModelHandler::new(m.model, ctx.threads, args.query_chunk).with_cache_bytes(cache_bytes);
     let mut limits = Limits::default();
     limits.max_payload_bytes = args.max_request_mib.saturating_mul(1 << 20);
     limits.max_queries = args.max_queries;
@@ -139,6 +151,10 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         ctx.threads
     );
     eprintln!("{}", server.budget());
+    eprintln!(
+        "feature cache: {} MiB (--cache-mib; encodings of tagged inputs, least recently used dropped first)",
+        args.cache_mib
+    );
     let stats = server
         .run(|request, rows| handler.handle(request, rows))
         .map_err(CliError::new)?;

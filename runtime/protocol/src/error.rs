@@ -126,6 +126,11 @@ wire_enum! {
         Queries = 7 => "queries",
         /// The response (its size, or the model's answer).
         Response = 8 => "response",
+        /// The tag block of a tagged request (version 2): the first [`TAGS_BYTES`] of the
+        /// payload.
+        ///
+        /// [`TAGS_BYTES`]: crate::TAGS_BYTES
+        Tags = 9 => "tags",
     }
 }
 

@@ -15,9 +15,110 @@ use crate::error::Violation;
 /// `"UCRN"` read as a little-endian `u32`: the first four bytes of every header.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"UCRN");
 
-/// The version this crate speaks. A server answers any other with
-/// [`ErrorCode::UnsupportedVersion`](crate::ErrorCode::UnsupportedVersion).
-pub const PROTOCOL_VERSION: u32 = 1;
+/// The version this crate speaks: 2 adds the frame tags (a per-input feature cache).
+/// A server answers versions [`OLDEST_VERSION`] to this one, each as it was defined, and
+/// any other with [`ErrorCode::UnsupportedVersion`](crate::ErrorCode::UnsupportedVersion).
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// The oldest version a server still answers: version-1 clients keep working unchanged.
+pub const OLDEST_VERSION: u32 = 1;
+
+/// `flags` bit (version 2): the source side carries a [`FrameTag`] in the payload's tag
+/// block ([`TAGS_BYTES`] at offset 0).
+pub const FLAG_SOURCE_TAG: u32 = 4;
+
+/// `flags` bit (version 2): the target side carries a [`FrameTag`].
+pub const FLAG_TARGET_TAG: u32 = 8;
+
+/// Bytes of the tag block at the start of the payload, present when a tag flag is set:
+/// the source's [`FrameTag`], then the target's (an untagged side's is zero).
+pub const TAGS_BYTES: usize = 32;
+
+/// A client's name for one input, so that a server may keep the input's encoding and skip
+/// its backbone when the same input comes again.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct FrameTag {
+    /// Chosen by the client (a camera frame number, an image index).
+    pub frame_id: u64,
+    /// The input's content hash ([`image_hash`](crate::image_hash),
+    /// [`cloud_hash`](crate::cloud_hash)), which the server checks: a tag whose hash is not
+    /// the content's is never answered from the cache.
+    pub hash: u64,
+}
+
+impl FrameTag {
+    /// The two tags of a tag block, `(source, target)`: little-endian `u64`s in the order
+    /// source id, source hash, target id, target hash.
+    pub fn read_block(block: &[u8; TAGS_BYTES]) -> (Self, Self) {
+        let word = |i: usize| {
+            let mut b = [0; 8];
+            b.copy_from_slice(&block[i * 8..i * 8 + 8]);
+            u64::from_le_bytes(b)
+        };
+        let tag = |i: usize| Self {
+            frame_id: word(i),
+            hash: word(i + 1),
+        };
+        (tag(0), tag(2))
+    }
+
+    /// The tag block of `(source, target)`; an absent tag is written as zeros.
+    pub fn write_block(source: Option<Self>, target: Option<Self>) -> [u8; TAGS_BYTES] {
+        let mut block = [0; TAGS_BYTES];
+        let words = [source, target]
+            .into_iter()
+            .flat_map(|t| t.map_or([0, 0], |t| [t.frame_id, t.hash]));
+        for (chunk, word) in block.chunks_exact_mut(8).zip(words) {
+            chunk.copy_from_slice(&word.to_le_bytes());
+        }
+        block
+    }
+}
+
+/// What the server's feature cache did with one input, reported per side in a version-2
+/// `ok` answer (see [`ResponseHeader::cache`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum CacheOutcome {
+    /// The side carried no tag (or the request is version 1).
+    #[default]
+    Untagged = 0,
+    /// Answered from the cache: the side's backbone did not run.
+    Hit = 1,
+    /// Not in the cache, or kept there for other content: computed, and kept now.
+    Miss = 2,
+    /// The tag's hash is not the content's: computed, and not kept.
+    HashMismatch = 3,
+    /// Computed and not kept: the server has no cache, or the encoding is larger than it.
+    NotKept = 4,
+}
+
+impl CacheOutcome {
+    /// Every value, in wire order.
+    pub const ALL: [Self; 5] = [
+        Self::Untagged,
+        Self::Hit,
+        Self::Miss,
+        Self::HashMismatch,
+        Self::NotKept,
+    ];
+
+    /// Decodes a wire value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        Self::ALL.get(usize::try_from(value).ok()?).copied()
+    }
+
+    /// A snake-case name for logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Untagged => "untagged",
+            Self::Hit => "hit",
+            Self::Miss => "miss",
+            Self::HashMismatch => "hash_mismatch",
+            Self::NotKept => "not_kept",
+        }
+    }
+}
 
 /// `flags` bit: img2img in cycle mode (both ways, keep queries that come back), or pcd2pcd
 /// with the cycle filter. Dropped queries come back as NaN rows.
@@ -390,6 +491,25 @@ impl RequestHeader {
 }
 
 impl ResponseHeader {
+    /// The cache report of a version-2 `ok` answer, `(source, target)`: its `error_detail`
+    /// carries it (bits 0–7 the source's [`CacheOutcome`], bits 8–15 the target's). Any
+    /// other answer reports `(Untagged, Untagged)`; an unknown value reads as `Untagged`.
+    pub fn cache(&self) -> (CacheOutcome, CacheOutcome) {
+        if self.version < 2 || self.status != Status::Ok as u32 {
+            return (CacheOutcome::Untagged, CacheOutcome::Untagged);
+        }
+        let outcome = |shift: u32| {
+            // Masked to 8 bits: the cast cannot truncate.
+            CacheOutcome::from_u32(((self.error_detail >> shift) & 0xff) as u32).unwrap_or_default()
+        };
+        (outcome(0), outcome(8))
+    }
+
+    /// Writes the cache report of an `ok` answer (see [`cache`](Self::cache)).
+    pub fn set_cache(&mut self, source: CacheOutcome, target: CacheOutcome) {
+        self.error_detail = u64::from(source as u32) | (u64::from(target as u32) << 8);
+    }
+
     /// A success header for `rows` rows of `direction`.
     pub fn ok(request_id: u64, direction: Direction, rows: u32) -> Self {
         Self {

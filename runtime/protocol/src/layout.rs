@@ -1,9 +1,12 @@
 //! The client's half: from the shapes of the inputs to a filled-in header and the payload
 //! length, with every section at a [`SECTION_ALIGN`]-byte offset in the order source,
-//! target, queries.
+//! target, queries (after the tag block, when a side is tagged).
 
 use crate::error::{ErrorCode, Field, Violation};
-use crate::header::{Direction, PixelFormat, QueryMode, RequestHeader, SECTION_ALIGN, Section};
+use crate::header::{
+    Direction, FLAG_SOURCE_TAG, FLAG_TARGET_TAG, PixelFormat, QueryMode, RequestHeader,
+    SECTION_ALIGN, Section, TAGS_BYTES,
+};
 
 /// The shape of one side.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,10 +73,36 @@ pub fn layout_request(
     target: SideShape,
     queries: QueryShape,
 ) -> Result<RequestLayout, Violation> {
+    layout_tagged_request(request_id, source, target, queries, [false, false])
+}
+
+/// [`layout_request`] with the sides named in `tagged` (source, target) carrying a
+/// [`FrameTag`](crate::FrameTag): their flags are set and the payload starts with the
+/// [`TAGS_BYTES`] tag block (write it with
+/// [`FrameTag::write_block`](crate::FrameTag::write_block)), the sections after it.
+///
+/// # Errors
+/// As [`layout_request`].
+pub fn layout_tagged_request(
+    request_id: u64,
+    source: SideShape,
+    target: SideShape,
+    queries: QueryShape,
+    tagged: [bool; 2],
+) -> Result<RequestLayout, Violation> {
     let direction = Direction::from_sides(source.is_image(), target.is_image());
     let mut h = RequestHeader::new(request_id, direction);
     let too_large = || Violation::new(ErrorCode::PayloadTooLarge, Field::Payload, u64::MAX);
     let mut cursor = 0u64;
+    if tagged[0] {
+        h.flags |= FLAG_SOURCE_TAG;
+    }
+    if tagged[1] {
+        h.flags |= FLAG_TARGET_TAG;
+    }
+    if tagged.contains(&true) {
+        cursor = TAGS_BYTES as u64;
+    }
     let mut place = |len: u64| -> Result<Section, Violation> {
         if len == 0 {
             return Ok(Section::default());

@@ -12,6 +12,8 @@
 //!   payload and the server's [`Limits`] without reading it, then the sections borrowed; the
 //!   value rules (finite points and queries) are left to the handler that reads them;
 //! - [`error`]: one [`ErrorCode`] per broken rule, with the [`Field`] it is in;
+//! - [`hash`]: the content hash a tagged input carries ([`FrameTag`], version 2), which the
+//!   server checks before it answers from its feature cache ([`CacheOutcome`]);
 //! - [`rules`]: where queries may lie, one rule per kind of query, and how a pixel query
 //!   scales to the network image, shared with the model's pre-processing and the pipelines.
 //!
@@ -49,17 +51,20 @@
 extern crate std;
 
 pub mod error;
+pub mod hash;
 pub mod header;
 pub mod layout;
 pub mod rules;
 pub mod validate;
 
 pub use error::{ErrorCode, Field, Violation};
+pub use hash::{ContentHasher, blake2b_64, cloud_hash, image_hash};
 pub use header::{
-    Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, MAGIC, PROTOCOL_VERSION, PixelFormat, QueryMode,
-    RequestHeader, ResponseHeader, SECTION_ALIGN, Section, Status,
+    CacheOutcome, Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, FLAG_SOURCE_TAG, FLAG_TARGET_TAG,
+    FrameTag, MAGIC, OLDEST_VERSION, PROTOCOL_VERSION, PixelFormat, QueryMode, RequestHeader,
+    ResponseHeader, SECTION_ALIGN, Section, Status, TAGS_BYTES,
 };
-pub use layout::{QueryShape, RequestLayout, SideShape, layout_request};
+pub use layout::{QueryShape, RequestLayout, SideShape, layout_request, layout_tagged_request};
 pub use rules::{
     grid_to_image, network_scale, pixel_query_inside, point_index_inside, point_query_valid,
 };

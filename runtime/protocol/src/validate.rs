@@ -5,7 +5,8 @@
 //!
 //! - [`validate_request`] is *structural*: every count, offset, length, size, alignment,
 //!   overlap, limit and version, everything that decides what may be read. It reads the header
-//!   only, never a byte of the payload, so its cost does not grow with the request.
+//!   and, for a tagged request, the 32-byte tag block; never the data, so its cost does not
+//!   grow with the request.
 //! - the *value* rules (finite points, finite queries, pixel queries inside the image) are
 //!   checked by the handler where it reads the data anyway: [`first_non_finite`],
 //!   [`ValidRequest::check_queries`], or all of them at once with
@@ -16,7 +17,8 @@
 
 use crate::error::{ErrorCode, Field, Violation};
 use crate::header::{
-    Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, PixelFormat, QueryMode, RequestHeader, Section,
+    Direction, FLAG_COARSE_TO_FINE, FLAG_CYCLE, FLAG_SOURCE_TAG, FLAG_TARGET_TAG, FrameTag,
+    OLDEST_VERSION, PixelFormat, QueryMode, RequestHeader, Section, TAGS_BYTES,
 };
 use crate::rules::{grid_to_image, pixel_query_inside, point_index_inside};
 use crate::{MAGIC, PROTOCOL_VERSION};
@@ -123,6 +125,12 @@ pub enum Queries<'a> {
 pub struct ValidRequest<'a> {
     /// The client's id for it.
     pub request_id: u64,
+    /// The protocol version it was written in (answered in the same).
+    pub version: u32,
+    /// The source's frame tag (version 2), not yet checked against its content.
+    pub source_tag: Option<FrameTag>,
+    /// The target's frame tag.
+    pub target_tag: Option<FrameTag>,
     /// Which kinds the sides are.
     pub direction: Direction,
     /// The source side.
@@ -348,7 +356,7 @@ pub fn validate_request<'a>(
     if h.magic != MAGIC {
         return fail(ErrorCode::BadMagic, Field::Header, h.magic.into());
     }
-    if h.version != PROTOCOL_VERSION {
+    if !(OLDEST_VERSION..=PROTOCOL_VERSION).contains(&h.version) {
         return fail(
             ErrorCode::UnsupportedVersion,
             Field::Header,
@@ -369,7 +377,13 @@ pub fn validate_request<'a>(
             h.query_mode.into(),
         );
     };
-    if h.flags & !(FLAG_CYCLE | FLAG_COARSE_TO_FINE) != 0 {
+    // Version 1 has no tags: its tag bits are reserved, as they always were.
+    let tag_flags = if h.version >= 2 {
+        FLAG_SOURCE_TAG | FLAG_TARGET_TAG
+    } else {
+        0
+    };
+    if h.flags & !(FLAG_CYCLE | FLAG_COARSE_TO_FINE | tag_flags) != 0 {
         return fail(ErrorCode::ReservedFlags, Field::Header, h.flags.into());
     }
     let options = check_options(h, direction)?;
@@ -377,6 +391,8 @@ pub fn validate_request<'a>(
     if payload_len > limits.max_payload_bytes {
         return fail(ErrorCode::PayloadTooLarge, Field::Payload, payload_len);
     }
+
+    let tags = tag_block(h, payload_len)?;
 
     let source = SideHeader {
         is_image: direction.source_is_image(),
@@ -454,7 +470,7 @@ pub fn validate_request<'a>(
         }
     };
 
-    check_overlaps(h)?;
+    check_overlaps(h, tags)?;
 
     // Every section is inside the payload and the right length: borrow them.
     let source_side = source.borrow(payload)?;
@@ -463,8 +479,34 @@ pub fn validate_request<'a>(
         QueryMode::Explicit => Queries::Explicit(floats(payload, h.queries, Field::Queries)?),
         QueryMode::Grid => Queries::Grid { step: h.grid_step },
     };
+    let (source_tag, target_tag) = match bytes(payload, tags, Field::Tags)? {
+        [] => (None, None),
+        block => {
+            let mut words = [0u8; TAGS_BYTES];
+            words.copy_from_slice(block);
+            let (s, t) = FrameTag::read_block(&words);
+            let flag = |bit: u32, tag: FrameTag| {
+                if h.flags & bit != 0 {
+                    return Ok(Some(tag));
+                }
+                // An untagged side's half of the block is zero, like every unused field.
+                match [tag.frame_id, tag.hash].into_iter().find(|&w| w != 0) {
+                    Some(value) => Err(Violation::new(
+                        ErrorCode::UnexpectedField,
+                        Field::Tags,
+                        value,
+                    )),
+                    None => Ok(None),
+                }
+            };
+            (flag(FLAG_SOURCE_TAG, s)?, flag(FLAG_TARGET_TAG, t)?)
+        }
+    };
     Ok(ValidRequest {
         request_id: h.request_id,
+        version: h.version,
+        source_tag,
+        target_tag,
         direction,
         source: source_side,
         target: target_side,
@@ -585,8 +627,29 @@ fn check_section(
 }
 
 /// No two non-empty sections may share a byte.
-fn check_overlaps(h: &RequestHeader) -> Result<(), Violation> {
+/// The tag block of a tagged request: the first [`TAGS_BYTES`] of the payload (an absent
+/// section when no tag flag is set).
+fn tag_block(h: &RequestHeader, payload_len: u64) -> Result<Section, Violation> {
+    if h.flags & (FLAG_SOURCE_TAG | FLAG_TARGET_TAG) == 0 {
+        return Ok(Section::default());
+    }
+    let block = Section {
+        offset: 0,
+        len: TAGS_BYTES as u64,
+    };
+    if payload_len < block.len {
+        return Err(Violation::new(
+            ErrorCode::SectionOutOfBounds,
+            Field::Tags,
+            0,
+        ));
+    }
+    Ok(block)
+}
+
+fn check_overlaps(h: &RequestHeader, tags: Section) -> Result<(), Violation> {
     let mut sections = [
+        (tags, Field::Tags),
         (h.source_image, Field::SourceImage),
         (h.target_image, Field::TargetImage),
         (h.source_points, Field::SourcePoints),
@@ -596,7 +659,16 @@ fn check_overlaps(h: &RequestHeader) -> Result<(), Violation> {
     // At equal offsets the section later in the header is the one reported: the fields'
     // wire values follow the header order, so they break the ties. (`core` has no stable
     // sort, and this crate needs no `alloc`.)
-    sections.sort_unstable_by_key(|&(s, field)| (s.offset, field as u32));
+    // The tag block, at offset 0, goes first: a section starting inside it is the one
+    // reported.
+    let rank = |field: Field| {
+        if field == Field::Tags {
+            0
+        } else {
+            field as u32
+        }
+    };
+    sections.sort_unstable_by_key(|&(s, field)| (s.offset, rank(field)));
     let mut end = 0u64;
     for (section, field) in sections.iter().filter(|(s, _)| s.len != 0) {
         if section.offset < end {

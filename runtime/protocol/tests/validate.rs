@@ -4,8 +4,9 @@
 
 use proptest::prelude::*;
 use unicorrn_protocol::{
-    Direction, ErrorCode, Field, Limits, Queries, QueryShape, RequestHeader, Section, Side,
-    SideShape, layout_request, validate_request,
+    Direction, ErrorCode, FLAG_SOURCE_TAG, FLAG_TARGET_TAG, Field, FrameTag, Limits, Queries,
+    QueryShape, RequestHeader, Section, Side, SideShape, TAGS_BYTES, layout_request,
+    layout_tagged_request, validate_request,
 };
 
 /// A payload buffer that is 8-byte aligned, as iceoryx2's (64-aligned) payloads are.
@@ -254,13 +255,13 @@ type Rule = fn(&mut RequestHeader, &mut Payload, &mut Limits) -> (bool, (ErrorCo
 
 /// Each entry breaks one rule of a well-formed explicit-query request (when the rule applies
 /// to its shapes) and names the code and field the server must answer with.
-const RULES: [Rule; 26] = [
+const RULES: [Rule; 27] = [
     |h, _, _| {
         h.magic ^= 1;
         (true, (ErrorCode::BadMagic, Field::Header))
     },
     |h, _, _| {
-        h.version = 2;
+        h.version = 3;
         (true, (ErrorCode::UnsupportedVersion, Field::Header))
     },
     |h, _, _| {
@@ -272,7 +273,13 @@ const RULES: [Rule; 26] = [
         (true, (ErrorCode::UnknownQueryMode, Field::Header))
     },
     |h, _, _| {
-        h.flags = 4;
+        h.flags = 16;
+        (true, (ErrorCode::ReservedFlags, Field::Header))
+    },
+    // Version 1 has no tags: the tag bits are reserved there.
+    |h, _, _| {
+        h.version = 1;
+        h.flags = FLAG_TARGET_TAG;
         (true, (ErrorCode::ReservedFlags, Field::Header))
     },
     // Coarse-to-fine is an img2img mode; cycle and coarse-to-fine exclude each other.
@@ -754,4 +761,97 @@ fn pixel_queries_at_the_image_boundary() {
             unicorrn_protocol::pixel_query_inside(f64::from(xy[0]), f64::from(xy[1]), 20, 10);
         assert_eq!(inside, expected.is_none(), "{xy:?}");
     }
+}
+
+/// A tagged request: its layout, with the tag block written.
+fn tagged(source: Option<FrameTag>, target: Option<FrameTag>) -> (RequestHeader, Payload) {
+    let layout = layout_tagged_request(
+        9,
+        SideShape::Image {
+            width: 8,
+            height: 6,
+        },
+        SideShape::Cloud { points: 5 },
+        QueryShape::Grid { step: 2 },
+        [source.is_some(), target.is_some()],
+    )
+    .expect("small shapes fit");
+    let mut payload = Payload::zeroed(layout.payload_len);
+    payload.bytes_mut()[..TAGS_BYTES].copy_from_slice(&FrameTag::write_block(source, target));
+    (layout.header, payload)
+}
+
+#[test]
+fn tags_travel_in_the_block_before_the_sections() {
+    let (a, b) = (
+        FrameTag {
+            frame_id: 41,
+            hash: 0xdead_beef,
+        },
+        FrameTag {
+            frame_id: u64::MAX,
+            hash: 7,
+        },
+    );
+    for (source, target) in [(Some(a), Some(b)), (Some(a), None), (None, Some(b))] {
+        let (h, payload) = tagged(source, target);
+        assert!(h.source_image.offset >= TAGS_BYTES as u64, "{h:?}");
+        let valid = validate_request(&h, payload.bytes(), &Limits::default()).expect("valid");
+        assert_eq!((valid.source_tag, valid.target_tag), (source, target));
+        assert_eq!(valid.version, 2);
+    }
+    // No tag flag: no block, and the sections start at 0 as in version 1.
+    let (h, payload) = tagged(None, None);
+    assert_eq!(h.source_image.offset, 0);
+    let valid = validate_request(&h, payload.bytes(), &Limits::default()).expect("valid");
+    assert_eq!((valid.source_tag, valid.target_tag), (None, None));
+    // The same request in version 1: answered as it always was.
+    let v1 = RequestHeader { version: 1, ..h };
+    let valid = validate_request(&v1, payload.bytes(), &Limits::default()).expect("valid v1");
+    assert_eq!(valid.version, 1);
+}
+
+#[test]
+fn a_malformed_tag_block_is_refused_by_name() {
+    let tag = FrameTag {
+        frame_id: 1,
+        hash: 2,
+    };
+    let refused = |h: &RequestHeader, payload: &[u8]| {
+        let v = validate_request(h, payload, &Limits::default()).expect_err("refused");
+        (v.code, v.field, v.detail)
+    };
+    // An untagged side's half must be zero.
+    let (h, mut payload) = tagged(Some(tag), None);
+    payload.bytes_mut()[16] = 5;
+    assert_eq!(
+        refused(&h, payload.bytes()),
+        (ErrorCode::UnexpectedField, Field::Tags, 5)
+    );
+    // A payload too short for the block.
+    let (mut h, _) = tagged(Some(tag), None);
+    h.source_image = Section::default();
+    let short = Payload::zeroed(TAGS_BYTES - 1);
+    assert_eq!(
+        refused(&h, short.bytes()),
+        (ErrorCode::SectionOutOfBounds, Field::Tags, 0)
+    );
+    // A section inside the block: the section is named.
+    let (h, payload) = tagged(None, None);
+    let h = RequestHeader {
+        flags: FLAG_SOURCE_TAG,
+        ..h
+    };
+    assert_eq!(
+        refused(&h, payload.bytes()),
+        (ErrorCode::SectionsOverlap, Field::SourceImage, 0)
+    );
+    let (h, payload) = tagged(Some(tag), None);
+    let h = RequestHeader {
+        flags: h.flags | FLAG_TARGET_TAG,
+        ..h
+    };
+    // Both flags with the target's half written as zero: a zero tag is a tag (id 0, hash 0).
+    let valid = validate_request(&h, payload.bytes(), &Limits::default()).expect("valid");
+    assert_eq!(valid.target_tag, Some(FrameTag::default()));
 }

@@ -3,6 +3,7 @@
 
     python test_client.py --service NAME
     python test_client.py --service NAME --expect-server-gone   # the server is killed mid-request
+    python test_client.py --service NAME --model    # a model server (testkit model-server): the cache
 
 Every answer is checked row by row against the echo rule (runtime/serve/src/echo.rs):
 match coordinate j = query[j mod source_dims] + j + 1, confidence from the byte digests.
@@ -16,7 +17,7 @@ import sys
 
 from unicorrn_client import (
     Cloud, Image, Refused, RequestHeader, Section, ServerGone, UnicorrnClient, MAGIC,
-    PROTOCOL_VERSION,
+    PROTOCOL_VERSION, content_hash,
 )
 
 
@@ -43,11 +44,20 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--service", required=True)
     parser.add_argument("--expect-server-gone", action="store_true")
+    parser.add_argument("--model", action="store_true")
     args = parser.parse_args()
     client = UnicorrnClient(args.service)
     if args.expect_server_gone:
         return expect_server_gone(client)
+    if args.model:
+        return check_cache(client)
     checks = 0
+
+    # The content hash agrees with the Rust one (runtime/protocol/src/hash.rs's test values).
+    assert content_hash(Image(4, 3, bytes(range(36)))) == 0xD44F0F33AB529DBE
+    points = struct.pack("<6f", 0.5, -1.0, 2.0, 3.25, 0.0, 1e-3)
+    assert content_hash(Cloud(points)) == 0x3393432E9A5DBE35
+    checks += 1
 
     # img2pcd with explicit pixel queries (a keyframe against a local map).
     w, h = 40, 30
@@ -109,7 +119,37 @@ def main() -> int:
     rows = client.locate(Image(w, h, rgb), Cloud(cloud), queries=[1.0, 2.0])
     check_rows(rows, [(1.0, 2.0)], 2, 3, confidence(rgb, cloud.tobytes()), "after hostile")
     checks += 1
+
+    # Tagged sides (version 2): the tag block passes the server's checks and the rows are
+    # the same; the echo server keeps no cache, so both sides are reported untagged.
+    rows = client.locate(Image(w, h, rgb), Cloud(cloud), queries=[1.0, 2.0], frame_ids=(7, 8))
+    check_rows(rows, [(1.0, 2.0)], 2, 3, confidence(rgb, cloud.tobytes()), "tagged")
+    assert client.last_cache == ("untagged", "untagged"), client.last_cache
+    checks += 1
     print(f"python client: {checks} checks passed")
+    return 0
+
+
+def check_cache(client) -> int:
+    """Against a model server: a tagged pair misses, then hits, with the same rows; a frame
+    id reused for other content misses again."""
+    w, h = 160, 120
+    a = bytes((i * 37) % 251 for i in range(w * h * 3))
+    b = bytes((i * 11 + 5) % 253 for i in range(w * h * 3))
+    plain = client.match_images(Image(w, h, a), Image(w, h, b), grid_step=32, seed=5)
+    assert client.last_cache == ("untagged", "untagged"), client.last_cache
+    first = client.match_images(Image(w, h, a), Image(w, h, b), grid_step=32, seed=5,
+                                frame_ids=(1, 2))
+    assert client.last_cache == ("miss", "miss"), client.last_cache
+    again = client.match_images(Image(w, h, a), Image(w, h, b), grid_step=32, seed=5,
+                                frame_ids=(1, 2))
+    assert client.last_cache == ("hit", "hit"), client.last_cache
+    bits = lambda rows: [struct.pack("<f", v) for row in rows for part in row[:2]
+                         for v in part] + [struct.pack("<f", row[2]) for row in rows]
+    assert bits(first) == bits(plain) and bits(again) == bits(plain), "cached rows differ"
+    client.match_images(Image(w, h, b), Image(w, h, b), grid_step=32, seed=5, frame_ids=(1, 2))
+    assert client.last_cache == ("miss", "hit"), client.last_cache
+    print("python client: cache checks passed")
     return 0
 
 

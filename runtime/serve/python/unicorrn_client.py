@@ -12,6 +12,8 @@ Everything here follows `runtime/protocol/PROTOCOL.md`: the ctypes structures mi
 
 import array
 import ctypes
+import hashlib
+import struct
 import time
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple, Union
@@ -19,8 +21,11 @@ from typing import List, Optional, Sequence, Tuple, Union
 import iceoryx2 as iox2
 
 MAGIC = int.from_bytes(b"UCRN", "little")
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 SECTION_ALIGN = 64
+TAGS_BYTES = 32
+FLAG_SOURCE_TAG, FLAG_TARGET_TAG = 4, 8
+CACHE_OUTCOMES = {0: "untagged", 1: "hit", 2: "miss", 3: "hash_mismatch", 4: "not_kept"}
 DIRECTIONS = {"img2img": 0, "img2pcd": 1, "pcd2img": 2, "pcd2pcd": 3}
 STATUS = {0: "ok", 1: "invalid", 2: "busy", 3: "deadline_exceeded", 4: "failed", 5: "shutting_down"}
 ERROR_CODES = {
@@ -34,7 +39,7 @@ ERROR_CODES = {
     24: "model_failed", 25: "response_too_large", 26: "bad_option",
 }
 FIELDS = {1: "header", 2: "payload", 3: "source_image", 4: "target_image",
-          5: "source_points", 6: "target_points", 7: "queries", 8: "response"}
+          5: "source_points", 6: "target_points", 7: "queries", 8: "response", 9: "tags"}
 
 u32, u64 = ctypes.c_uint32, ctypes.c_uint64
 
@@ -171,6 +176,7 @@ class UnicorrnClient:
         self.notifier = wake_server.notifier_builder().create()
         self.listener = wake_client.listener_builder().create()
         self.next_id = 1
+        self.last_cache = ("untagged", "untagged")
 
     def match_images(self, source: Image, target: Image, **kw) -> List[Row]:
         return self.request(source, target, **kw)
@@ -184,12 +190,16 @@ class UnicorrnClient:
     def request(self, source, target, queries: Optional[Sequence[float]] = None,
                 grid_step: int = 0, timeout: float = 10.0, cycle: Optional[float] = None,
                 coarse_to_fine: bool = False, voxel_size: float = 0.0,
-                seed: int = 0) -> List[Row]:
+                seed: int = 0,
+                frame_ids: Tuple[Optional[int], Optional[int]] = (None, None)) -> List[Row]:
         """Sends one request and returns its rows `(query, match, confidence)`.
 
         Give `queries` (flat x, y or x, y, z floats) or a `grid_step`. `cycle` (a radius,
         0 for the official one) and `coarse_to_fine` pick the pipeline mode as the local
-        commands do. Raises `Refused` for a non-ok answer, `ServerGone`, or `TimeoutError`.
+        commands do. `frame_ids` (source, target) tags the sides that have one with its
+        content hash, so that the server's feature cache skips the backbone of an input it
+        has seen under that id; `self.last_cache` then says what it did per side ("hit",
+        "miss", ...). Raises `Refused` for a non-ok answer, `ServerGone`, or `TimeoutError`.
         """
         h = RequestHeader()
         h.flags = (1 if cycle is not None else 0) | (2 if coarse_to_fine else 0)
@@ -203,6 +213,17 @@ class UnicorrnClient:
             (source_is_image, target_is_image)]
         sections = []
         cursor = 0
+        if frame_ids != (None, None):
+            tags = b""
+            for side, frame_id, flag in ((source, frame_ids[0], FLAG_SOURCE_TAG),
+                                         (target, frame_ids[1], FLAG_TARGET_TAG)):
+                if frame_id is None:
+                    tags += bytes(16)
+                else:
+                    h.flags |= flag
+                    tags += struct.pack("<QQ", frame_id, content_hash(side))
+            sections.append((0, tags))
+            cursor = TAGS_BYTES
 
         def place(data) -> Section:
             nonlocal cursor
@@ -271,6 +292,10 @@ class UnicorrnClient:
                         continue
                     if answer.status != 0:
                         raise Refused(answer)
+                    report = answer.error_detail if answer.version >= 2 else 0
+                    self.last_cache = tuple(
+                        CACHE_OUTCOMES.get((report >> shift) & 0xFF, "untagged")
+                        for shift in (0, 8))
                     return _rows(answer, response.payload_ptr)
                 finally:
                     response.delete()
@@ -292,6 +317,18 @@ class UnicorrnClient:
         reclaimed first, or the service would still count them."""
         self.node.try_cleanup_dead_nodes()
         return self.service.dynamic_config.number_of_servers == 0
+
+
+def content_hash(side) -> int:
+    """The protocol's content hash of an `Image` or `Cloud` (PROTOCOL.md, Frame tags):
+    BLAKE2b-64 of the size, then the bytes."""
+    if isinstance(side, Image):
+        digest = hashlib.blake2b(struct.pack("<II", side.width, side.height), digest_size=8)
+        digest.update(_as_bytes(side.rgb))
+    else:
+        digest = hashlib.blake2b(struct.pack("<I", side.count()), digest_size=8)
+        digest.update(_as_bytes(side.points))
+    return int.from_bytes(digest.digest(), "little")
 
 
 def _rows(header: ResponseHeader, address: int) -> List[Row]:

@@ -11,8 +11,9 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use unicorrn_protocol::{
-    Direction, ErrorCode, FLAG_COARSE_TO_FINE, FLAG_CYCLE, Field, QueryShape, RequestHeader,
-    ResponseHeader, SideShape, Status, layout_request,
+    CacheOutcome, Direction, ErrorCode, FLAG_COARSE_TO_FINE, FLAG_CYCLE, Field, FrameTag,
+    QueryShape, RequestHeader, ResponseHeader, SideShape, Status, TAGS_BYTES, cloud_hash,
+    image_hash, layout_tagged_request,
 };
 
 use crate::service::{
@@ -64,6 +65,15 @@ pub struct PipelineOptions {
     pub seed: u64,
 }
 
+/// The client's frame ids for a request's sides (see [`Client::request_tagged`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameIds {
+    /// The source's frame id, if it has one.
+    pub source: Option<u64>,
+    /// The target's.
+    pub target: Option<u64>,
+}
+
 /// A successful answer: one row per query.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reply {
@@ -87,6 +97,12 @@ impl Reply {
     /// `true` when there are no rows.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// What the server's feature cache did with `(source, target)`: `Untagged` for an
+    /// untagged side (see [`Client::request_tagged`]).
+    pub fn cache(&self) -> (CacheOutcome, CacheOutcome) {
+        self.header.cache()
     }
 
     /// Row `i`: `(query, match, confidence)`, `None` past the end.
@@ -310,6 +326,40 @@ impl Client {
         queries: QuerySpec<'_>,
         timeout: Duration,
     ) -> Result<Ticket, ClientError> {
+        self.send_tagged(source, target, queries, FrameIds::default(), timeout)
+    }
+
+    /// [`request`](Self::request) with frame ids for the sides that have one: the client
+    /// hashes their content and tags them (protocol version 2), so that a server with a
+    /// feature cache skips the backbone of an input it has seen under that id. The answer
+    /// is the same either way; [`Reply::cache`] says what the cache did.
+    ///
+    /// # Errors
+    /// As [`request`](Self::request).
+    pub fn request_tagged(
+        &mut self,
+        source: Input<'_>,
+        target: Input<'_>,
+        queries: QuerySpec<'_>,
+        ids: FrameIds,
+        timeout: Duration,
+    ) -> Result<Reply, ClientError> {
+        let ticket = self.send_tagged(source, target, queries, ids, timeout)?;
+        self.receive(ticket)
+    }
+
+    /// The first half of [`request_tagged`](Self::request_tagged), as [`send`](Self::send).
+    ///
+    /// # Errors
+    /// As [`request`](Self::request), before the wait.
+    pub fn send_tagged(
+        &mut self,
+        source: Input<'_>,
+        target: Input<'_>,
+        queries: QuerySpec<'_>,
+        ids: FrameIds,
+        timeout: Duration,
+    ) -> Result<Ticket, ClientError> {
         let id = self.next_id;
         self.next_id += 1;
         if let QuerySpec::Explicit(q) = queries {
@@ -323,20 +373,29 @@ impl Client {
                 return Err(ClientError::Input(message));
             }
         }
-        let layout = layout_request(
+        let layout = layout_tagged_request(
             id,
             shape(source)?,
             shape(target)?,
             query_shape(queries, source),
+            [ids.source.is_some(), ids.target.is_some()],
         )
         .map_err(|v| ClientError::Input(v.to_string()))?;
+        let tag = |id: Option<u64>, input| {
+            id.map(|frame_id| FrameTag {
+                frame_id,
+                hash: content_hash(input),
+            })
+        };
+        let tags = (ids.source.is_some() || ids.target.is_some())
+            .then(|| FrameTag::write_block(tag(ids.source, source), tag(ids.target, target)));
         let mut header = layout.header;
         header.deadline_ms = u32::try_from(timeout.as_millis())
             .unwrap_or(u32::MAX)
             .max(1);
         header.set_client_listener(self.wake_me.id().value());
         let o = self.options;
-        header.flags = if o.cycle.is_some() { FLAG_CYCLE } else { 0 }
+        header.flags |= if o.cycle.is_some() { FLAG_CYCLE } else { 0 }
             | if o.coarse_to_fine {
                 FLAG_COARSE_TO_FINE
             } else {
@@ -346,7 +405,7 @@ impl Client {
         header.voxel_size = o.voxel_size;
         header.seed = o.seed;
         let pending = self.send_raw(&header, layout.payload_len, |payload| {
-            write_payload(payload, &header, source, target, queries);
+            write_payload(payload, &header, tags.as_ref(), (source, target), queries);
         })?;
         Ok(Ticket {
             pending,
@@ -518,6 +577,14 @@ fn reply(header: ResponseHeader, payload: &[f32]) -> Result<Reply, ClientError> 
     }
 }
 
+/// The protocol's content hash of one input.
+fn content_hash(input: Input<'_>) -> u64 {
+    match input {
+        Input::Image(image) => image_hash(image.width, image.height, image.rgb),
+        Input::Cloud(points) => cloud_hash(bytemuck::cast_slice(points)),
+    }
+}
+
 /// The protocol shape of one input.
 fn shape(input: Input<'_>) -> Result<SideShape, ClientError> {
     match input {
@@ -565,8 +632,8 @@ fn query_shape(queries: QuerySpec<'_>, source: Input<'_>) -> QueryShape {
 fn write_payload(
     out: &mut [MaybeUninit<u8>],
     header: &RequestHeader,
-    source: Input<'_>,
-    target: Input<'_>,
+    tags: Option<&[u8; TAGS_BYTES]>,
+    (source, target): (Input<'_>, Input<'_>),
     queries: QuerySpec<'_>,
 ) {
     fn input_bytes<'a>(input: Input<'a>) -> &'a [u8] {
@@ -595,6 +662,11 @@ fn write_payload(
         QuerySpec::Grid(_) => &[],
     };
     let mut cursor = 0usize;
+    // layout_tagged_request put the tag block first, when there is one.
+    if let Some(block) = tags {
+        out[..TAGS_BYTES].write_copy_of_slice(block);
+        cursor = TAGS_BYTES;
+    }
     // layout_request placed them in this order, each within the payload.
     for (section, bytes) in [
         (source_section, input_bytes(source)),
@@ -630,7 +702,7 @@ fn assume_written(request: UninitRequest) -> Request {
     // SAFETY: the only callers, `request` and `request_raw`, pass fillers that write every
     // byte of the payload: `write_payload` fills the gaps before, between and after the
     // sections with zeros and copies each section whole (its length is the input's length
-    // by construction in `layout_request`); `request_raw` copies a slice of exactly the
+    // by construction in `layout_tagged_request`) and the tag block whole; `request_raw` copies a slice of exactly the
     // loaned length. `u8` has no invalid bit patterns.
     unsafe { request.assume_init() }
 }

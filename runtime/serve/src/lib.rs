@@ -6,6 +6,7 @@
 //!   the handler on borrowed request sections and a loaned response, SIGINT/SIGTERM;
 //! - [`client`]: the blocking client (`connect`, `match_images`, `locate`, `register`);
 //! - [`model_handler`]: the handler that runs the model's pipelines on the borrowed sections;
+//! - [`cache`]: its feature cache, the encodings of tagged inputs within a byte budget;
 //! - [`echo`]: a model-free handler whose answers tests and benchmarks can check (and which
 //!   checks the value rules in its one pass over the data).
 //!
@@ -17,16 +18,18 @@
     reason = "a runtime crate"
 )]
 
+pub mod cache;
 pub mod client;
 pub mod echo;
 pub mod model_handler;
 pub mod server;
 pub mod service;
 
+pub use cache::{CacheKey, FeatureCache, Recipe};
 pub use client::{
-    Client, ClientError, Image, Input, PipelineOptions, QuerySpec, Refusal, Reply, Ticket,
+    Client, ClientError, FrameIds, Image, Input, PipelineOptions, QuerySpec, Refusal, Reply, Ticket,
 };
-pub use model_handler::ModelHandler;
-pub use server::{Handler, HandlerError, ServeStats, Server, ServerConfig};
+pub use model_handler::{DEFAULT_CACHE_MIB, ModelHandler};
+pub use server::{Answered, Handler, HandlerError, ServeStats, Server, ServerConfig};
 pub use service::{Capacity, DEFAULT_SERVICE, MemoryBudget, ServiceNames, quiet_iceoryx2_logs};
 pub use unicorrn_protocol as protocol;

@@ -5,24 +5,35 @@
 //! Rows stay one per query: a query the pipeline drops (the cycle check) keeps its row with a
 //! NaN match and confidence, so clients can tell which queries survived.
 //!
+//! Tagged inputs (protocol version 2) are looked up in the handler's [`FeatureCache`] by
+//! frame id, checked against their content hash, and their encodings kept after the run:
+//! a hit skips that side's backbone, and the answer is the same bit for bit.
+//!
 //! The protocol's value rules are checked here, in the passes that read the data anyway: a
 //! cloud the pipeline's `prepare_cloud` refuses for a non-finite point is answered
 //! `non_finite_point` with the float's index, and the queries are checked where they become
 //! the pipeline's queries.
 
-use unicorrn_model::{LoadOptions, LoadReport, UniCorrn, load_checkpoint, read_config};
+use std::sync::Arc;
+
+use unicorrn_model::{Encoding, LoadOptions, LoadReport, UniCorrn, load_checkpoint, read_config};
 use unicorrn_pipeline::{
-    Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Request, Settings, Side, VOXEL_SIZE,
-    Which, run,
+    Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Request, Settings, Side,
+    SideEncodings, VOXEL_SIZE, Which, run_with,
 };
 use unicorrn_protocol::{
-    ErrorCode, Field, Queries as ProtocolQueries, Side as ProtocolSide, ValidRequest, Violation,
-    first_non_finite,
+    CacheOutcome, ErrorCode, Field, FrameTag, Queries as ProtocolQueries, Side as ProtocolSide,
+    ValidRequest, Violation, cloud_hash, first_non_finite, image_hash,
 };
 
-use crate::server::HandlerError;
+use crate::cache::{CacheKey, FeatureCache, Recipe};
+use crate::server::{Answered, HandlerError};
 
-/// The loaded model and how to run it.
+/// The default `--cache-mib`: about 170 LARGE image encodings (3 MiB each), or a few
+/// dense clouds.
+pub const DEFAULT_CACHE_MIB: usize = 512;
+
+/// The loaded model, how to run it, and the encodings of tagged inputs.
 #[derive(Debug)]
 pub struct ModelHandler {
     model: UniCorrn,
@@ -30,17 +41,31 @@ pub struct ModelHandler {
     report: Option<LoadReport>,
     threads: usize,
     query_chunk: usize,
+    cache: FeatureCache,
 }
 
 impl ModelHandler {
-    /// `threads` and `query_chunk` as `--threads` and `--query-chunk` locally.
+    /// `threads` and `query_chunk` as `--threads` and `--query-chunk` locally; a feature
+    /// cache of [`DEFAULT_CACHE_MIB`] (see [`with_cache_bytes`](Self::with_cache_bytes)).
     pub fn new(model: UniCorrn, threads: usize, query_chunk: usize) -> Self {
         Self {
             model,
             report: None,
             threads,
             query_chunk: query_chunk.max(1),
+            cache: FeatureCache::new(DEFAULT_CACHE_MIB << 20),
         }
+    }
+
+    /// The same handler with a feature cache of `budget` bytes (0: none), emptied.
+    pub fn with_cache_bytes(mut self, budget: usize) -> Self {
+        self.cache = FeatureCache::new(budget);
+        self
+    }
+
+    /// The feature cache (its budget, what it holds).
+    pub fn cache(&self) -> &FeatureCache {
+        &self.cache
     }
 
     /// Loads a config file and a checkpoint, as `unicorrn serve --config … --weights …`
@@ -110,7 +135,11 @@ impl ModelHandler {
     /// [`HandlerError::Invalid`] for a value rule met while reading the request (a
     /// non-finite point or query, a query outside the image); [`HandlerError::Pipeline`] with
     /// the pipeline's error otherwise (a cloud of one point, a model refusal…).
-    pub fn handle(&self, request: &ValidRequest<'_>, rows: &mut [f32]) -> Result<(), HandlerError> {
+    pub fn handle(
+        &mut self,
+        request: &ValidRequest<'_>,
+        rows: &mut [f32],
+    ) -> Result<Answered, HandlerError> {
         let (source, target) = (side(&request.source)?, side(&request.target)?);
         let options = request.options;
         // 0 on the wire: the official value.
@@ -134,9 +163,100 @@ impl ModelHandler {
                 voxel_size: official(options.voxel_size).unwrap_or(VOXEL_SIZE),
             },
         };
-        let response = run(&self.model, &pipeline_request).map_err(|e| refused(request, e))?;
-        Ok(write_rows(request, &response.matches, rows)?)
+        let settings = pipeline_request.settings;
+        let looked_up = [
+            self.look_up(request, Which::Source, &settings),
+            self.look_up(request, Which::Target, &settings),
+        ];
+        let [source_hit, target_hit] = looked_up
+            .each_ref()
+            .map(|l| l.as_ref().and_then(|l| l.found.clone()));
+        let offered = SideEncodings {
+            source: source_hit,
+            target: target_hit,
+        };
+        let (response, made) =
+            run_with(&self.model, &pipeline_request, offered).map_err(|e| refused(request, e))?;
+        write_rows(request, &response.matches, rows)?;
+        let [source, target] = looked_up;
+        Ok(Answered {
+            source: self.keep(source, made.source),
+            target: self.keep(target, made.target),
+        })
     }
+
+    /// A tagged side's cache entry: its key (when the tag's hash is the content's) and what
+    /// the cache holds for it.
+    fn look_up(
+        &mut self,
+        request: &ValidRequest<'_>,
+        which: Which,
+        settings: &Settings,
+    ) -> Option<LookUp> {
+        let (tag, side, other) = match which {
+            Which::Source => (request.source_tag?, request.source, request.target),
+            Which::Target => (request.target_tag?, request.target, request.source),
+        };
+        let FrameTag { frame_id, hash } = tag;
+        let (actual, recipe) = match side {
+            ProtocolSide::Image(view) => {
+                (image_hash(view.width, view.height, view.rgb), Recipe::Image)
+            }
+            ProtocolSide::Cloud(points) => {
+                let seed = match which {
+                    Which::Source => settings.seed,
+                    Which::Target => settings.seed.wrapping_add(1),
+                };
+                let recipe = Recipe::Cloud {
+                    beside_image: matches!(other, ProtocolSide::Image(_)),
+                    seed,
+                    voxel_bits: settings.voxel_size.to_bits(),
+                };
+                (cloud_hash(bytemuck::cast_slice(points)), recipe)
+            }
+        };
+        if actual != hash {
+            return Some(LookUp {
+                key: None,
+                hash: actual,
+                found: None,
+            });
+        }
+        let key = CacheKey { frame_id, recipe };
+        let found = self.cache.get(&key, hash);
+        Some(LookUp {
+            key: Some(key),
+            hash,
+            found,
+        })
+    }
+
+    /// Keeps a side's new encoding after the run and says what the cache did.
+    fn keep(&mut self, looked_up: Option<LookUp>, made: Option<Arc<Encoding>>) -> CacheOutcome {
+        let Some(LookUp { key, hash, found }) = looked_up else {
+            return CacheOutcome::Untagged;
+        };
+        let Some(key) = key else {
+            return CacheOutcome::HashMismatch;
+        };
+        if found.is_some() {
+            return CacheOutcome::Hit;
+        }
+        match made.map(|encoding| self.cache.insert(key, hash, encoding)) {
+            Some(true) => CacheOutcome::Miss,
+            _ => CacheOutcome::NotKept,
+        }
+    }
+}
+
+/// A tagged side looked up in the cache.
+struct LookUp {
+    /// `None` when the tag's hash is not the content's.
+    key: Option<CacheKey>,
+    /// The content's hash.
+    hash: u64,
+    /// What the cache holds for it.
+    found: Option<Arc<Encoding>>,
 }
 
 /// A side of the wire request as the pipeline's.

@@ -19,8 +19,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use unicorrn_pipeline::PipelineError;
 use unicorrn_protocol::{
-    Direction, ErrorCode, Field, RequestHeader, ResponseHeader, Status, ValidRequest, Violation,
-    validate_request,
+    CacheOutcome, Direction, ErrorCode, Field, OLDEST_VERSION, PROTOCOL_VERSION, RequestHeader,
+    ResponseHeader, Status, ValidRequest, Violation, validate_request,
 };
 
 use crate::service::{
@@ -71,8 +71,18 @@ impl ServerConfig {
 /// memory) and the response rows (`row_count · row_floats` floats in the loaned response, the
 /// query columns already written). It fills each row's match and confidence, checking the
 /// value rules on what it reads, or refuses.
-pub trait Handler: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), HandlerError> {}
-impl<F: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<(), HandlerError>> Handler for F {}
+pub trait Handler: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<Answered, HandlerError> {}
+impl<F: FnMut(&ValidRequest<'_>, &mut [f32]) -> Result<Answered, HandlerError>> Handler for F {}
+
+/// What a handler reports with its rows: what its feature cache did with each side
+/// (answered to version-2 clients; [`CacheOutcome::Untagged`] for a handler without one).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Answered {
+    /// The source side's outcome.
+    pub source: CacheOutcome,
+    /// The target side's.
+    pub target: CacheOutcome,
+}
 
 /// Why a handler did not answer.
 #[derive(Clone, Debug, PartialEq)]
@@ -113,6 +123,12 @@ impl core::fmt::Display for HandlerError {
             Self::Failed(message) => f.write_str(message),
         }
     }
+}
+
+/// What a log line says of a request: answered (with the cache's outcomes), or refused.
+enum Logged {
+    Answered(Answered),
+    Refused(Status, Option<Violation>),
 }
 
 /// How `run_handler` failed: a value rule, or the response / model.
@@ -322,10 +338,11 @@ impl Server {
         };
         let started = Instant::now();
         match self.run_handler(request, &valid, arrived, handler) {
-            Ok(()) => {
+            Ok(answered) => {
                 stats.ok += 1;
                 let len = request.payload().len();
-                self.finish(&header, len, arrived, Status::Ok, started.elapsed(), None);
+                let compute = started.elapsed();
+                self.finish(&header, len, arrived, compute, Logged::Answered(answered));
             }
             Err(Refused::Invalid(v)) => {
                 stats.invalid += 1;
@@ -354,7 +371,7 @@ impl Server {
         valid: &ValidRequest<'_>,
         arrived: Instant,
         handler: &mut impl Handler,
-    ) -> Result<(), Refused> {
+    ) -> Result<Answered, Refused> {
         let floats = valid.response_floats();
         if floats > self.config.capacity.limits.max_response_floats() {
             let message = format!("{floats} response floats exceed the response buffer");
@@ -376,13 +393,18 @@ impl Server {
             valid.query(i, row);
         }
         let started = Instant::now();
-        handler(valid, response.payload_mut()).map_err(|e| match e {
+        let answered = handler(valid, response.payload_mut()).map_err(|e| match e {
             HandlerError::Invalid(v) => Refused::Invalid(v),
             HandlerError::Pipeline(e) => Refused::Failed(ErrorCode::ModelFailed, e.to_string()),
             HandlerError::Failed(message) => Refused::Failed(ErrorCode::ModelFailed, message),
         })?;
         let rows = u32::try_from(valid.row_count).unwrap_or(u32::MAX);
         let mut header = ResponseHeader::ok(valid.request_id, valid.direction, rows);
+        // Answered in the request's version; version 1 has no cache report.
+        header.version = valid.version;
+        if valid.version >= 2 {
+            header.set_cache(answered.source, answered.target);
+        }
         header.queue_us = micros(started.duration_since(arrived));
         header.compute_us = micros(started.elapsed());
         *response.user_header_mut() = header;
@@ -394,7 +416,7 @@ impl Server {
             ));
         }
         self.wake(request.user_header());
-        Ok(())
+        Ok(answered)
     }
 
     /// Sends an empty response with a non-`Ok` status and logs it.
@@ -408,6 +430,9 @@ impl Server {
         let header = *request.user_header();
         let mut response_header =
             ResponseHeader::refusal(header.request_id, header.direction, status, error);
+        if (OLDEST_VERSION..=PROTOCOL_VERSION).contains(&header.version) {
+            response_header.version = header.version;
+        }
         response_header.queue_us = micros(arrived.elapsed());
         match request.loan_slice_uninit(0) {
             Ok(loaned) => {
@@ -427,7 +452,13 @@ impl Server {
         }
         self.wake(&header);
         let len = request.payload().len();
-        self.finish(&header, len, arrived, status, Duration::ZERO, error);
+        self.finish(
+            &header,
+            len,
+            arrived,
+            Duration::ZERO,
+            Logged::Refused(status, error),
+        );
     }
 
     /// Wakes the client that sent `header`, if it gave a listener id.
@@ -452,10 +483,13 @@ impl Server {
         h: &RequestHeader,
         payload_len: usize,
         arrived: Instant,
-        status: Status,
         compute: Duration,
-        error: Option<Violation>,
+        logged: Logged,
     ) {
+        let (status, error, answered) = match logged {
+            Logged::Answered(answered) => (Status::Ok, None, answered),
+            Logged::Refused(status, error) => (status, error, Answered::default()),
+        };
         let side = |is_image: bool, w: u32, hgt: u32, n: u32| {
             if is_image {
                 format!("{w}x{hgt}")
@@ -484,12 +518,16 @@ impl Server {
         let error = error
             .map(|v| format!(" {} in {} ({})", v.code.name(), v.field.name(), v.detail))
             .unwrap_or_default();
+        let cache = match (answered.source, answered.target) {
+            (CacheOutcome::Untagged, CacheOutcome::Untagged) => String::new(),
+            (s, t) => format!(" cache={}/{}", s.name(), t.name()),
+        };
         let queries = match h.query_mode {
             1 => format!("grid/{}", h.grid_step),
             _ => h.query_count.to_string(),
         };
         self.log_line(format_args!(
-            "id={} {direction} {source}->{target} queries={queries} payload={payload_len}B {}{error} \
+            "id={} {direction} {source}->{target} queries={queries} payload={payload_len}B {}{error}{cache} \
              compute={}us total={}us",
             h.request_id,
             status.name(),

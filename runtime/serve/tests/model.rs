@@ -24,9 +24,12 @@ use unicorrn_pipeline::{
     grid_queries, locate, locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image,
     register,
 };
-use unicorrn_serve::protocol::{ErrorCode, Field, Status};
+use unicorrn_serve::protocol::{
+    CacheOutcome, ErrorCode, Field, FrameTag, QueryShape, RequestHeader, SideShape, Status,
+    TAGS_BYTES, image_hash, layout_tagged_request,
+};
 use unicorrn_serve::{
-    Client, ClientError, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply,
+    Client, ClientError, FrameIds, Image, Input, ModelHandler, PipelineOptions, QuerySpec, Reply,
 };
 
 fn fixture_dir() -> PathBuf {
@@ -519,4 +522,284 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         &register(model, ra, rb, &point_q, None, o).expect("local"),
         "bf16 pcd2pcd",
     );
+}
+
+/// The rows of a reply, bit for bit.
+fn bits(reply: &Reply) -> Vec<u32> {
+    reply.rows.iter().map(|v| v.to_bits()).collect()
+}
+
+/// An img2img request on the official grid laid out by hand: `version`, and the tags of
+/// `(source, target)` (each side's hash as given, right or wrong).
+fn raw_img2img(
+    version: u32,
+    tags: Option<(FrameTag, FrameTag)>,
+    [a, b]: [Image<'_>; 2],
+) -> (RequestHeader, Vec<u8>) {
+    let shape = |i: Image<'_>| SideShape::Image {
+        width: i.width,
+        height: i.height,
+    };
+    let layout = layout_tagged_request(
+        77,
+        shape(a),
+        shape(b),
+        QueryShape::Grid { step: 32 },
+        [tags.is_some(), tags.is_some()],
+    )
+    .expect("small shapes");
+    let mut header = layout.header;
+    header.version = version;
+    header.seed = SEED;
+    let mut payload = vec![0u8; layout.payload_len];
+    if let Some((s, t)) = tags {
+        payload[..TAGS_BYTES].copy_from_slice(&FrameTag::write_block(Some(s), Some(t)));
+    }
+    for (section, rgb) in [(header.source_image, a.rgb), (header.target_image, b.rgb)] {
+        let start = section.offset as usize;
+        payload[start..start + rgb.len()].copy_from_slice(rgb);
+    }
+    (header, payload)
+}
+
+#[test]
+fn tagged_requests_are_answered_from_the_feature_cache_bit_for_bit() {
+    let mut served = Served::start("cache", &[], &LoadOptions::default());
+    let Served { client, inputs, .. } = &mut served;
+    let [image_a, image_b] = inputs.images();
+    let (cloud_a, cloud_b) = (&inputs.cloud_a, &inputs.cloud_b);
+    let both = |s, t| FrameIds {
+        source: Some(s),
+        target: Some(t),
+    };
+    let (miss, hit) = (
+        (CacheOutcome::Miss, CacheOutcome::Miss),
+        (CacheOutcome::Hit, CacheOutcome::Hit),
+    );
+    let pixel_q = vec![3.0f32, 4.0, 80.0, 60.0, 159.0, 119.0];
+    let flat: Vec<f32> = cloud_a.iter().step_by(25).flatten().copied().collect();
+    type Case<'a> = (
+        &'static str,
+        Input<'a>,
+        Input<'a>,
+        QuerySpec<'a>,
+        Option<f32>,
+    );
+    let cases: [Case<'_>; 5] = [
+        (
+            "img2img",
+            Input::Image(image_a),
+            Input::Image(image_b),
+            QuerySpec::Grid(32),
+            None,
+        ),
+        (
+            "img2pcd",
+            Input::Image(image_a),
+            Input::Cloud(cloud_b),
+            QuerySpec::Explicit(&pixel_q),
+            None,
+        ),
+        (
+            "pcd2img",
+            Input::Cloud(cloud_a),
+            Input::Image(image_b),
+            QuerySpec::Explicit(&flat),
+            None,
+        ),
+        (
+            "pcd2pcd",
+            Input::Cloud(cloud_a),
+            Input::Cloud(cloud_b),
+            QuerySpec::Grid(25),
+            None,
+        ),
+        (
+            "pcd2pcd cycle",
+            Input::Cloud(cloud_a),
+            Input::Cloud(cloud_b),
+            QuerySpec::Grid(25),
+            Some(0.5),
+        ),
+    ];
+    for (k, (name, source, target, queries, cycle)) in cases.into_iter().enumerate() {
+        client.set_options(PipelineOptions {
+            seed: SEED,
+            cycle,
+            ..PipelineOptions::default()
+        });
+        let plain = client
+            .request(source, target, queries, TIMEOUT)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(
+            plain.cache(),
+            (CacheOutcome::Untagged, CacheOutcome::Untagged)
+        );
+        // Fresh ids per case: an image's encoding would be a hit in any later case.
+        let ids = both(100 + 2 * k as u64, 101 + 2 * k as u64);
+        let first = client
+            .request_tagged(source, target, queries, ids, TIMEOUT)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(first.cache(), miss, "{name}: first tagged request");
+        assert_eq!(bits(&first), bits(&plain), "{name}: computed");
+        let again = client
+            .request_tagged(source, target, queries, ids, TIMEOUT)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(again.cache(), hit, "{name}: the same frames again");
+        assert_eq!(bits(&again), bits(&plain), "{name}: from the cache");
+    }
+
+    // An image's encoding serves either role: image B's frame (id 101) as a source.
+    client.set_options(PipelineOptions {
+        seed: SEED,
+        ..PipelineOptions::default()
+    });
+    let plain = client
+        .match_images(image_b, image_a, QuerySpec::Grid(32), TIMEOUT)
+        .expect("b to a");
+    let swapped = client
+        .request_tagged(
+            Input::Image(image_b),
+            Input::Image(image_a),
+            QuerySpec::Grid(32),
+            both(101, 100),
+            TIMEOUT,
+        )
+        .expect("b to a tagged");
+    assert_eq!(swapped.cache(), hit);
+    assert_eq!(bits(&swapped), bits(&plain));
+
+    // A cloud's encoding depends on its side's seed: another seed misses.
+    client.set_options(PipelineOptions {
+        seed: SEED + 10,
+        ..PipelineOptions::default()
+    });
+    let reseeded = client
+        .request_tagged(
+            Input::Cloud(cloud_a),
+            Input::Cloud(cloud_b),
+            QuerySpec::Grid(25),
+            both(106, 107),
+            TIMEOUT,
+        )
+        .expect("pcd2pcd, another seed");
+    assert_eq!(reseeded.cache(), miss);
+    client.set_options(PipelineOptions {
+        seed: SEED,
+        ..PipelineOptions::default()
+    });
+
+    // A frame id reused for other content: computed (the answer is B's), and kept in place.
+    let reused = client
+        .request_tagged(
+            Input::Image(image_b),
+            Input::Image(image_b),
+            QuerySpec::Grid(32),
+            both(100, 101),
+            TIMEOUT,
+        )
+        .expect("reused id");
+    assert_eq!(reused.cache(), (CacheOutcome::Miss, CacheOutcome::Hit));
+    let b_to_b = client
+        .match_images(image_b, image_b, QuerySpec::Grid(32), TIMEOUT)
+        .expect("b to b");
+    assert_eq!(bits(&reused), bits(&b_to_b));
+
+    // A tag whose hash is not the content's: computed, never answered from the cache.
+    let right = FrameTag {
+        frame_id: 101,
+        hash: image_hash(image_b.width, image_b.height, image_b.rgb),
+    };
+    let wrong = FrameTag {
+        frame_id: 100,
+        hash: image_hash(image_b.width, image_b.height, image_b.rgb),
+    };
+    let (header, payload) = raw_img2img(2, Some((wrong, right)), [image_a, image_b]);
+    let lied = client
+        .request_raw(&header, &payload, TIMEOUT)
+        .expect("wrong hash");
+    assert_eq!(
+        lied.cache(),
+        (CacheOutcome::HashMismatch, CacheOutcome::Hit)
+    );
+    let a_to_b = client
+        .match_images(image_a, image_b, QuerySpec::Grid(32), TIMEOUT)
+        .expect("a to b");
+    assert_eq!(
+        bits(&lied),
+        bits(&a_to_b),
+        "the mismatched side was computed"
+    );
+
+    // A version-1 client: the same answer, in version 1, with no cache report.
+    let (header, payload) = raw_img2img(1, None, [image_a, image_b]);
+    let old = client.request_raw(&header, &payload, TIMEOUT).expect("v1");
+    assert_eq!(old.header.version, 1);
+    assert_eq!(old.header.error_detail, 0);
+    assert_eq!(bits(&old), bits(&a_to_b));
+    // And a version-1 header may not carry tags: their bits are reserved there.
+    let (mut header, payload) = raw_img2img(2, Some((right, right)), [image_a, image_b]);
+    header.version = 1;
+    let refused = client.request_raw(&header, &payload, TIMEOUT);
+    match refused {
+        Err(ClientError::Refused(r)) => {
+            assert_eq!(
+                (r.code, r.field),
+                (Some(ErrorCode::ReservedFlags), Some(Field::Header))
+            );
+        }
+        other => panic!("tags in version 1: {other:?}"),
+    }
+}
+
+#[test]
+fn the_feature_cache_drops_the_least_recently_used_within_its_budget() {
+    // The budget of two of the test's image encodings (at the tiny model's network size).
+    let dir = fixture_dir();
+    let (config, weights) = (dir.join("config.json"), dir.join("weights.safetensors"));
+    let local = ModelHandler::load(&config, &weights, THREADS, 1024).expect("load");
+    let inputs = Inputs::new();
+    let prepared = inputs.prepared(NET);
+    let one = prepared
+        .pa
+        .encode(local.model(), Par::Seq)
+        .expect("encode")
+        .bytes();
+    let budget = (2 * one + one / 2).to_string();
+    let mut served = Served::start(
+        "cache-lru",
+        &["--cache-bytes", &budget],
+        &LoadOptions::default(),
+    );
+    let Served { client, inputs, .. } = &mut served;
+    let [a, b] = inputs.images();
+    // A third image of the same size.
+    let rgb_c: Vec<u8> = inputs.rgb_a.iter().map(|v| v.wrapping_add(77)).collect();
+    let c = image(inputs.w, inputs.h, &rgb_c);
+    let mut ask = |s: Image<'_>, sid: u64, t: Image<'_>, tid: u64| {
+        let ids = FrameIds {
+            source: Some(sid),
+            target: Some(tid),
+        };
+        client
+            .request_tagged(
+                Input::Image(s),
+                Input::Image(t),
+                QuerySpec::Grid(32),
+                ids,
+                TIMEOUT,
+            )
+            .expect("img2img")
+            .cache()
+    };
+    use CacheOutcome::{Hit, Miss};
+    assert_eq!(ask(a, 1, b, 2), (Miss, Miss));
+    // A is used after B: B is the least recently used when C comes.
+    assert_eq!(ask(a, 1, a, 1), (Hit, Hit));
+    assert_eq!(ask(c, 3, a, 1), (Miss, Hit));
+    // B was dropped for C; A and C are kept.
+    assert_eq!(ask(c, 3, a, 1), (Hit, Hit));
+    assert_eq!(ask(b, 2, c, 3), (Miss, Hit));
+    // B took A's place (A was the least recently used of A and C).
+    assert_eq!(ask(b, 2, a, 1).1, Miss);
 }

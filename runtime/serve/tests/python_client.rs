@@ -101,3 +101,49 @@ fn the_python_client_reports_a_killed_server() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The Python client's frame tags against the tiny fixture model: a miss, then a hit with
+/// the same rows, then a reused id missing again.
+#[test]
+fn the_python_client_tags_frames_for_the_feature_cache() {
+    let Some(python) = python() else {
+        return;
+    };
+    let fixtures = std::env::var_os("UNICORRN_FIXTURE_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/tiny")
+        });
+    let service = unique_service("python-cache");
+    let dir = scratch(&service);
+    let log = dir.join("server.log");
+    let mut server = Command::new(common::TESTKIT)
+        .args(["model-server", &service])
+        .arg(fixtures.join("config.json"))
+        .arg(fixtures.join("weights.safetensors"))
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("testkit runs");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(server.stdout.take().expect("piped")),
+        &mut line,
+    )
+    .expect("ready");
+    assert_eq!(line.trim(), "ready", "{}", common::read(&log));
+    let out = Command::new(&python)
+        .arg(script())
+        .args(["--service", &service, "--model"])
+        .output()
+        .expect("python runs");
+    let _ = server.kill();
+    let _ = server.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("cache checks passed"),
+        "{stdout}\n{}\nserver log:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        common::read(&log)
+    );
+}

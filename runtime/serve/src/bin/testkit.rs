@@ -26,7 +26,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use unicorrn_serve::{Client, Image, Input, QuerySpec, Server, ServerConfig, echo};
+use unicorrn_serve::{Answered, Client, Image, Input, QuerySpec, Server, ServerConfig, echo};
 
 fn main() -> ExitCode {
     unicorrn_serve::quiet_iceoryx2_logs();
@@ -84,12 +84,11 @@ fn server(args: &[String]) -> Result<(), String> {
                 std::thread::sleep(Duration::from_millis(2));
             }
         }
-        if validate_only {
-            // Structural validation only: nothing of the payload is read.
-            Ok(())
-        } else {
-            Ok(echo::handle(request, rows)?)
+        if !validate_only {
+            echo::handle(request, rows)?;
         }
+        // Structural validation only (`--validate-only`): nothing of the payload is read.
+        Ok(Answered::default())
     })?;
     Ok(())
 }
@@ -267,8 +266,16 @@ fn model_server(args: &[String]) -> Result<(), String> {
     } else {
         unicorrn_model::LoadOptions::default()
     };
-    let handler =
+    let mut handler =
         unicorrn_serve::ModelHandler::load_with(&config, &weights, threads, 1024, &options)?;
+    // `--cache-bytes N`: the feature cache's budget in bytes (the tests size it in
+    // encodings of the tiny model, far below a MiB).
+    if let Some(bytes) = option(args, "--cache-bytes") {
+        let bytes: usize = bytes
+            .parse()
+            .map_err(|e| format!("--cache-bytes {bytes}: {e}"))?;
+        handler = handler.with_cache_bytes(bytes);
+    }
     let mut server_config = ServerConfig::new(service);
     server_config.log = !args.iter().any(|a| a == "--quiet");
     server_config.network_size = Some(handler.network_size());
