@@ -26,6 +26,10 @@ use rusqlite::{Connection, OptionalExtension, params};
 use crate::SfmError;
 use crate::error::pair_label;
 
+/// What COLMAP's keypoints are shifted by from the pipelines' frame: nothing, both put
+/// x = 0 at the image's left edge and pixel `j`'s centre at `j + 0.5`.
+pub const COLMAP_PIXEL_OFFSET: f64 = 0.0;
+
 /// `PRAGMA user_version` of the databases written here: COLMAP 3.8's version number.
 pub const COLMAP_SCHEMA_VERSION: i32 = 3800;
 
@@ -222,7 +226,8 @@ struct ImageEntry {
 /// everything back.
 ///
 /// Keypoints are expected in the pipelines' pixel frame (x = 0 the left edge of the image,
-/// pixel `j`'s centre at `j + 0.5`), which is COLMAP's own: they are stored unchanged.
+/// pixel `j`'s centre at `j + 0.5`), which is COLMAP's own: they are stored unchanged
+/// ([`COLMAP_PIXEL_OFFSET`]).
 pub struct ColmapDatabase {
     conn: Connection,
     path: PathBuf,
@@ -509,7 +514,10 @@ impl ColmapDatabase {
         }
         let mut blob = Vec::with_capacity(keypoints.len() * 8);
         for &[x, y] in keypoints {
-            let (fx, fy) = (x as f32, y as f32);
+            let (fx, fy) = (
+                (x + COLMAP_PIXEL_OFFSET) as f32,
+                (y + COLMAP_PIXEL_OFFSET) as f32,
+            );
             if !(fx.is_finite() && fy.is_finite()) {
                 return Err(SfmError::NonFinitePosition { xy: [x, y] });
             }
@@ -586,7 +594,7 @@ impl ColmapDatabase {
                         row[i + 3],
                     ]))
                 };
-                [at(0), at(4)]
+                [at(0) - COLMAP_PIXEL_OFFSET, at(4) - COLMAP_PIXEL_OFFSET]
             })
             .collect())
     }

@@ -102,6 +102,7 @@ pub enum SfmError {
         source: rusqlite::Error,
     },
     /// libhdf5 refused an operation on an hloc file.
+    #[cfg(feature = "hloc")]
     Hdf5 {
         /// The `.h5` file.
         path: PathBuf,
@@ -165,6 +166,7 @@ impl fmt::Display for SfmError {
                 action,
                 source,
             } => write!(f, "{}: {action}: {source}", path.display()),
+            #[cfg(feature = "hloc")]
             Self::Hdf5 {
                 path,
                 action,
@@ -178,6 +180,7 @@ impl std::error::Error for SfmError {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         match self {
             Self::Sqlite { source, .. } => Some(source),
+            #[cfg(feature = "hloc")]
             Self::Hdf5 { source, .. } => Some(source),
             _ => None,
         }

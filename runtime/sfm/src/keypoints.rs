@@ -28,7 +28,7 @@ pub const DEFAULT_MERGE_RADIUS_PX: f64 = 1.0;
 /// O(1) amortised.
 ///
 /// Positions are in whatever pixel frame the caller uses for the image; the writers
-/// ([`crate::ColmapDatabase`], [`crate::HlocFeatures`]) say which frame they expect.
+/// ([`crate::ColmapDatabase`], `HlocFeatures`) say which frame they expect.
 #[derive(Clone, Debug)]
 pub struct KeypointSet {
     radius: f64,

@@ -1,5 +1,6 @@
 //! hloc's features.h5 and matches.h5 read back through libhdf5: layout, dtypes, pair keys,
 //! resume and refusals.
+#![cfg(feature = "hloc")]
 #![allow(clippy::unwrap_used, reason = "tests")]
 
 mod common;

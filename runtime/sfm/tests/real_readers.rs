@@ -13,8 +13,11 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
 
-use common::{Scene, colmap_bits, hloc_bits, mat_bits, scratch_dir, write_scene};
+#[cfg(feature = "hloc")]
+use common::{Scene, colmap_bits, hloc_bits, mat_bits};
+use common::{scratch_dir, write_scene};
 use rusqlite::Connection;
+#[cfg(feature = "hloc")]
 use serde_json::Value;
 
 fn required(var: &str) -> bool {
@@ -26,6 +29,7 @@ fn skip(var: &str, why: &str) {
     eprintln!("note: skipped, {why} (set {var}=1 to make this a failure)");
 }
 
+#[cfg(feature = "hloc")]
 fn u32_pairs(v: &Value) -> Vec<[u32; 2]> {
     v.as_array()
         .unwrap()
@@ -34,6 +38,7 @@ fn u32_pairs(v: &Value) -> Vec<[u32; 2]> {
         .collect()
 }
 
+#[cfg(feature = "hloc")]
 #[test]
 fn pycolmap_and_h5py_read_what_was_written() {
     let python = std::env::var("UNICORRN_PYTHON").unwrap_or_else(|_| "python3".into());
@@ -74,6 +79,7 @@ fn pycolmap_and_h5py_read_what_was_written() {
     check_h5py(&scene, &json["hloc"]);
 }
 
+#[cfg(feature = "hloc")]
 fn check_pycolmap(scene: &Scene, colmap: &Value) {
     for image in &scene.images {
         let got = &colmap["images"][image.name];
@@ -129,6 +135,7 @@ fn check_pycolmap(scene: &Scene, colmap: &Value) {
     }
 }
 
+#[cfg(feature = "hloc")]
 fn check_h5py(scene: &Scene, hloc: &Value) {
     for image in &scene.images {
         let got = &hloc["features"][image.name];

@@ -10,9 +10,11 @@ use core::sync::atomic::{AtomicUsize, Ordering};
 use std::path::{Path, PathBuf};
 
 use unicorrn_sfm::{
-    Camera, ColmapDatabase, HlocFeatures, HlocMatches, KeypointSet, Mat3, RelativePose,
-    TwoViewConfig, TwoViewGeometry, one_to_one,
+    Camera, ColmapDatabase, KeypointSet, Mat3, RelativePose, TwoViewConfig, TwoViewGeometry,
+    one_to_one,
 };
+#[cfg(feature = "hloc")]
+use unicorrn_sfm::{HlocFeatures, HlocMatches};
 
 /// A fresh, empty directory under the system temp dir.
 pub fn scratch_dir(test: &str) -> PathBuf {
@@ -117,6 +119,7 @@ pub fn write_scene(dir: &Path) -> Scene {
     let features = dir.join("features.h5");
     let matches_path = dir.join("matches.h5");
     let mut db = ColmapDatabase::create(&database).unwrap();
+    #[cfg(feature = "hloc")]
     let mut h5m = HlocMatches::create(&matches_path).unwrap();
     for image in &mut images {
         let camera = db.add_camera(&image.camera).unwrap();
@@ -179,6 +182,7 @@ pub fn write_scene(dir: &Path) -> Scene {
             db.add_two_view_geometry(id0, id1, g).unwrap();
         }
         let num_keypoints0 = sets[i0].len();
+        #[cfg(feature = "hloc")]
         h5m.write_pair(
             images[i0].name,
             images[i1].name,
@@ -196,16 +200,21 @@ pub fn write_scene(dir: &Path) -> Scene {
             geometry,
         });
     }
+    #[cfg(feature = "hloc")]
     let mut h5f = HlocFeatures::create(&features).unwrap();
     for (image, set) in images.iter_mut().zip(&sets) {
         image.keypoints = set.points().to_vec();
         db.set_keypoints(image.id, &image.keypoints).unwrap();
+        #[cfg(feature = "hloc")]
         h5f.write_image(image.name, &image.keypoints, image.size)
             .unwrap();
     }
     db.finish().unwrap();
-    h5f.finish().unwrap();
-    h5m.finish().unwrap();
+    #[cfg(feature = "hloc")]
+    {
+        h5f.finish().unwrap();
+        h5m.finish().unwrap();
+    }
     Scene {
         database,
         features,
