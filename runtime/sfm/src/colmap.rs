@@ -217,8 +217,8 @@ struct ImageEntry {
     name: String,
     /// Keypoints written, if any.
     keypoints: Option<usize>,
-    /// The largest keypoint index a match written in this session uses.
-    max_index: Option<u32>,
+    /// The largest keypoint index a match written in this session uses, and its pair.
+    max_index: Option<(u32, String)>,
 }
 
 /// A COLMAP database being written, inside one transaction from `create` or
@@ -297,11 +297,12 @@ impl ColmapDatabase {
             images: HashMap::new(),
             names: HashMap::new(),
         };
+        // The schema and its version are part of the one transaction: a run that stops
+        // before `finish` leaves an empty file.
         db.conn
-            .pragma_update(None, "user_version", COLMAP_SCHEMA_VERSION)
-            .map_err(|e| db.sql("setting the schema version", e))?;
-        db.conn
-            .execute_batch(&format!("BEGIN;{SCHEMA}"))
+            .execute_batch(&format!(
+                "BEGIN;{SCHEMA}PRAGMA user_version = {COLMAP_SCHEMA_VERSION};"
+            ))
             .map_err(|e| db.sql("creating the tables", e))?;
         Ok(db)
     }
@@ -467,10 +468,8 @@ impl ColmapDatabase {
             });
         }
         self.conn
-            .execute(
-                "INSERT INTO images (name, camera_id) VALUES (?1, ?2)",
-                params![name, camera_id],
-            )
+            .prepare_cached("INSERT INTO images (name, camera_id) VALUES (?1, ?2)")
+            .and_then(|mut st| st.execute(params![name, camera_id]))
             .map_err(|e| self.sql(&format!("adding the image {name:?}"), e))?;
         let id = self.last_id("image")?;
         self.names.insert(name.into(), id);
@@ -494,7 +493,7 @@ impl ColmapDatabase {
     /// is COLMAP's), as float32.
     ///
     /// # Errors
-    /// [`SfmError::UnknownId`]; [`SfmError::NonFinitePosition`] for a position that is not
+    /// [`SfmError::UnknownId`]; [`SfmError::InvalidValue`] for a position that is not
     /// finite in f32; [`SfmError::KeypointIndex`] when a match written before uses a
     /// keypoint past the new list; [`SfmError::Sqlite`].
     pub fn set_keypoints(&mut self, image_id: u32, keypoints: &[[f64; 2]]) -> Result<(), SfmError> {
@@ -502,24 +501,27 @@ impl ColmapDatabase {
             what: "image",
             id: image_id,
         })?;
-        if let Some(index) = entry.max_index
-            && index as usize >= keypoints.len()
+        if let Some((index, pair)) = &entry.max_index
+            && *index as usize >= keypoints.len()
         {
             return Err(SfmError::KeypointIndex {
-                pair: "a pair written earlier".into(),
+                pair: pair.clone(),
                 image: entry.name.clone(),
-                index,
+                index: *index,
                 count: keypoints.len(),
             });
         }
         let mut blob = Vec::with_capacity(keypoints.len() * 8);
-        for &[x, y] in keypoints {
+        for (i, &[x, y]) in keypoints.iter().enumerate() {
             let (fx, fy) = (
                 (x + COLMAP_PIXEL_OFFSET) as f32,
                 (y + COLMAP_PIXEL_OFFSET) as f32,
             );
             if !(fx.is_finite() && fy.is_finite()) {
-                return Err(SfmError::NonFinitePosition { xy: [x, y] });
+                return Err(SfmError::InvalidValue {
+                    owner: format!("image {:?}", entry.name),
+                    problem: format!("keypoint {i} at ({x}, {y}) is not finite in float32"),
+                });
             }
             blob.extend_from_slice(&fx.to_le_bytes());
             blob.extend_from_slice(&fy.to_le_bytes());
@@ -614,12 +616,12 @@ impl ColmapDatabase {
         let label = self.check_pair(image_id1, image_id2, matches)?;
         let (rows, blob) = match_blob(matches, image_id1 > image_id2)?;
         self.conn
-            .execute(
+            .prepare_cached(
                 "INSERT INTO matches (pair_id, rows, cols, data) VALUES (?1, ?2, 2, ?3)",
-                params![pair_key(image_id1, image_id2), rows, blob],
             )
+            .and_then(|mut st| st.execute(params![pair_key(image_id1, image_id2), rows, blob]))
             .map_err(|e| self.sql(&format!("writing the matches of {label}"), e))?;
-        self.note_indices(image_id1, image_id2, matches);
+        self.note_indices(image_id1, image_id2, matches, &label);
         Ok(())
     }
 
@@ -669,11 +671,13 @@ impl ColmapDatabase {
         let (rows, blob) = match_blob(&geometry.inlier_matches, swap)?;
         let mat = |m: Option<Mat3>| m.map(|m| f64_blob(m.into_iter().flatten()));
         self.conn
-            .execute(
+            .prepare_cached(
                 "INSERT INTO two_view_geometries \
                  (pair_id, rows, cols, data, config, F, E, H, qvec, tvec) \
                  VALUES (?1, ?2, 2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-                params![
+            )
+            .and_then(|mut st| {
+                st.execute(params![
                     pair_key(image_id1, image_id2),
                     rows,
                     blob,
@@ -683,10 +687,10 @@ impl ColmapDatabase {
                     mat(h),
                     pose.map(|p| f64_blob(p.qvec)),
                     pose.map(|p| f64_blob(p.tvec)),
-                ],
-            )
+                ])
+            })
             .map_err(|e| self.sql(&format!("writing the two-view geometry of {label}"), e))?;
-        self.note_indices(image_id1, image_id2, &geometry.inlier_matches);
+        self.note_indices(image_id1, image_id2, &geometry.inlier_matches, &label);
         Ok(())
     }
 
@@ -773,11 +777,13 @@ impl ColmapDatabase {
         Ok(label)
     }
 
-    fn note_indices(&mut self, id1: u32, id2: u32, matches: &[[u32; 2]]) {
+    fn note_indices(&mut self, id1: u32, id2: u32, matches: &[[u32; 2]], pair: &str) {
         for (side, id) in [(0, id1), (1, id2)] {
             let max = matches.iter().map(|m| m[side]).max();
-            if let Some(entry) = self.images.get_mut(&id) {
-                entry.max_index = entry.max_index.max(max);
+            if let (Some(entry), Some(max)) = (self.images.get_mut(&id), max)
+                && entry.max_index.as_ref().is_none_or(|(m, _)| max > *m)
+            {
+                entry.max_index = Some((max, pair.to_owned()));
             }
         }
     }

@@ -72,7 +72,8 @@ impl HlocFeatures {
     /// and its size in pixels.
     ///
     /// # Errors
-    /// [`SfmError::InvalidValue`] for an empty name; [`SfmError::NonFinitePosition`];
+    /// [`SfmError::InvalidValue`] for an empty name or a position that is not finite in
+    /// f32;
     /// [`SfmError::CameraSize`] for a size past `i64::MAX`; [`SfmError::Hdf5`].
     pub fn write_image(
         &mut self,
@@ -81,13 +82,16 @@ impl HlocFeatures {
         (width, height): (u64, u64),
     ) -> Result<(), SfmError> {
         let mut flat = Vec::with_capacity(keypoints.len() * 2);
-        for &[x, y] in keypoints {
+        for (i, &[x, y]) in keypoints.iter().enumerate() {
             let (hx, hy) = (
                 (x + HLOC_PIXEL_OFFSET) as f32,
                 (y + HLOC_PIXEL_OFFSET) as f32,
             );
             if !(hx.is_finite() && hy.is_finite()) {
-                return Err(SfmError::NonFinitePosition { xy: [x, y] });
+                return Err(SfmError::InvalidValue {
+                    owner: format!("image {name:?}"),
+                    problem: format!("keypoint {i} at ({x}, {y}) is not finite in float32"),
+                });
             }
             flat.extend([hx, hy]);
         }

@@ -327,6 +327,11 @@ fn refusals_name_what_was_refused() {
         db.add_matches(a, a, &[]),
         Err(SfmError::SelfPair { .. })
     ));
+    let e = db.set_keypoints(a, &[[1.0, 1.0], [1e39, 0.0]]).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "image \"a.jpg\": keypoint 1 at (1000000000000000000000000000000000000000, 0) is not finite in float32"
+    );
     db.set_keypoints(a, &[[1.0, 1.0]]).unwrap();
     let e = db.add_matches(a, b, &[[1, 0]]).unwrap_err();
     assert_eq!(
@@ -335,10 +340,11 @@ fn refusals_name_what_was_refused() {
     );
     db.add_matches(a, b, &[[0, 4]]).unwrap();
     // b's keypoints must cover index 4.
-    assert!(matches!(
-        db.set_keypoints(b, &[[0.0, 0.0]]),
-        Err(SfmError::KeypointIndex { .. })
-    ));
+    let e = db.set_keypoints(b, &[[0.0, 0.0]]).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "pair a.jpg ↔ b.jpg: keypoint 4 of \"b.jpg\" does not exist (it has 1)"
+    );
     let singular = TwoViewGeometry {
         config: TwoViewConfig::Planar,
         inlier_matches: vec![],

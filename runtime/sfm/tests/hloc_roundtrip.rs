@@ -172,10 +172,13 @@ fn refusals_name_what_was_refused() {
         f.write_image("", &[], (1, 1)),
         Err(SfmError::InvalidValue { .. })
     ));
-    assert!(matches!(
-        f.write_image("x", &[[f64::NAN, 0.0]], (1, 1)),
-        Err(SfmError::NonFinitePosition { .. })
-    ));
+    let e = f
+        .write_image("x", &[[1.0, 1.0], [f64::NAN, 0.0]], (1, 1))
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "image \"x\": keypoint 1 at (NaN, 0) is not finite in float32"
+    );
     f.write_image("empty.jpg", &[], (4, 3)).unwrap();
     assert_eq!(f.keypoints("empty.jpg").unwrap(), Vec::<[f64; 2]>::new());
     f.finish().unwrap();
