@@ -16,6 +16,9 @@
 //!   pipeline of its direction, returning a [`Response`]; [`run_with`] takes and gives back
 //!   the sides' encodings ([`SideEncodings`]), for callers that see an input again. The official defaults
 //!   ([`PIXEL_GRID_STEP`], [`CYCLE_RADIUS_PX`], [`VOXEL_SIZE`], …) live there once.
+//! * Many pairs: [`PairPlan`] (exhaustive, sequential, listed) and [`match_pairs`], an
+//!   iterator of [`PairMatches`] that encodes each image once and keeps the prepared images
+//!   within a byte budget ([`PairOptions`], [`PairStats`]).
 //! * [`PipelineError`] names the stage and the input that was refused ([`InputName`]).
 #![forbid(unsafe_code)]
 #![allow(
@@ -31,6 +34,7 @@ pub mod fine;
 mod finite;
 mod images;
 mod matches;
+mod pairs;
 mod pose;
 mod prepare;
 mod request;
@@ -39,6 +43,9 @@ pub use clouds::{locate, locate_reverse, register};
 pub use error::{InputName, PipelineError};
 pub use images::{Queries2d, grid_queries, match_coarse, match_coarse_to_fine, match_cycle};
 pub use matches::{Coords, MatchSet};
+pub use pairs::{
+    PairError, PairMatcher, PairMatches, PairOptions, PairPlan, PairStats, match_pairs,
+};
 pub use pose::{camera_pose, relative_pose, rigid_pose};
 pub use prepare::{
     CloudRole, PreparedCloud, PreparedImage, VOXEL_SIZE, prepare_cloud, prepare_image,

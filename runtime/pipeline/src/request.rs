@@ -398,7 +398,8 @@ fn only_coarse(mode: Mode, direction: &str) -> Result<(), PipelineError> {
     }
 }
 
-fn match_images(
+/// The image → image pipeline of `mode` over `queries` of `a`.
+pub(crate) fn match_images(
     model: &UniCorrn,
     a: &PreparedImage,
     b: &PreparedImage,

@@ -247,3 +247,127 @@ fn an_offered_encoding_is_used_and_one_that_does_not_fit_is_not() {
         clouds.target.as_ref().and_then(|e| e.schedule())
     );
 }
+
+#[test]
+fn many_pairs_encode_each_image_once_and_answer_as_single_requests() {
+    use unicorrn_pipeline::{PairError, PairOptions, PairPlan, match_pairs};
+
+    let model = tiny();
+    let inputs = inputs();
+    let row = inputs.a.width * 3;
+    let flipped = RgbImage {
+        data: inputs
+            .a
+            .data
+            .chunks_exact(row)
+            .rev()
+            .flatten()
+            .copied()
+            .collect(),
+        ..inputs.a.clone()
+    };
+    let images = [inputs.a.clone(), inputs.b.clone(), flipped];
+    let settings = Settings {
+        seed: 3,
+        ..Settings::default()
+    };
+    for (mode, queries) in [
+        (Mode::Coarse, Queries::PixelGrid { step: 64 }),
+        (
+            Mode::Cycle { radius: Some(40.0) },
+            Queries::NetworkGrid { step: 16 },
+        ),
+    ] {
+        let options = |budget_bytes| PairOptions {
+            queries: queries.clone(),
+            mode,
+            settings,
+            budget_bytes,
+        };
+        let pairs = PairPlan::Exhaustive.pairs(images.len()).expect("pairs");
+        assert_eq!(pairs, [(0, 1), (0, 2), (1, 2)]);
+        let load = |i: usize| -> Result<RgbImage, String> { Ok(images[i].clone()) };
+        let mut matcher = match_pairs(&model, load, pairs.clone(), options(usize::MAX));
+        let results: Vec<_> = matcher.by_ref().collect();
+        let stats = matcher.stats();
+        assert_eq!(
+            (stats.pairs, stats.encodings, stats.reused),
+            (3, 3, 3),
+            "{mode:?}"
+        );
+        for (got, &(i, j)) in results.iter().zip(&pairs) {
+            let got = got.as_ref().unwrap_or_else(|e| panic!("pair {i} {j}: {e}"));
+            let want = run(
+                &model,
+                &Request {
+                    source: image(&images[i]),
+                    target: image(&images[j]),
+                    queries: queries.clone(),
+                    mode,
+                    settings,
+                },
+            )
+            .expect("single request");
+            assert_eq!(
+                bits(&got.matches),
+                bits(&want.matches),
+                "{mode:?} pair {i} {j}"
+            );
+        }
+        assert_eq!(
+            results
+                .iter()
+                .map(|r| r.as_ref().map(|p| p.encoded).ok())
+                .collect::<Vec<_>>(),
+            [
+                Some([true, true]),
+                Some([false, true]),
+                Some([false, false])
+            ]
+        );
+        // No budget: every pair encodes both of its images, and answers the same.
+        let mut matcher = match_pairs(&model, load, pairs.clone(), options(0));
+        let again: Vec<_> = matcher.by_ref().collect();
+        assert_eq!(matcher.stats().encodings, 6);
+        for (a, b) in again.iter().zip(&results) {
+            let (a, b) = (a.as_ref().expect("pair"), b.as_ref().expect("pair"));
+            assert_eq!(bits(&a.matches), bits(&b.matches));
+        }
+    }
+    // An image that cannot be loaded is its pairs' error, and the run goes on.
+    let load = |i: usize| -> Result<RgbImage, String> {
+        match i {
+            1 => Err("unreadable".to_owned()),
+            _ => Ok(images[i].clone()),
+        }
+    };
+    let options = PairOptions {
+        queries: Queries::PixelGrid { step: 64 },
+        mode: Mode::Coarse,
+        settings,
+        budget_bytes: usize::MAX,
+    };
+    let pairs = PairPlan::Sequential(1).pairs(3).expect("pairs");
+    assert_eq!(pairs, [(0, 1), (1, 2)]);
+    let outcomes: Vec<Option<PairError>> =
+        match_pairs(&model, load, vec![(0, 1), (0, 2), (1, 2)], options)
+            .map(|r| r.err())
+            .collect();
+    let unreadable = Some(PairError::Load {
+        image: 1,
+        reason: "unreadable".to_owned(),
+    });
+    assert_eq!(outcomes, [unreadable.clone(), None, unreadable]);
+    let err = PairPlan::Listed(vec![(0, 1), (2, 2)])
+        .pairs(3)
+        .expect_err("self pair");
+    assert!(
+        err.to_string()
+            .contains("pair 1 matches image 2 with itself"),
+        "{err}"
+    );
+    let err = PairPlan::Listed(vec![(0, 3)])
+        .pairs(3)
+        .expect_err("past the end");
+    assert!(err.to_string().contains("image 3 of 3"), "{err}");
+}
