@@ -104,6 +104,9 @@ pub struct Cli {
 pub enum Command {
     /// 2D↔2D: match pixels of image A into image B.
     Match(MatchArgs),
+    /// Many image pairs of a directory (a list, a sequence or all), each image encoded
+    /// once: a COLMAP database, hloc's h5 files, JSON lines.
+    MatchPairs(crate::pairs::MatchPairsArgs),
     /// 2D→3D: match pixels of an image into a point cloud (`--reverse`: 3D→2D).
     Locate(LocateArgs),
     /// 3D↔3D: match points of a source scan into a target scan and estimate the transform.

@@ -1,8 +1,10 @@
 //! The `unicorrn` command line as a library: the binary parses the arguments and calls
 //! [`run()`]; the tests call the same functions.
 //!
-//! * [`args`]: the grammar (clap derive) — `match`, `locate`, `register`, `solve`,
-//!   `convert`, `download`, `info`, `parity`, `serve`, `request`, `bench`.
+//! * [`args`]: the grammar (clap derive) — `match`, `match-pairs`, `locate`, `register`,
+//!   `solve`, `convert`, `download`, `info`, `parity`, `serve`, `request`, `bench`.
+//! * [`pairs`]: `match-pairs`, many image pairs for structure from motion (COLMAP
+//!   database, hloc h5 files, JSON lines).
 //! * [`run`](mod@run): the commands; [`model`]: which config and weights; [`inputs`]:
 //!   images, clouds and query files; [`progress`]: spinners on stderr.
 //! * Results: [`report`] (the JSON document, poses), [`output`] (the columns of JSON / CSV /
@@ -29,6 +31,7 @@ mod error;
 pub mod inputs;
 pub mod model;
 pub mod output;
+pub mod pairs;
 pub mod parity;
 pub mod progress;
 mod raster;

@@ -39,6 +39,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     let ctx = Context { verbosity, threads };
     match cli.command {
         Command::Match(a) => run_match(&ctx, &a),
+        Command::MatchPairs(a) => crate::pairs::run(&ctx, &a),
         Command::Locate(a) => run_locate(&ctx, &a),
         Command::Register(a) => run_register(&ctx, &a),
         Command::Solve(a) => solve::run(&a),
