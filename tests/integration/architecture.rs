@@ -39,6 +39,7 @@ const BACKBONE_BASE: &str = "unicorrn-nn";
 /// all share its rules of where queries may lie.
 const RUNTIME_ORDER: &[&str] = &[
     "unicorrn-protocol",
+    "unicorrn-sfm",
     "unicorrn-model",
     "unicorrn-pipeline",
     "unicorrn-serve",
