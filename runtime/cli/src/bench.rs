@@ -66,6 +66,11 @@ pub struct BenchArgs {
     /// Seed of the random weights.
     #[arg(long, value_name = "N", default_value_t = 7)]
     pub seed: u64,
+    /// Instead of the directions: what keeping encodings saves, a 10-frame sequence with
+    /// each frame matched to the next 3, and ten keyframes against one map cloud over an
+    /// in-process server, each with and without the cache.
+    #[arg(long, conflicts_with_all = ["direction", "compare_f32"])]
+    pub many_pairs: bool,
 }
 
 /// `--direction`.
@@ -279,6 +284,10 @@ pub fn run(ctx: &Context, args: &BenchArgs) -> Result<(), CliError> {
         return Err(CliError::usage(
             "--compare-f32 compares a bf16 run with f32: add --precision bf16",
         ));
+    }
+    if args.many_pairs {
+        let load = LoadOptions::with_precision(precision);
+        return crate::bench_pairs::run(ctx, args.json, args.seed, &load);
     }
     let inputs =
         BenchInputs::new().map_err(|e| CliError::new(format!("cannot build the inputs: {e}")))?;

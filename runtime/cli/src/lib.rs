@@ -25,6 +25,7 @@
 
 pub mod args;
 pub mod bench;
+mod bench_pairs;
 pub mod convert;
 pub mod download;
 mod error;

@@ -27,7 +27,9 @@
 //!   writes it as safetensors ([`ConvertReport`]); [`PthError`] names what was malformed;
 //!   [`crc32`] is the zip checksum it verifies.
 //! * Pre-processing as the official inference code (spec §8): [`decode_image`] (PNG/JPEG),
-//!   [`normalize_imagenet`], [`resize_bilinear`] (torch's bilinear, no antialias), query
+//!   [`normalize_imagenet`], [`resize_bilinear`] (torch's bilinear, no antialias; the 2D-2D
+//!   path), [`resize_antialias_rgb8`] and [`prepare_2d3d_rgb8`] (torchvision v2's antialiased
+//!   uint8 resize, then the normalisation: the 2D-3D datasets' path), query
 //!   scaling with the reference's truncation ([`downscale_int_queries`], …); point clouds
 //!   from [`read_ply`] (ASCII, binary LE or BE), [`read_npy`], [`read_xyz`];
 //!   [`PreprocessError`] names what was refused.
@@ -82,8 +84,8 @@ pub use preprocess::{
 pub use preprocess::{
     IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, PlanarImage, PreprocessError, RgbImage,
     check_queries, decode_image, downscale_int_queries, downscale_queries, normalize_imagenet,
-    normalize_imagenet_rgb8, normalize_resize_rgb8, read_npy, read_ply, read_xyz, resize_bilinear,
-    upscale_int_queries, upscale_predictions,
+    normalize_imagenet_rgb8, normalize_resize_rgb8, prepare_2d3d_rgb8, read_npy, read_ply,
+    read_xyz, resize_antialias_rgb8, resize_bilinear, upscale_int_queries, upscale_predictions,
 };
 pub use presets::{Preset, large_stage2_shapes};
 pub use pth::{

@@ -7,7 +7,7 @@ use std::sync::{Arc, OnceLock};
 use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
 use unicorrn_model::{
     CloudInput, Encoding, ImageInput, Input, OrderSchedule, Par, RgbImage, UniCorrn,
-    normalize_resize_rgb8,
+    normalize_resize_rgb8, prepare_2d3d_rgb8,
 };
 
 use crate::{InputName, PipelineError};
@@ -84,6 +84,31 @@ pub fn prepare_image(
     let resized = normalize_resize_rgb8(width, height, rgb, net_h, net_w)?;
     let full = RgbImage::new(width, height, rgb.to_vec())?;
     let network = resized
+        .into_vit()
+        .map_err(|e| PipelineError::input(InputName::Image, e.to_string()))?;
+    Ok(PreparedImage {
+        network,
+        full,
+        encoding: OnceLock::new(),
+    })
+}
+
+/// Prepares an image for 2D-3D (`locate`, `locate --reverse`) as the official 2D-3D datasets
+/// do: the uint8 image resized to the network size with torchvision v2's antialiased
+/// bilinear `Resize` ([`resize_antialias_rgb8`](unicorrn_model::resize_antialias_rgb8)),
+/// then normalised. (2D-2D normalises first and resizes without antialiasing:
+/// [`prepare_image`].)
+///
+/// # Errors
+/// As [`prepare_image`].
+pub fn prepare_image_2d3d(
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+    (net_w, net_h): (usize, usize),
+) -> Result<PreparedImage, PipelineError> {
+    let full = RgbImage::new(width, height, rgb.to_vec())?;
+    let network = prepare_2d3d_rgb8(&full, net_w, net_h)?
         .into_vit()
         .map_err(|e| PipelineError::input(InputName::Image, e.to_string()))?;
     Ok(PreparedImage {

@@ -14,7 +14,7 @@ use crate::fine::FineOptions;
 use crate::{
     CloudRole, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d,
     VOXEL_SIZE, grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine,
-    match_cycle, prepare_cloud, prepare_image, register,
+    match_cycle, prepare_cloud, prepare_image, prepare_image_2d3d, register,
 };
 
 /// The official grid step of pixel queries on the source image, in its own pixels.
@@ -232,7 +232,8 @@ impl Ready {
 }
 
 /// Prepares `side` as [`Which`] side, next to an `other` side that is an image or not
-/// (the official pre-processing grids a cloud differently for 2D-3D and 3D-3D).
+/// (the official pre-processing grids a cloud differently for 2D-3D and 3D-3D, and resizes
+/// an image differently for 2D-2D and 2D-3D).
 fn ready(
     model: &UniCorrn,
     which: Which,
@@ -241,11 +242,15 @@ fn ready(
     voxel_size: f64,
 ) -> Result<Ready, PipelineError> {
     let prepared = match side {
-        Side::Image { width, height, rgb } => {
+        // The official 2D-2D and 2D-3D code prepare an image differently (spec §8.1; the
+        // 2D-3D datasets resize the uint8 image with antialiasing).
+        Side::Image { width, height, rgb } => if other_is_image {
             prepare_image(width, height, rgb, model.network_size())
-                .map(Ready::Image)
-                .map_err(|e| PipelineError::Image(Box::new(e)))
+        } else {
+            prepare_image_2d3d(width, height, rgb, model.network_size())
         }
+        .map(Ready::Image)
+        .map_err(|e| PipelineError::Image(Box::new(e))),
         Side::Cloud(points) => {
             let role = if other_is_image {
                 CloudRole::Localisation
@@ -306,8 +311,8 @@ pub fn run(model: &UniCorrn, request: &Request<'_>) -> Result<Response, Pipeline
 /// fit its side (an image's for a cloud, a cloud's made with another schedule) is not used.
 ///
 /// The caller vouches that an offered encoding is of the same input, prepared the same
-/// way: for a cloud, next to the same kind of other side (2D-3D and 3D-3D grid it
-/// differently) with the same voxel size.
+/// way: next to the same kind of other side (2D-2D and 2D-3D resize an image differently,
+/// 2D-3D and 3D-3D grid a cloud differently), and for a cloud with the same voxel size.
 ///
 /// # Errors
 /// As [`run`].

@@ -13,8 +13,12 @@ use unicorrn_model::Encoding;
 /// What decides an input's encoding besides its content.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Recipe {
-    /// An image: the same in either role.
-    Image,
+    /// An image, in either role: prepared for 2D-2D, or for 2D-3D (`beside_cloud`: the
+    /// official 2D-3D resize antialiases).
+    Image {
+        /// The other side is a cloud.
+        beside_cloud: bool,
+    },
     /// A cloud: prepared for 2D-3D (`beside_image`) or 3D-3D, on the grid of `voxel_bits`
     /// (the f64 voxel size's bits), serialized with its side's `seed`.
     Cloud {

@@ -200,7 +200,10 @@ impl ModelHandler {
         let FrameTag { frame_id, hash } = tag;
         let (actual, recipe) = match side {
             ProtocolSide::Image(view) => {
-                (image_hash(view.width, view.height, view.rgb), Recipe::Image)
+                let recipe = Recipe::Image {
+                    beside_cloud: matches!(other, ProtocolSide::Cloud(_)),
+                };
+                (image_hash(view.width, view.height, view.rgb), recipe)
             }
             ProtocolSide::Cloud(points) => {
                 let seed = match which {

@@ -22,7 +22,7 @@ use unicorrn_model::{ForwardOptions, LoadOptions, Precision, UniCorrn};
 use unicorrn_pipeline::{
     CloudRole, Coords, InputName, MatchSet, PreparedCloud, PreparedImage, Queries2d, VOXEL_SIZE,
     grid_queries, locate, locate_reverse, match_coarse, match_cycle, prepare_cloud, prepare_image,
-    register,
+    prepare_image_2d3d, register,
 };
 use unicorrn_serve::protocol::{
     CacheOutcome, ErrorCode, Field, FrameTag, QueryShape, RequestHeader, SideShape, Status,
@@ -157,6 +157,9 @@ impl Inputs {
 struct Prepared {
     pa: PreparedImage,
     pb: PreparedImage,
+    /// The images as 2D-3D prepares them (antialiased uint8 resize).
+    la: PreparedImage,
+    lb: PreparedImage,
     ca: PreparedCloud,
     cb: PreparedCloud,
     ra: PreparedCloud,
@@ -172,6 +175,8 @@ impl Inputs {
         Prepared {
             pa: prepare_image(w, h, &self.rgb_a, net).expect("image a"),
             pb: prepare_image(w, h, &self.rgb_b, net).expect("image b"),
+            la: prepare_image_2d3d(w, h, &self.rgb_a, net).expect("image a"),
+            lb: prepare_image_2d3d(w, h, &self.rgb_b, net).expect("image b"),
             ca: cloud(
                 InputName::SourceCloud,
                 &self.cloud_a,
@@ -308,6 +313,8 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
             Prepared {
                 pa,
                 pb,
+                la,
+                lb,
                 ca,
                 cb,
                 ra,
@@ -327,7 +334,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, pa, cb, &pixel_local, o).expect("local"),
+        &locate(model, la, cb, &pixel_local, o).expect("local"),
         "img2pcd",
     );
 
@@ -341,7 +348,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
             timeout,
         )
         .expect("pcd2img");
-    let local_set = locate_reverse(model, ca, pb, &point_q, o).expect("local");
+    let local_set = locate_reverse(model, ca, lb, &point_q, o).expect("local");
     assert_same(&reply, &local_set, "pcd2img");
 
     // pcd2pcd with the cycle filter, queries every 25th source point.
@@ -470,7 +477,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd at the corner (W, H)");
     assert_same(
         &reply,
-        &locate(model, pa, cb, &corner_local, o).expect("local"),
+        &locate(model, la, cb, &corner_local, o).expect("local"),
         "img2pcd at the corner (W, H)",
     );
     // And a good request still gets the local answer.
@@ -479,7 +486,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
         .expect("img2pcd after the refusals");
     assert_same(
         &reply,
-        &locate(model, pa, cb, &pixel_local, o).expect("local"),
+        &locate(model, la, cb, &pixel_local, o).expect("local"),
         "img2pcd after the refusals",
     );
 }
@@ -498,7 +505,7 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         client,
         options: o,
         inputs,
-        prepared: Prepared { pa, cb, ra, rb, .. },
+        prepared: Prepared { la, cb, ra, rb, .. },
         ..
     } = &mut served;
     let (model, timeout) = (local.model(), TIMEOUT);
@@ -510,7 +517,7 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         .expect("img2pcd");
     assert_same(
         &reply,
-        &locate(model, pa, cb, &grid, o).expect("local"),
+        &locate(model, la, cb, &grid, o).expect("local"),
         "bf16 img2pcd",
     );
     let point_q: Vec<[f32; 3]> = cloud_a.iter().step_by(25).copied().collect();
@@ -668,6 +675,21 @@ fn tagged_requests_are_answered_from_the_feature_cache_bit_for_bit() {
         .expect("b to a tagged");
     assert_eq!(swapped.cache(), hit);
     assert_eq!(bits(&swapped), bits(&plain));
+    // Next to a cloud an image is prepared otherwise (the 2D-3D resize): its 2D-2D encoding
+    // (frame 100) is not used; the cloud's (frame 103, from the img2pcd case) is.
+    let beside_cloud = client
+        .request_tagged(
+            Input::Image(image_a),
+            Input::Cloud(cloud_b),
+            QuerySpec::Explicit(&pixel_q),
+            both(100, 103),
+            TIMEOUT,
+        )
+        .expect("img2pcd over a 2D-2D frame id");
+    assert_eq!(
+        beside_cloud.cache(),
+        (CacheOutcome::Miss, CacheOutcome::Hit)
+    );
 
     // A cloud's encoding depends on its side's seed: another seed misses.
     client.set_options(PipelineOptions {

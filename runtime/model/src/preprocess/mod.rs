@@ -2,6 +2,7 @@
 //! point-cloud files; and every file format of numbers, read and written here only (NPY,
 //! query and correspondence tables, CSV).
 
+mod antialias;
 mod cloud;
 mod error;
 mod image;
@@ -9,6 +10,7 @@ mod npy;
 mod queries;
 mod table;
 
+pub use antialias::{prepare_2d3d_rgb8, resize_antialias_rgb8};
 pub use cloud::{
     CLOUD_EXTENSIONS, read_cloud_file, read_npy, read_pcd, read_ply, read_xyz, write_coloured_ply,
 };
