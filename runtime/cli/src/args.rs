@@ -273,13 +273,14 @@ pub struct RegisterArgs {
     pub source: PathBuf,
     /// The target scan.
     pub target: PathBuf,
-    /// Query points `x,y,z` of the source. Default: source points (at most `--max-queries`).
+    /// Query points `x,y,z` of the source. Default: every source point, as the official
+    /// cycle filter queries them (or at most `--max-queries`).
     #[arg(long, value_name = "FILE")]
     pub queries: Option<PathBuf>,
     /// Without `--queries`: use at most this many source points (evenly spaced in file
-    /// order).
-    #[arg(long, value_name = "N", default_value_t = unicorrn_pipeline::MAX_POINT_QUERIES, value_parser = at_least_one, allow_hyphen_values = true)]
-    pub max_queries: usize,
+    /// order), for speed. Default: all of them, as the official code.
+    #[arg(long, value_name = "N", value_parser = at_least_one, allow_hyphen_values = true)]
+    pub max_queries: Option<usize>,
     /// Skip the cycle filter (§8.5), keeping every match.
     #[arg(long)]
     pub no_cycle: bool,

@@ -289,7 +289,10 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
     let tgt_points = read_cloud(&a.target)?;
     let queries = match &a.queries {
         Some(p) => Queries::Points(point_queries(p)?),
-        None => Queries::SourcePoints { max: a.max_queries },
+        // Every source point unless capped: the official cycle filter queries them all.
+        None => Queries::SourcePoints {
+            max: a.max_queries.unwrap_or(usize::MAX),
+        },
     };
     let m = load(&a.run.model, ctx.verbosity, false)?;
     let mode = if a.no_cycle {

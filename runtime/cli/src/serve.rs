@@ -385,7 +385,8 @@ fn request_register(
     let queries = match &a.queries {
         Some(p) => point_queries(p)?,
         None => {
-            evenly_spaced(&src_points, a.max_queries).map_err(|e| CliError::new(e.to_string()))?
+            let max = a.max_queries.unwrap_or(usize::MAX);
+            evenly_spaced(&src_points, max).map_err(|e| CliError::new(e.to_string()))?
         }
     };
     let cycle = (!a.no_cycle).then_some(a.cycle_radius);

@@ -1655,3 +1655,31 @@ fn served_requests_print_what_the_local_commands_print() {
         "{log}"
     );
 }
+
+/// `register` queries every source point by default, as the official cycle filter does
+/// (`--max-queries` caps them for speed).
+#[test]
+fn register_queries_every_source_point_by_default() {
+    let w = weights();
+    let (src, tgt) = (modelnet("src.ply"), modelnet("tgt.ply"));
+    let all = ok_json(&with(
+        &["--quiet", "register", s(&src), s(&tgt), "--no-cycle"],
+        &tiny(&w),
+    ));
+    // The sample source scan has 1433 points, every one a query (and, without the
+    // cycle filter, a match).
+    assert_eq!(all["num_matches"], 1433, "{}", all["num_matches"]);
+    let capped = ok_json(&with(
+        &[
+            "--quiet",
+            "register",
+            s(&src),
+            s(&tgt),
+            "--no-cycle",
+            "--max-queries",
+            "100",
+        ],
+        &tiny(&w),
+    ));
+    assert_eq!(capped["num_matches"], 100);
+}
