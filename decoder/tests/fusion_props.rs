@@ -21,6 +21,7 @@ const CONFIG: FusionConfig = FusionConfig {
     order_rows: 4,
     patch_size: 64,
     image_patch: 16,
+    modal_norm: true,
 };
 
 /// Every `feat_encoder` key of the fusion part of [`CONFIG`] with its shape.

@@ -16,14 +16,22 @@ fn fixture_sets() -> PathBuf {
         .unwrap_or_else(|| unicorrn_tests::repo_root().join("../shared/fixtures"))
 }
 
-/// The sections the model is built from, side by side with the preset's.
-fn assert_reads_as(config: &ModelConfig, want: &ModelConfig, shuffle: bool, name: &str) {
+/// The sections the model is built from, side by side with the preset's (with the set's
+/// `MODAL_NORM`).
+fn assert_reads_as(
+    config: &ModelConfig,
+    want: &ModelConfig,
+    (shuffle, modal_norm): (bool, bool),
+    name: &str,
+) {
     let mut pt = want.ptv3().unwrap();
     pt.shuffle_orders = shuffle;
     assert_eq!(config.ptv3().unwrap(), pt, "{name}");
     assert_eq!(config.image_size(), want.image_size(), "{name}");
     assert_eq!(config.vit(), want.vit(), "{name}");
-    assert_eq!(config.fusion(), want.fusion(), "{name}");
+    let mut fusion = want.fusion().unwrap();
+    fusion.modal_norm = modal_norm;
+    assert_eq!(config.fusion().unwrap(), fusion, "{name}");
     assert_eq!(config.upsamplers(), want.upsamplers(), "{name}");
     assert_eq!(config.decoder(), want.decoder(), "{name}");
 }
@@ -64,11 +72,12 @@ fn every_fixture_config_loads_as_the_model_of_its_set() {
             match set_name.as_str() {
                 // The tiny preset is the tiny set's config, every field of it.
                 "tiny" if shuffle => assert_eq!(config, tiny, "{name}"),
-                "tiny" | "tiny-stage1" => assert_reads_as(&config, &tiny, shuffle, &name),
+                "tiny" => assert_reads_as(&config, &tiny, (shuffle, true), &name),
+                "tiny-stage1" => assert_reads_as(&config, &tiny, (shuffle, false), &name),
                 _ => {}
             }
-            // Stage 1 was trained without the fusion's modal norms (a field the model does
-            // not read: its weights lack those tensors).
+            // Stage 1 was trained without the fusion's modal norms (its weights lack those
+            // tensors, and the model is built without them).
             match set_name.as_str() {
                 "tiny" => assert_eq!(config.feat_encoder.modal_norm, Some(true), "{name}"),
                 "tiny-stage1" => assert_eq!(config.feat_encoder.modal_norm, Some(false), "{name}"),

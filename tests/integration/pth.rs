@@ -11,6 +11,22 @@ use unicorrn_nn::{LoadKind, WeightSource};
 use unicorrn_tests::crc32;
 use unicorrn_tests::parity::FixtureDir;
 
+/// Whether the fixture set has the official `.pth` checkpoints. The default set must; a set
+/// named by `UNICORRN_FIXTURE_DIR` made without them (the stage-1 set) skips these tests,
+/// saying so.
+fn has_pth() -> bool {
+    let dir = FixtureDir::from_env();
+    let present = dir.path().join("checkpoint.pth").is_file();
+    if !present && std::env::var_os(unicorrn_tests::parity::FIXTURE_ENV).is_some() {
+        eprintln!(
+            "skipped: {} has no checkpoint.pth (a set made without the .pth checkpoints)",
+            dir.path().display()
+        );
+        return false;
+    }
+    true
+}
+
 fn fixture(name: &str) -> (PathBuf, Vec<u8>) {
     let path = FixtureDir::from_env().path().join(name);
     let bytes = std::fs::read(&path).expect("fixture checkpoint");
@@ -42,6 +58,9 @@ fn assert_same_tensors(a: &SafetensorsFile, b: &SafetensorsFile) {
 
 #[test]
 fn fixture_checkpoints_convert_to_the_reference_weights() {
+    if !has_pth() {
+        return;
+    }
     let reference = FixtureDir::from_env().weights();
     for (name, prefixed) in [
         ("checkpoint.pth", false),
@@ -81,6 +100,9 @@ fn fixture_checkpoints_convert_to_the_reference_weights() {
 
 #[test]
 fn pth_loads_as_a_weight_source() {
+    if !has_pth() {
+        return;
+    }
     let reference = FixtureDir::from_env().weights();
     for name in ["checkpoint.pth", "checkpoint_module_prefix.pth"] {
         let ckpt = PthCheckpoint::open(fixture(name).0).unwrap();
@@ -108,6 +130,9 @@ fn pth_loads_as_a_weight_source() {
 
 #[test]
 fn the_model_loads_cleanly_from_a_pth() {
+    if !has_pth() {
+        return;
+    }
     let dir = FixtureDir::from_env();
     let text = std::fs::read_to_string(dir.path().join("config.json")).unwrap();
     let cfg = ModelConfig::from_json(&text).unwrap();
@@ -167,6 +192,9 @@ fn tensor_problem(r: Result<PthCheckpoint, PthError>) -> (String, String) {
 
 #[test]
 fn a_flipped_bit_inside_a_tensor_is_a_named_error() {
+    if !has_pth() {
+        return;
+    }
     let (_, mut bytes) = fixture("checkpoint.pth");
     let at = bytes.len() / 2;
     bytes[at] ^= 0x10;
@@ -178,6 +206,9 @@ fn a_flipped_bit_inside_a_tensor_is_a_named_error() {
 
 #[test]
 fn truncated_files_are_named_errors() {
+    if !has_pth() {
+        return;
+    }
     let (_, bytes) = fixture("checkpoint.pth");
     for cut in [
         0,
@@ -196,6 +227,9 @@ fn truncated_files_are_named_errors() {
 
 #[test]
 fn hostile_pickles_are_named_errors() {
+    if !has_pth() {
+        return;
+    }
     // An unknown opcode where the top-level dict should be.
     let p = pickle_problem(edited(|pkl| pkl[2] = 0xff));
     assert!(p.contains("unsupported opcode 0xff"), "{p}");
@@ -212,6 +246,9 @@ fn hostile_pickles_are_named_errors() {
 
 #[test]
 fn tensors_outside_their_storage_are_named_errors() {
+    if !has_pth() {
+        return;
+    }
     // The bias: storage '0' of 12 floats, viewed at offset 0 with size (12,).
     let bias = |pkl: &mut [u8]| find(pkl, b"K\x00K\x0c\x85");
     let (key, p) = tensor_problem(edited(|pkl| pkl[bias(pkl) + 3] = 13));
@@ -244,6 +281,9 @@ fn tensors_outside_their_storage_are_named_errors() {
 
 #[test]
 fn a_checkpoint_without_model_is_refused() {
+    if !has_pth() {
+        return;
+    }
     let err = edited(|pkl| {
         let at = find(pkl, b"X\x05\x00\x00\x00model") + 5;
         pkl[at..at + 5].copy_from_slice(b"modex");
@@ -259,6 +299,9 @@ fn a_checkpoint_without_model_is_refused() {
 /// differ from the reference (caught by the strict load report), never a panic.
 #[test]
 fn bit_flips_never_panic() {
+    if !has_pth() {
+        return;
+    }
     let reference = FixtureDir::from_env().weights();
     let (_, bytes) = fixture("checkpoint.pth");
     let start = find(&bytes, b"\x80\x02}");

@@ -52,6 +52,10 @@ pub struct FusionConfig {
     pub patch_size: usize,
     /// Pixels per image token (`PATCH_SIZE`, 16): the cell size of [`cell_centres`].
     pub image_patch: usize,
+    /// `MODAL_NORM`: a LayerNorm after each modality's embedding (the released stage-2
+    /// model); without it (the stage-1 configs) the embedding is the Linear alone and the
+    /// checkpoint has no `decoder_embed_{img,pcd}.1.*`.
+    pub modal_norm: bool,
 }
 
 impl FusionConfig {
@@ -68,6 +72,7 @@ impl FusionConfig {
         order_rows: 4,
         patch_size: 1024,
         image_patch: 16,
+        modal_norm: true,
     };
 
     /// Checks sizes the layers cannot check themselves.
@@ -165,13 +170,14 @@ impl FusionScratch {
     }
 }
 
-/// `feat_encoder` without its upsamplers: `decoder_embed_{img,pcd}` (Linear → LN), the
+/// `feat_encoder` without its upsamplers: `decoder_embed_{img,pcd}` (Linear → LN, or the
+/// Linear alone without `modal_norm`), the
 /// bidirectional blocks, `dec_norm`.
 #[derive(Clone, Debug)]
 pub struct FusionEncoder {
     config: FusionConfig,
-    embed_img: (Linear, LayerNorm),
-    embed_pcd: (Linear, LayerNorm),
+    embed_img: (Linear, Option<LayerNorm>),
+    embed_pcd: (Linear, Option<LayerNorm>),
     blocks: Vec<FusionBlock>,
     dec_norm: LayerNorm,
 }
@@ -188,7 +194,9 @@ impl FusionEncoder {
             let p = path.at(name);
             (
                 Linear::load(&p.at(0), c_in, d, true),
-                LayerNorm::load(&p.at(1), d, FUSION_EPS),
+                config
+                    .modal_norm
+                    .then(|| LayerNorm::load(&p.at(1), d, FUSION_EPS)),
             )
         };
         let blocks = (0..config.depth)
@@ -361,7 +369,9 @@ impl FusionEncoder {
         )?;
         let mut x = Mat::zeros(input.rows(), self.config.dim);
         linear.forward(input, x.as_mut(), par)?;
-        norm.forward_inplace(x.as_mut())?;
+        if let Some(norm) = norm {
+            norm.forward_inplace(x.as_mut())?;
+        }
         Ok(x)
     }
 }

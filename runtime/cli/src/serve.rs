@@ -150,9 +150,10 @@ pub fn run_serve(ctx: &Context, args: &ServeArgs) -> Result<(), CliError> {
         args.queue,
         ctx.threads
     );
-    eprintln!("{}", server.budget());
+    // The feature cache is part of the budget line: both are what the server may hold.
     eprintln!(
-        "feature cache: {} MiB (--cache-mib; encodings of tagged inputs, least recently used dropped first)",
+        "{}; feature cache ≤ {} MiB (--cache-mib: encodings of tagged inputs, least recently used dropped first)",
+        server.budget(),
         args.cache_mib
     );
     let stats = server

@@ -89,9 +89,9 @@ pub mod bounds {
 /// Field `foo_bar` is the official `FOO_BAR`. Fields documented as *not read* are official
 /// fields the model does not use: training-only values (dropouts, drop path), kernel
 /// choices with the same result (flash attention), and switches this implementation builds
-/// one way only (that of the released stage-2 model: `MODAL_NORM`, `NORM_MEM`,
-/// `PRE_NORM`, `REPLACE_BN_NORM`, …; a checkpoint built the other way fails the strict
-/// load by tensor name). Their types are the official ones; `check` refuses the values
+/// one way only (that of the released stage-2 model: `NORM_MEM`, `PRE_NORM`,
+/// `REPLACE_BN_NORM`, …; a checkpoint built the other way fails the strict load by tensor
+/// name). `MODAL_NORM` is read (the stage-1 configs turn it off). Their types are the official ones; `check` refuses the values
 /// this implementation cannot build (a module `NAME` other than the implemented one, a
 /// numeric `QK_SCALE`, a `PROJECT_DIM`).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -230,7 +230,8 @@ pub struct FeatEncoder {
     pub activation: Option<String>,
     /// The serialization orders the blocks cycle through.
     pub point_order: Vec<String>,
-    /// Not read (built with the modal norms, as released in stage 2).
+    /// A LayerNorm after each modality's embedding (stage 2, and when absent); `false` in
+    /// the official stage-1 configs, whose checkpoints have no such norms.
     pub modal_norm: Option<bool>,
     /// Not read (built with the memory norm, as released).
     pub norm_mem: Option<bool>,
@@ -955,6 +956,8 @@ impl ModelConfig {
                 bounds::POINT_PATCH,
             )?,
             image_patch: in_range("PATCH_SIZE", self.patch_size, bounds::PATCH)?,
+            // Absent in the short configs: the released stage-2 model's, with the norms.
+            modal_norm: s.modal_norm.unwrap_or(true),
         })
     }
 
