@@ -235,7 +235,17 @@ fn model_upsampler_depth(fx: &Fixture, prefix: &str) -> usize {
 
 #[test]
 fn model_matches_the_official_fixtures_end_to_end() {
-    let dir = FixtureDir::from_env();
+    end_to_end(&FixtureDir::from_env());
+}
+
+/// The stage-1 set (`MODAL_NORM: False`: no modality norms in the fusion encoder), beside
+/// the default one: the whole model against its fixtures too.
+#[test]
+fn the_stage1_model_matches_its_official_fixtures_end_to_end() {
+    end_to_end(&FixtureDir::sibling("tiny-stage1"));
+}
+
+fn end_to_end(dir: &FixtureDir) {
     let mut table = ParityTable::new();
     let mut files = 0;
     let mut uncovered = Vec::new();

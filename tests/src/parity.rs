@@ -46,6 +46,28 @@ impl FixtureDir {
             Some(p) => PathBuf::from(p),
             None => crate::repo_root().join("../shared/fixtures/tiny"),
         };
+        Self::at(path)
+    }
+
+    /// The set `name` beside [`from_env`](Self::from_env)'s (e.g. `tiny-stage1`).
+    ///
+    /// # Panics
+    /// As [`from_env`](Self::from_env).
+    pub fn sibling(name: &str) -> Self {
+        let here = Self::from_env();
+        let parent = here
+            .path()
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        Self::at(parent.join(name))
+    }
+
+    /// The fixture directory at `path`.
+    ///
+    /// # Panics
+    /// As [`from_env`](Self::from_env).
+    pub fn at(path: PathBuf) -> Self {
         assert!(
             path.join("config.json").is_file() && path.join("weights.safetensors").is_file(),
             "parity fixtures not found: looked for config.json and weights.safetensors in `{}` \
