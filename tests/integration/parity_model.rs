@@ -257,7 +257,7 @@ fn end_to_end(dir: &FixtureDir) {
             report.problems.is_empty() && report.loaded() > 100,
             "{report}"
         );
-        let pt = cfg.ptv3().unwrap();
+        let pt = cfg.ptv3().expect("the set's PTv3 config");
         let encoder_blocks: Vec<(usize, String)> = (0..pt.stages())
             .flat_map(|s| (0..pt.depths[s]).map(move |i| (s, format!("enc.enc{s}.block{i}"))))
             .collect();
@@ -274,7 +274,7 @@ fn end_to_end(dir: &FixtureDir) {
                 "{file}: made with another config"
             );
             uncovered.extend(
-                check(&model, pt.stages(), &encoder_blocks, &dir, &fx, &mut table)
+                check(&model, pt.stages(), &encoder_blocks, dir, &fx, &mut table)
                     .into_iter()
                     .map(|k| format!("{file}/{k}")),
             );
