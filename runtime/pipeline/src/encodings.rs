@@ -4,7 +4,9 @@
 
 use std::sync::Arc;
 
-use unicorrn_model::{Correspondences, Encoding, ForwardOptions, Input, OrderSchedule, UniCorrn};
+use unicorrn_model::{
+    Correspondences, Encoding, ForwardOptions, Input, OrderSchedule, Par, UniCorrn,
+};
 use unicorrn_tensor::MatRef;
 
 use crate::{PipelineError, PreparedCloud, PreparedImage};
@@ -67,6 +69,22 @@ impl Sided<'_> {
     }
 }
 
+/// One side's encoding under `schedule`: the kept one where it fits, else a new one, kept
+/// if the side has none.
+pub(crate) fn one(
+    model: &UniCorrn,
+    side: Sided<'_>,
+    schedule: &OrderSchedule,
+    par: Par,
+) -> Result<Arc<Encoding>, PipelineError> {
+    if let Some(kept) = side.fitting(schedule) {
+        return Ok(kept);
+    }
+    let encoding = Arc::new(model.encode(side.input(), schedule, par)?);
+    side.keep(&encoding);
+    Ok(encoding)
+}
+
 /// Both sides' encodings under `options` (the source's schedule, the target's): kept ones
 /// where they fit, new ones for the rest.
 pub(crate) fn pair(
@@ -75,11 +93,7 @@ pub(crate) fn pair(
     tgt: Sided<'_>,
     options: &ForwardOptions,
 ) -> Result<[Arc<Encoding>; 2], PipelineError> {
-    let encode = |side: Sided<'_>, schedule| -> Result<Arc<Encoding>, PipelineError> {
-        let encoding = Arc::new(model.encode(side.input(), schedule, options.par)?);
-        side.keep(&encoding);
-        Ok(encoding)
-    };
+    let encode = |side: Sided<'_>, schedule| one(model, side, schedule, options.par);
     let kept = (
         src.fitting(&options.src_schedule),
         tgt.fitting(&options.tgt_schedule),

@@ -6,7 +6,7 @@ use std::sync::{Arc, OnceLock};
 
 use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
 use unicorrn_model::{
-    CloudInput, Encoding, ImageInput, Input, OrderSchedule, Par, RgbImage, UniCorrn,
+    CloudInput, Encoding, ImageInput, OrderSchedule, Par, RgbImage, UniCorrn,
     normalize_resize_rgb8, prepare_2d3d_rgb8,
 };
 
@@ -47,13 +47,8 @@ impl PreparedImage {
     /// # Errors
     /// [`PipelineError::Model`] when the encoder refuses the image.
     pub fn encode(&self, model: &UniCorrn, par: Par) -> Result<Arc<Encoding>, PipelineError> {
-        if let Some(kept) = self.encoding.get() {
-            return Ok(Arc::clone(kept));
-        }
-        let input = Input::Image(&self.network);
-        let encoding = Arc::new(model.encode(input, &OrderSchedule::default(), par)?);
-        self.keep_encoding(Arc::clone(&encoding));
-        Ok(encoding)
+        // An image's encoding does not depend on the schedule.
+        crate::encodings::one(model, self.into(), &OrderSchedule::default(), par)
     }
 
     /// Its encoding, if made.
@@ -191,16 +186,7 @@ impl PreparedCloud {
         schedule: &OrderSchedule,
         par: Par,
     ) -> Result<Arc<Encoding>, PipelineError> {
-        if let Some(kept) = self
-            .encoding
-            .get()
-            .filter(|e| e.schedule() == Some(schedule))
-        {
-            return Ok(Arc::clone(kept));
-        }
-        let encoding = Arc::new(model.encode(Input::Cloud(&self.batch), schedule, par)?);
-        self.keep_encoding(Arc::clone(&encoding));
-        Ok(encoding)
+        crate::encodings::one(model, self.into(), schedule, par)
     }
 
     /// Its encoding, if made.

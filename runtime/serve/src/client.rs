@@ -310,8 +310,7 @@ impl Client {
         queries: QuerySpec<'_>,
         timeout: Duration,
     ) -> Result<Reply, ClientError> {
-        let ticket = self.send(source, target, queries, timeout)?;
-        self.receive(ticket)
+        self.request_tagged(source, target, queries, FrameIds::default(), timeout)
     }
 
     /// The first half of [`request`](Self::request): sends and returns at once, so the caller
