@@ -181,8 +181,68 @@ pub enum MatchMode {
     Coarse,
     /// Coarse, then refined in network-size crops of the full images (`coarse_to_fine`).
     CoarseToFine,
+    /// Coarse-to-fine of the confident coarse matches only (`conf_coarse_to_fine`; see
+    /// `--conf-threshold`, `--conf-top-k`).
+    ConfCoarseToFine,
     /// Both ways over one encoding; keeps queries that come back (`cycle_…_inference`).
     Cycle,
+}
+
+/// The official coarse-to-fine variants' knobs, and keypoint selection (shared by
+/// `match` and `match-pairs`).
+#[derive(Args, Debug, Clone)]
+pub struct RefineArgs {
+    /// `conf-coarse-to-fine`: a coarse match is confident when its raw confidence is above
+    /// this (the official 1.0001).
+    #[arg(long, value_name = "C", default_value_t = unicorrn_pipeline::CONF_THRESHOLD, value_parser = finite_f32, allow_hyphen_values = true)]
+    pub conf_threshold: f32,
+    /// `conf-coarse-to-fine`: refine at most this many confident matches, and at least half
+    /// as many (the most confident; the official 3000).
+    #[arg(long, value_name = "K", default_value_t = unicorrn_pipeline::CONF_TOP_K, value_parser = at_least_one, allow_hyphen_values = true)]
+    pub conf_top_k: usize,
+    /// Coarse-to-fine modes: crops of 1/S of the network size, upsampled S times, for
+    /// sub-pixel matches (the official `subpixel_scale`; S must divide the network size).
+    #[arg(long, value_name = "S", default_value_t = 1, value_parser = at_least_one, allow_hyphen_values = true)]
+    pub subpixel_scale: usize,
+    /// Sample N keypoints of the first image by coarse confidence and match them (the
+    /// official keypoint selection; N defaults to 5000), instead of a grid or `--queries`.
+    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "5000", value_parser = at_least_one, allow_hyphen_values = true, conflicts_with_all = ["queries", "grid_step"])]
+    pub keypoints: Option<usize>,
+    /// Keypoint selection's grid: cells of this many network pixels (the official 4).
+    #[arg(long, value_name = "PX", default_value_t = unicorrn_pipeline::KEYPOINT_CELL, value_parser = at_least_one, allow_hyphen_values = true, requires = "keypoints")]
+    pub keypoint_cell: usize,
+}
+
+impl RefineArgs {
+    /// The pipeline mode of `mode`, with these knobs.
+    pub fn mode(&self, mode: MatchMode, cycle_radius: f64) -> unicorrn_pipeline::Mode {
+        use unicorrn_pipeline::{Mode, Refinement, Selection};
+        let refinement = |selection| Refinement {
+            selection,
+            subpixel_scale: self.subpixel_scale,
+            ..Refinement::default()
+        };
+        match mode {
+            MatchMode::Coarse => Mode::Coarse,
+            MatchMode::CoarseToFine => Mode::CoarseToFine(refinement(Selection::All)),
+            MatchMode::ConfCoarseToFine => Mode::CoarseToFine(refinement(Selection::Confidence {
+                threshold: self.conf_threshold,
+                top_k: self.conf_top_k,
+            })),
+            MatchMode::Cycle => Mode::Cycle {
+                radius: Some(cycle_radius),
+            },
+        }
+    }
+
+    /// `true` when every knob has its default and no keypoints are asked for (what the
+    /// served protocol carries).
+    pub fn is_default(&self) -> bool {
+        self.conf_threshold.to_bits() == unicorrn_pipeline::CONF_THRESHOLD.to_bits()
+            && self.conf_top_k == unicorrn_pipeline::CONF_TOP_K
+            && self.subpixel_scale == 1
+            && self.keypoints.is_none()
+    }
 }
 
 /// `unicorrn match`.
@@ -203,6 +263,9 @@ pub struct MatchArgs {
     /// Matching mode.
     #[arg(long, value_enum, default_value_t = MatchMode::Coarse)]
     pub mode: MatchMode,
+    /// Coarse-to-fine and keypoint options.
+    #[command(flatten)]
+    pub refine: RefineArgs,
     /// Cycle mode: keep a query when it comes back within this many network pixels
     /// (strict; the official example uses 1).
     #[arg(long, value_name = "PX", default_value_t = unicorrn_pipeline::CYCLE_RADIUS_PX, value_parser = positive_f64, allow_hyphen_values = true)]

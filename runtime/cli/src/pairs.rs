@@ -23,7 +23,7 @@ use serde_json::{Value, json};
 use unicorrn_geometry::glam::DMat3;
 use unicorrn_geometry::{Intrinsics, RansacOptions, fundamental_ransac};
 use unicorrn_pipeline::{
-    CYCLE_GRID_STEP, Coords, MatchSet, Mode, PIXEL_GRID_STEP, PairMatches, PairOptions, PairPlan,
+    CYCLE_GRID_STEP, Coords, MatchSet, PIXEL_GRID_STEP, PairMatches, PairOptions, PairPlan,
     Queries, match_pairs, relative_pose,
 };
 use unicorrn_sfm::{
@@ -32,7 +32,9 @@ use unicorrn_sfm::{
 };
 
 use crate::CliError;
-use crate::args::{MatchMode, RunArgs, at_least_one, finite_f32, intrinsics, positive_f64};
+use crate::args::{
+    MatchMode, RefineArgs, RunArgs, at_least_one, finite_f32, intrinsics, positive_f64,
+};
 use crate::inputs::read_image;
 use crate::model::load;
 use crate::output::matches_json;
@@ -63,6 +65,9 @@ pub struct MatchPairsArgs {
     /// Matching mode of every pair.
     #[arg(long, value_enum, default_value_t = MatchMode::Coarse)]
     pub mode: MatchMode,
+    /// Coarse-to-fine and keypoint options.
+    #[command(flatten)]
+    pub refine: RefineArgs,
     /// Query pixels of each pair's first image (as `match --queries`). Default: a grid.
     #[arg(long, value_name = "FILE", conflicts_with = "grid_step")]
     pub queries: Option<PathBuf>,
@@ -449,18 +454,17 @@ pub fn run(ctx: &Context, args: &MatchPairsArgs) -> Result<(), CliError> {
     ));
     let settings = settings(ctx, &args.run, unicorrn_pipeline::VOXEL_SIZE)?;
     let user = args.queries.as_deref().map(pixel_queries).transpose()?;
-    let (mode, queries) = match (args.mode, user) {
-        (MatchMode::Coarse, q) => (Mode::Coarse, q),
-        (MatchMode::CoarseToFine, q) => (Mode::CoarseToFine, q),
-        (MatchMode::Cycle, q) => (
-            Mode::Cycle {
-                radius: Some(args.cycle_radius),
-            },
-            q,
-        ),
-    };
-    let queries = match (queries, args.mode) {
+    let mode = args.refine.mode(args.mode, args.cycle_radius);
+    let queries = match (user, args.mode) {
         (Some(q), _) => Queries::Pixels(q),
+        (None, _) if args.refine.keypoints.is_some() => Queries::Keypoints {
+            cell: args.refine.keypoint_cell,
+            count: args
+                .refine
+                .keypoints
+                .unwrap_or(unicorrn_pipeline::KEYPOINT_COUNT),
+            seed: args.run.seed,
+        },
         (None, MatchMode::Cycle) => Queries::NetworkGrid {
             step: args.grid_step.unwrap_or(CYCLE_GRID_STEP),
         },

@@ -180,23 +180,33 @@ fn image_side(img: &RgbImage) -> Side<'_> {
     }
 }
 
+/// The name of a match mode in reports and JSON, as the flag spells it.
+pub(crate) fn mode_name(mode: MatchMode) -> &'static str {
+    match mode {
+        MatchMode::Coarse => "coarse",
+        MatchMode::CoarseToFine => "coarse-to-fine",
+        MatchMode::ConfCoarseToFine => "conf-coarse-to-fine",
+        MatchMode::Cycle => "cycle",
+    }
+}
+
 fn run_match(ctx: &Context, a: &MatchArgs) -> Result<(), CliError> {
     let settings = settings(ctx, &a.run, VOXEL_SIZE)?;
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let m = load(&a.run.model, ctx.verbosity, false)?;
     let user = a.queries.as_deref().map(pixel_queries).transpose()?;
-    let (mode, mode_name) = match a.mode {
-        MatchMode::Coarse => (Mode::Coarse, "coarse"),
-        MatchMode::CoarseToFine => (Mode::CoarseToFine, "coarse-to-fine"),
-        MatchMode::Cycle => (
-            Mode::Cycle {
-                radius: Some(a.cycle_radius),
-            },
-            "cycle",
-        ),
-    };
+    let mode = a.refine.mode(a.mode, a.cycle_radius);
+    let mode_name = mode_name(a.mode);
     let queries = match (user, a.mode) {
         (Some(q), _) => Queries::Pixels(q),
+        (None, _) if a.refine.keypoints.is_some() => Queries::Keypoints {
+            cell: a.refine.keypoint_cell,
+            count: a
+                .refine
+                .keypoints
+                .unwrap_or(unicorrn_pipeline::KEYPOINT_COUNT),
+            seed: a.run.seed,
+        },
         (None, MatchMode::Cycle) => Queries::NetworkGrid {
             step: a.grid_step.unwrap_or(CYCLE_GRID_STEP),
         },

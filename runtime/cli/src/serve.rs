@@ -254,9 +254,20 @@ fn request_match(
     a: &MatchArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
+    let local_only = || {
+        CliError::new(
+            "the served protocol carries coarse, coarse-to-fine (official defaults) and cycle \
+             matching; run `unicorrn match` for conf-coarse-to-fine, --subpixel-scale, \
+             --conf-threshold, --conf-top-k and --keypoints",
+        )
+    };
+    if !a.refine.is_default() {
+        return Err(local_only());
+    }
     let (img_a, img_b) = (read_image(&a.image_a)?, read_image(&a.image_b)?);
     let queries = a.queries.as_deref().map(flat_pixel_queries).transpose()?;
     let (mode, options) = match a.mode {
+        MatchMode::ConfCoarseToFine => return Err(local_only()),
         MatchMode::Coarse => ("coarse", PipelineOptions::default()),
         MatchMode::CoarseToFine => (
             "coarse-to-fine",

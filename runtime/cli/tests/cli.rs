@@ -28,8 +28,9 @@ use unicorrn_model::{
     decode_image, read_cloud_file, read_ply,
 };
 use unicorrn_pipeline::{
-    CloudRole, InputName, MatchSet, Queries2d, VOXEL_SIZE, grid_queries, match_coarse,
-    prepare_cloud, prepare_image, register,
+    CloudRole, InputName, MatchSet, Mode, Queries, Queries2d, Refinement, Request, Selection,
+    Settings, Side, VOXEL_SIZE, grid_queries, match_coarse, prepare_cloud, prepare_image, register,
+    run as run_request,
 };
 
 mod support;
@@ -716,6 +717,125 @@ fn match_modes_write_well_formed_results() {
     let cycle = ok_json(&with(&base, &["--mode", "cycle"]));
     // The official grid at the network size, step 8.
     check_doc(&cycle, 2, 2, (128 / 8) * (96 / 8));
+}
+
+/// The official coarse-to-fine variants from the command line: `--mode
+/// conf-coarse-to-fine` with its knobs, `--subpixel-scale` and `--keypoints` give what the
+/// library's request gives for the same settings; `request` refuses them (the served
+/// protocol carries the official defaults only).
+#[test]
+fn the_official_refinement_variants_match_the_library() {
+    let w = weights();
+    let tmp = TempDir::new("variants");
+    let (pa, pb) = fixture_pngs(&tmp);
+    let (model, _, options) = library_model();
+    let (ia, ib) = (decode(&pa), decode(&pb));
+    fn side(i: &RgbImage) -> Side<'_> {
+        Side::Image {
+            width: i.width,
+            height: i.height,
+            rgb: &i.data,
+        }
+    }
+    let settings = Settings {
+        threads: 1,
+        query_chunk: options.query_chunk,
+        ..Settings::default()
+    };
+    let library = |queries: Queries, mode: Mode| {
+        run_request(
+            &model,
+            &Request {
+                source: side(&ia),
+                target: side(&ib),
+                queries,
+                mode,
+                settings,
+            },
+        )
+        .unwrap()
+        .matches
+    };
+    let base = with(
+        &["--quiet", "--threads", "1", "match", s(&pa), s(&pb)],
+        &tiny(&w),
+    );
+    let grid = Queries::PixelGrid { step: 8 };
+
+    let conf = Selection::Confidence {
+        threshold: 3.0,
+        top_k: 60,
+    };
+    let doc = ok_json(&with(
+        &base,
+        &[
+            "--mode",
+            "conf-coarse-to-fine",
+            "--grid",
+            "8",
+            "--conf-threshold",
+            "3",
+            "--conf-top-k",
+            "60",
+        ],
+    ));
+    let set = library(
+        grid.clone(),
+        Mode::CoarseToFine(Refinement {
+            selection: conf,
+            ..Refinement::default()
+        }),
+    );
+    assert!(!set.is_empty());
+    assert_same_as_library(&check_doc(&doc, 2, 2, (400 / 8) * (295 / 8)), &set);
+
+    let doc = ok_json(&with(
+        &base,
+        &[
+            "--mode",
+            "coarse-to-fine",
+            "--grid",
+            "4",
+            "--subpixel-scale",
+            "2",
+        ],
+    ));
+    let set = library(
+        Queries::PixelGrid { step: 4 },
+        Mode::CoarseToFine(Refinement {
+            subpixel_scale: 2,
+            ..Refinement::default()
+        }),
+    );
+    assert_same_as_library(&check_doc(&doc, 2, 2, (400 / 4) * (295 / 4)), &set);
+
+    let doc = ok_json(&with(
+        &base,
+        &["--keypoints", "50", "--keypoint-cell", "8", "--seed", "3"],
+    ));
+    let set = library(
+        Queries::Keypoints {
+            cell: 8,
+            count: 50,
+            seed: 3,
+        },
+        Mode::Coarse,
+    );
+    assert_same_as_library(&check_doc(&doc, 2, 2, 50), &set);
+
+    fails(
+        &with(
+            &base,
+            &["--subpixel-scale", "5", "--mode", "coarse-to-fine"],
+        ),
+        1,
+        &["sub-pixel scale of 5"],
+    );
+    fails(
+        &with(&base, &["--keypoints", "10", "--grid", "8"]),
+        2,
+        &["--keypoints"],
+    );
 }
 
 #[test]

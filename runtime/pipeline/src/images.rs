@@ -3,15 +3,19 @@
 //! (`cycle_uniform_grid_inference` / `cycle_coarse_inference`, §8.4).
 
 use unicorrn_model::{
-    ForwardOptions, Input, UniCorrn, corr_to_pixels, downscale_int_queries, downscale_queries,
-    upscale_int_queries, upscale_predictions,
+    ForwardOptions, Input, PlanarImage, UniCorrn, corr_to_pixels, downscale_int_queries,
+    downscale_queries, resize_bilinear, upscale_int_queries, upscale_predictions,
 };
 use unicorrn_nn::NoProbe;
 use unicorrn_tensor::Mat;
 
 use crate::encodings;
-use crate::fine::{self, FineOptions};
+use crate::fine;
 use crate::finite;
+use crate::select::{
+    KEYPOINT_TEMPERATURE, Refinement, Selection, keypoint_grid, sample_by_confidence,
+    select_by_confidence,
+};
 use crate::{Coords, InputName, MatchSet, PipelineError, PreparedImage};
 
 /// Query pixels of the source image in its own resolution.
@@ -167,20 +171,24 @@ pub fn match_coarse(
     .checked("scaling the matches to image B's pixels")
 }
 
-/// Coarse, then refined in network-size crops of the full-resolution images (§8.3).
-/// The coarse predictions are rounded half-to-even first, as `coarse_to_fine` does.
+/// Coarse, then refined in crops of the full-resolution images (§8.3), as `refinement`
+/// says: which coarse matches are refined ([`Selection`]: all, as `coarse_to_fine`, or the
+/// confident ones, as `conf_coarse_to_fine`), the crop planner's knobs and the sub-pixel
+/// scale. The coarse predictions are rounded half-to-even first, as the official code does.
+/// Every returned match's `index` names its query in `queries`.
 ///
 /// # Errors
-/// As [`match_coarse`], and [`PipelineError::Fine`] when an image is smaller than the
-/// network size (the crops need it).
+/// As [`match_coarse`]; [`PipelineError::Input`] for a sub-pixel scale that does not divide
+/// the network size; [`PipelineError::Fine`] when an image is smaller than a crop.
 pub fn match_coarse_to_fine(
     model: &UniCorrn,
     a: &PreparedImage,
     b: &PreparedImage,
     queries: &Queries2d,
-    fine_options: &FineOptions,
+    refinement: &Refinement,
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
+    let window = crop_window(a.network_size(), refinement.subpixel_scale)?;
     let coarse = match_coarse(model, a, b, queries, options)?;
     let Coords::Pixels(coarse_px) = &coarse.matches else {
         return Err(PipelineError::input(
@@ -188,24 +196,31 @@ pub fn match_coarse_to_fine(
             "coarse matches are not pixels",
         ));
     };
-    let rounded: Vec<[f64; 2]> = coarse_px
+    let chosen: Vec<usize> = match refinement.selection {
+        Selection::All => (0..queries.len()).collect(),
+        Selection::Confidence { threshold, top_k } => {
+            select_by_confidence(&coarse.confidence, threshold, top_k)
+        }
+    };
+    let all = queries.to_f64();
+    let chosen_queries: Vec<[f64; 2]> = chosen.iter().map(|&i| all[i]).collect();
+    let rounded: Vec<[f64; 2]> = chosen
         .iter()
-        .map(|p| p.map(|v| f64::from((v as f32).round_ties_even())))
+        .map(|&i| coarse_px[i].map(|v| f64::from((v as f32).round_ties_even())))
         .collect();
-    let window = a.network_size();
-    let mut run = |crop1: &unicorrn_model::PlanarImage,
-                   crop2: &unicorrn_model::PlanarImage,
+    let scale = refinement.subpixel_scale;
+    let network = a.network_size();
+    let mut run = |crop1: &PlanarImage,
+                   crop2: &PlanarImage,
                    local: &[[f64; 2]]|
      -> Result<(Vec<[f32; 2]>, Vec<f32>), PipelineError> {
-        let img1 = crop1
-            .clone()
-            .into_vit()
-            .map_err(|e| PipelineError::input(InputName::Crop, e.to_string()))?;
-        let img2 = crop2
-            .clone()
-            .into_vit()
-            .map_err(|e| PipelineError::input(InputName::Crop, e.to_string()))?;
-        let q: Vec<[f32; 2]> = local.iter().map(|&[x, y]| [x as f32, y as f32]).collect();
+        let img1 = network_crop(crop1, network)?;
+        let img2 = network_crop(crop2, network)?;
+        // The official `queries * subpixel_scale`, in the upsampled crop's pixels.
+        let q: Vec<[f32; 2]> = local
+            .iter()
+            .map(|&[x, y]| [x as f32 * scale as f32, y as f32 * scale as f32])
+            .collect();
         let out = model.forward(
             Input::Image(&img1),
             Input::Image(&img2),
@@ -231,10 +246,10 @@ pub fn match_coarse_to_fine(
     let fine = fine::coarse_to_fine(
         &full_a,
         &full_b,
-        &queries.to_f64(),
+        &chosen_queries,
         &rounded,
         window,
-        fine_options,
+        &refinement.fine,
         &mut run,
     )
     .map_err(|e| match e {
@@ -245,9 +260,81 @@ pub fn match_coarse_to_fine(
         queries: Coords::Pixels(fine.queries),
         matches: Coords::Pixels(fine.matches),
         confidence: fine.info,
-        index: fine.query_index,
+        index: fine.query_index.iter().map(|&i| chosen[i]).collect(),
     }
     .checked("refining the matches in crops")
+}
+
+/// The crop size of sub-pixel scale `s`: the network size over `s` (the official
+/// `get_HW_resolution(subpixel_scale=s)`), refused unless `s` divides both sides, so that
+/// the upsampled crop is the network size exactly.
+fn crop_window((w, h): (usize, usize), s: usize) -> Result<(usize, usize), PipelineError> {
+    if s == 0 || w % s != 0 || h % s != 0 {
+        return Err(PipelineError::input(
+            InputName::Mode,
+            format!("a sub-pixel scale of {s} does not divide the network size {w}×{h}"),
+        ));
+    }
+    Ok((w / s, h / s))
+}
+
+/// A crop as the network takes it: upsampled to the network size first when it is smaller
+/// (sub-pixel scale above 1; bilinear as `F.interpolate(scale_factor=s)`, whose ratio the
+/// sizes give exactly since `s` divides them).
+fn network_crop(
+    crop: &PlanarImage,
+    (w, h): (usize, usize),
+) -> Result<unicorrn_model::ImageInput, PipelineError> {
+    let crop_error = |e: String| PipelineError::input(InputName::Crop, e);
+    let sized = resize_bilinear(crop, h, w).map_err(|e| crop_error(e.to_string()))?;
+    sized.into_vit().map_err(|e| crop_error(e.to_string()))
+}
+
+/// The official keypoint selection's queries (`keypoint_selection_coarse_to_fine`): the
+/// centres of `cell`-pixel cells of the network image ([`keypoint_grid`]) are matched once
+/// at the network size, and `count` of them are sampled without replacement with
+/// probabilities `softmax(info / 0.2)` ([`sample_by_confidence`], seeded), most probable
+/// key first. They come back in `a`'s own pixels (`grid · (W1/W)` in f32), as sub-pixel
+/// queries for a coarse or coarse-to-fine match. (The official function computes a
+/// top-k selection by `conf_threshold` first, which the sampling then overwrites: it has
+/// no effect, and is not reproduced.)
+///
+/// # Errors
+/// [`PipelineError::Input`] when no cell fits the network image or `count` is 0;
+/// [`PipelineError::Model`].
+pub fn sample_keypoints(
+    model: &UniCorrn,
+    a: &PreparedImage,
+    b: &PreparedImage,
+    cell: usize,
+    count: usize,
+    seed: u64,
+    options: &ForwardOptions,
+) -> Result<Queries2d, PipelineError> {
+    let grid = keypoint_grid(a.network_size(), cell);
+    if grid.is_empty() || count == 0 {
+        return Err(PipelineError::input(
+            InputName::Queries,
+            format!(
+                "keypoint selection needs at least one {cell}-pixel cell of the {}×{} network image and a count of at least 1 (got {count})",
+                a.network_size().0,
+                a.network_size().1
+            ),
+        ));
+    }
+    let out = encodings::correspond(
+        model,
+        a.into(),
+        b.into(),
+        query_mat(&grid)?.as_ref(),
+        options,
+    )?;
+    let out = finite::model_output(out, "the model (keypoint grid of A → image B)")?;
+    let picked = sample_by_confidence(&out.info, count, KEYPOINT_TEMPERATURE, seed);
+    let in_a = upscale_predictions(&grid, a.original_size(), a.network_size());
+    Ok(Queries2d::Subpixel(
+        picked.iter().map(|&i| in_a[i].map(f64::from)).collect(),
+    ))
 }
 
 /// Cycle-consistent matching (§8.4): matches `a → b → a` over one encoding and keeps the

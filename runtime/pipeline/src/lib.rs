@@ -5,9 +5,10 @@
 //!   size; 2D-2D) or [`prepare_image_2d3d`] (antialiased uint8 resize, then normalisation;
 //!   2D-3D) into a [`PreparedImage`]; [`prepare_cloud`] (unit sphere and 2 cm grid, in the
 //!   order the [`CloudRole`] needs) into a [`PreparedCloud`].
-//! * 2D↔2D: [`match_coarse`], [`match_coarse_to_fine`] (crop refinement, [`fine`]) and
-//!   [`match_cycle`] (bidirectional consistency); queries are [`Queries2d`] or the official
-//!   [`grid_queries`].
+//! * 2D↔2D: [`match_coarse`], [`match_coarse_to_fine`] (crop refinement, [`fine`]; a
+//!   [`Refinement`] picks what it refines, [`Selection`], and the sub-pixel scale) and
+//!   [`match_cycle`] (bidirectional consistency); queries are [`Queries2d`], the official
+//!   [`grid_queries`], or keypoints sampled by confidence ([`sample_keypoints`]).
 //! * With clouds: [`locate`] (image → cloud), [`locate_reverse`] (cloud → image),
 //!   [`register`] (cloud → cloud, optional cycle filter).
 //! * Every pipeline returns a [`MatchSet`] of [`Coords`]; [`rigid_pose`], [`camera_pose`]
@@ -39,10 +40,13 @@ mod pairs;
 mod pose;
 mod prepare;
 mod request;
+mod select;
 
 pub use clouds::{locate, locate_reverse, register};
 pub use error::{InputName, PipelineError};
-pub use images::{Queries2d, grid_queries, match_coarse, match_coarse_to_fine, match_cycle};
+pub use images::{
+    Queries2d, grid_queries, match_coarse, match_coarse_to_fine, match_cycle, sample_keypoints,
+};
 pub use matches::{Coords, MatchSet};
 pub use pairs::{
     PairError, PairMatcher, PairMatches, PairOptions, PairPlan, PairStats, match_pairs,
@@ -56,4 +60,8 @@ pub use request::{
     CYCLE_GRID_STEP, CYCLE_RADIUS_3D, CYCLE_RADIUS_PX, MAX_POINT_QUERIES, Mode, PIXEL_GRID_STEP,
     Prepared, Queries, Request, Response, Settings, Side, SideEncodings, Which, evenly_spaced, run,
     run_with,
+};
+pub use select::{
+    CONF_THRESHOLD, CONF_TOP_K, KEYPOINT_CELL, KEYPOINT_COUNT, KEYPOINT_TEMPERATURE, Refinement,
+    Selection, keypoint_grid, sample_by_confidence, select_by_confidence,
 };

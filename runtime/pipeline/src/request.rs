@@ -10,11 +10,11 @@ use unicorrn_geometry::NormMeta;
 use unicorrn_model::{Encoding, ForwardOptions, OrderSchedule, Par, UniCorrn};
 
 use crate::encodings::Sided;
-use crate::fine::FineOptions;
+use crate::select::Refinement;
 use crate::{
     CloudRole, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d,
     VOXEL_SIZE, grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine,
-    match_cycle, prepare_cloud, prepare_image, prepare_image_2d3d, register,
+    match_cycle, prepare_cloud, prepare_image, prepare_image_2d3d, register, sample_keypoints,
 };
 
 /// The official grid step of pixel queries on the source image, in its own pixels.
@@ -86,6 +86,18 @@ pub enum Queries {
         /// The most points to query.
         max: usize,
     },
+    /// image→image: `count` keypoints sampled by coarse confidence from the centres of
+    /// `cell`-pixel cells of the network image (the official keypoint selection,
+    /// [`sample_keypoints`]; defaults [`crate::KEYPOINT_CELL`], [`crate::KEYPOINT_COUNT`]); they are
+    /// matched in the request's mode as sub-pixel queries of the source image.
+    Keypoints {
+        /// Network pixels per grid cell.
+        cell: usize,
+        /// Keypoints to sample.
+        count: usize,
+        /// Seeds the sampling.
+        seed: u64,
+    },
 }
 
 /// How the matches are made.
@@ -93,8 +105,10 @@ pub enum Queries {
 pub enum Mode {
     /// One forward, every query kept.
     Coarse,
-    /// image→image only: coarse, then refined in full-resolution crops.
-    CoarseToFine,
+    /// image→image only: coarse, then refined in full-resolution crops, as the
+    /// [`Refinement`] says (`Refinement::default()`: the official `coarse_to_fine`;
+    /// [`crate::Selection::Confidence`]: `conf_coarse_to_fine`).
+    CoarseToFine(Refinement),
     /// image→image and cloud→cloud: matched there and back, a query kept when it returns
     /// within `radius` (network pixels for images, source units for clouds; `None`: the
     /// official [`CYCLE_RADIUS_PX`] / [`CYCLE_RADIUS_3D`]).
@@ -189,7 +203,7 @@ pub struct Response {
 
 impl Request<'_> {
     /// The number of queries, when it is known before the run (not for a network grid,
-    /// laid on the network image).
+    /// laid on the network image, nor for sampled keypoints).
     ///
     /// # Errors
     /// As [`grid_queries`] for a pixel grid that fits no point.
@@ -364,7 +378,7 @@ pub fn run_with(
             let cycle = match mode {
                 Mode::Coarse => None,
                 Mode::Cycle { radius } => Some(radius.unwrap_or(CYCLE_RADIUS_3D)),
-                Mode::CoarseToFine => {
+                Mode::CoarseToFine(_) => {
                     return Err(PipelineError::input(
                         InputName::Mode,
                         "coarse-to-fine refines image matches; cloud → cloud takes coarse or cycle",
@@ -416,11 +430,16 @@ pub(crate) fn match_images(
         let radius = radius.unwrap_or(CYCLE_RADIUS_PX);
         return match_cycle(model, a, b, None, *step, radius, forward);
     }
-    let queries = pixel_queries(queries, a)?;
+    let queries = match queries {
+        Queries::Keypoints { cell, count, seed } => {
+            sample_keypoints(model, a, b, *cell, *count, *seed, forward)?
+        }
+        other => pixel_queries(other, a)?,
+    };
     match mode {
         Mode::Coarse => match_coarse(model, a, b, &queries, forward),
-        Mode::CoarseToFine => {
-            match_coarse_to_fine(model, a, b, &queries, &FineOptions::default(), forward)
+        Mode::CoarseToFine(refinement) => {
+            match_coarse_to_fine(model, a, b, &queries, &refinement, forward)
         }
         // Explicit queries: the network grid step is unused.
         Mode::Cycle { radius } => {
@@ -449,6 +468,10 @@ fn pixel_queries(queries: &Queries, image: &PreparedImage) -> Result<Queries2d, 
         Queries::NetworkGrid { .. } => Err(PipelineError::input(
             InputName::Queries,
             "a network grid is laid only in image → image cycle mode",
+        )),
+        Queries::Keypoints { .. } => Err(PipelineError::input(
+            InputName::Queries,
+            "keypoints are sampled only for an image → image pair",
         )),
         Queries::Points(_) | Queries::SourcePoints { .. } => Err(PipelineError::input(
             InputName::Queries,

@@ -18,7 +18,7 @@ use std::sync::Arc;
 
 use unicorrn_model::{Encoding, LoadOptions, LoadReport, UniCorrn, load_checkpoint, read_config};
 use unicorrn_pipeline::{
-    Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Request, Settings, Side,
+    Coords, MatchSet, Mode, PipelineError, Queries, Queries2d, Refinement, Request, Settings, Side,
     SideEncodings, VOXEL_SIZE, Which, run_with,
 };
 use unicorrn_protocol::{
@@ -148,7 +148,7 @@ impl ModelHandler {
             (Some(r), _) => Mode::Cycle {
                 radius: official(r),
             },
-            (None, true) => Mode::CoarseToFine,
+            (None, true) => Mode::CoarseToFine(Refinement::default()),
             (None, false) => Mode::Coarse,
         };
         let pipeline_request = Request {
