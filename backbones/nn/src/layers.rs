@@ -376,6 +376,62 @@ impl LayerNorm {
     }
 }
 
+/// `BatchNorm1d` in eval mode over the columns of `(N, C)` rows: per channel,
+/// `x · α + β` with `α = weight / sqrt(running_var + eps)` and `β = bias − running_mean · α`,
+/// in f32 as torch's CPU inference kernel folds them.
+#[derive(Clone, Debug)]
+pub struct BatchNorm {
+    alpha: Vec<f32>,
+    beta: Vec<f32>,
+}
+
+impl BatchNorm {
+    /// Loads `path.weight`, `path.bias`, `path.running_mean` and `path.running_var`, all
+    /// `(dim)`. The int64 `path.num_batches_tracked` is a training counter the eval forward
+    /// does not read: taken as seen, present or not.
+    pub fn load(path: &WeightPath<'_>, dim: usize, eps: f32) -> Self {
+        let weight = path.param("weight", &[dim]);
+        let bias = path.param("bias", &[dim]);
+        let mean = path.param("running_mean", &[dim]);
+        let var = path.param("running_var", &[dim]);
+        path.skip("num_batches_tracked");
+        Self::from_stats(weight.data(), bias.data(), mean.data(), var.data(), eps)
+    }
+
+    /// From the four per-channel vectors (of one length; the shortest sets it).
+    pub fn from_stats(weight: &[f32], bias: &[f32], mean: &[f32], var: &[f32], eps: f32) -> Self {
+        let (alpha, beta) = weight
+            .iter()
+            .zip(bias)
+            .zip(mean.iter().zip(var))
+            .map(|((&w, &b), (&m, &v))| {
+                let alpha = w * (1.0 / unicorrn_tensor::math::sqrt(v + eps));
+                (alpha, b - m * alpha)
+            })
+            .unzip();
+        Self { alpha, beta }
+    }
+
+    /// Normalised width.
+    pub fn dim(&self) -> usize {
+        self.alpha.len()
+    }
+
+    /// `x = BN(x)` in place.
+    ///
+    /// # Errors
+    /// [`TensorError::Dim`] when `x` is not `dim` wide.
+    pub fn forward_inplace(&self, mut x: MatMut<'_>) -> Result<(), TensorError> {
+        TensorError::check_dim("x", "cols", self.dim(), x.cols())?;
+        for r in 0..x.rows() {
+            for ((v, a), b) in x.row_mut(r).iter_mut().zip(&self.alpha).zip(&self.beta) {
+                *v = *v * a + b;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// `fc2(GELU(fc1(x)))` (exact GELU).
 #[derive(Clone, Debug)]
 pub struct Mlp {

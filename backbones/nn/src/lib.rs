@@ -33,7 +33,7 @@ mod weights;
 
 pub use attention::{AttentionBuffers, CrossAttention, CrossRope, SelfAttention};
 pub use error::ForwardError;
-pub use layers::{LayerNorm, Linear, Mlp, bf16_linear, scratch_mat};
+pub use layers::{BatchNorm, LayerNorm, Linear, Mlp, bf16_linear, scratch_mat};
 pub use memory::{MemoryWeights, RandomWeights, parse_shapes};
 pub use param::{Param, Storage};
 pub use precision::{Precision, UnknownPrecision};

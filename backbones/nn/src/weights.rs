@@ -411,6 +411,17 @@ impl<'l> WeightPath<'l> {
         self.loader.take(self.key(name), shape)
     }
 
+    /// Marks the tensor `name` as seen without loading it, present or not: a buffer the
+    /// forward does not read (BatchNorm's int64 `num_batches_tracked`), which would
+    /// otherwise count as unused.
+    pub fn skip(&self, name: &str) {
+        self.loader
+            .state
+            .borrow_mut()
+            .requested
+            .insert(self.key(name));
+    }
+
     /// As [`param`](Self::param), but possibly still borrowing the checkpoint's buffer
     /// whatever the precision: for a weight that is packed right away and then dropped (a
     /// bf16 load copies every other tensor out of the buffer).

@@ -29,7 +29,23 @@ pub struct PtConfig {
     pub shuffle_orders: bool,
     /// Pooling stride between consecutive stages (only 2 is supported, as in the model).
     pub strides: Vec<usize>,
+    /// The norm of the stem and of every pooling (official `REPLACE_BN_NORM`).
+    pub down_norm: DownNorm,
 }
+
+/// The norm after the stem's convolution and after every pooling's projection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DownNorm {
+    /// `LayerNorm` (eps 1e-5): `REPLACE_BN_NORM: True`, the released stage-2 model and the
+    /// stage-1 training config.
+    Layer,
+    /// `BatchNorm1d` in eval mode (eps 1e-3, running statistics): `REPLACE_BN_NORM: False`,
+    /// the `unicorrn_large_stage1_release.yml` config and PTv3's own default.
+    Batch,
+}
+
+/// The eps of the PTv3 `BatchNorm1d` (`partial(nn.BatchNorm1d, eps=1e-3, momentum=0.01)`).
+pub const BATCH_NORM_EPS: f32 = 1e-3;
 
 impl PtConfig {
     /// The released LARGE stage-2 point encoder (3 stages of 32, 128 and 512 channels); the
@@ -45,6 +61,7 @@ impl PtConfig {
             qkv_bias: true,
             shuffle_orders: true,
             strides: vec![2, 2],
+            down_norm: DownNorm::Layer,
         }
     }
 

@@ -3,13 +3,14 @@
 use alloc::format;
 use alloc::vec::Vec;
 
-use unicorrn_nn::{ForwardError, LayerNorm, Probe, WeightPath};
+use unicorrn_nn::{ForwardError, Probe, WeightPath};
 use unicorrn_serialize::{CURVES, Serialization, SerializeError, serialize};
 use unicorrn_tensor::{Mat, Par, gelu_inplace};
 
 use crate::attention::{Serialized, slot_positions};
 use crate::block::{BlockContext, BlockScratch, CPE_KERNEL, ENCODER_EPS};
 use crate::conv::ConvScratch;
+use crate::pooling::Norm;
 use crate::schedule::RowPermutation;
 use crate::{
     ConvSpec, NeighbourMap, OrderSchedule, Patches, PointBatch, PositionCache, Positions, PtBlock,
@@ -26,7 +27,7 @@ pub const STEM_KERNEL: usize = 5;
 pub struct PtEncoder {
     config: PtConfig,
     stem_conv: SparseConv3d,
-    stem_norm: LayerNorm,
+    stem_norm: Norm,
     stages: Vec<Stage>,
 }
 
@@ -142,7 +143,13 @@ impl PtEncoder {
             let stage = enc.at(format!("enc{s}"));
             let c = config.channels[s];
             let down = (s > 0).then(|| {
-                SerializedPooling::load(&stage.at("down"), config.channels[s - 1], c, ENCODER_EPS)
+                SerializedPooling::load(
+                    &stage.at("down"),
+                    config.channels[s - 1],
+                    c,
+                    config.down_norm,
+                    ENCODER_EPS,
+                )
             });
             let blocks = (0..config.depths[s])
                 .map(|i| {
@@ -170,7 +177,7 @@ impl PtEncoder {
                     bias: false,
                 },
             ),
-            stem_norm: LayerNorm::load(&stem.at("norm"), c0, ENCODER_EPS),
+            stem_norm: Norm::load(&stem.at("norm"), config.down_norm, c0, ENCODER_EPS),
             stages,
         })
     }

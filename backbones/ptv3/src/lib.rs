@@ -63,7 +63,7 @@ pub use attention::{PatchAttentionBuffers, Serialized, SerializedAttention, slot
 pub use batch::{MAX_GRID_COORDINATE, MIN_POINTS_PER_CLOUD, PointBatch, PointBatchError};
 pub use block::{BlockContext, BlockScratch, CPE_KERNEL, ENCODER_EPS, PtBlock};
 pub use cache::{PositionCache, Positions};
-pub use config::{PtConfig, large_stage2_shapes};
+pub use config::{BATCH_NORM_EPS, DownNorm, PtConfig, large_stage2_shapes};
 pub use conv::{ConvScratch, ConvSpec, SparseConv3d};
 pub use encoder::{EncodedCloud, Level, PtEncoder, PtScratch, STEM_KERNEL};
 pub use neighbours::{MAX_KERNEL, NeighbourMap, Tap};

@@ -2,17 +2,19 @@
 
 use alloc::vec::Vec;
 
-use unicorrn_nn::{ForwardError, LayerNorm, Linear, WeightPath};
+use unicorrn_nn::{BatchNorm, ForwardError, LayerNorm, Linear, WeightPath};
 use unicorrn_serialize::Serialization;
-use unicorrn_tensor::{Mat, MatRef, Par, gelu_inplace};
+use unicorrn_tensor::{Mat, MatMut, MatRef, Par, TensorError, gelu_inplace};
 
 use crate::schedule::RowPermutation;
+use crate::{BATCH_NORM_EPS, DownNorm};
 
 /// One level down: clusters of points sharing `(cloud, grid >> 1)` become one point.
 ///
 /// * Clusters = unique values of `code[0] >> 3` (row 0 *after* the level's shuffle), ranked
 ///   ascending: the new point index is the cluster rank.
-/// * `feat = GELU(LN(segment_max(Linear(feat))))` — projection before the max.
+/// * `feat = GELU(norm(segment_max(Linear(feat))))` — projection before the max; the norm
+///   is LayerNorm or BatchNorm ([`DownNorm`]).
 /// * `coord` = mean of the members' coordinates (summed in ascending point order; the
 ///   reference sums in a non-stable sort's order, ≤ 1 ulp apart); `grid = grid(head) >> 1`.
 /// * The coarse serialization keeps the parent's (shuffled) row order and is then shuffled
@@ -20,7 +22,32 @@ use crate::schedule::RowPermutation;
 #[derive(Clone, Debug)]
 pub struct SerializedPooling {
     proj: Linear,
-    norm: LayerNorm,
+    norm: Norm,
+}
+
+/// A loaded [`DownNorm`]: the stem's and every pooling's norm.
+#[derive(Clone, Debug)]
+pub(crate) enum Norm {
+    Layer(LayerNorm),
+    Batch(BatchNorm),
+}
+
+impl Norm {
+    /// Loads the norm of kind `kind` at `path`, `dim` wide (LayerNorm with `eps`, BatchNorm
+    /// with [`BATCH_NORM_EPS`]).
+    pub(crate) fn load(path: &WeightPath<'_>, kind: DownNorm, dim: usize, eps: f32) -> Self {
+        match kind {
+            DownNorm::Layer => Self::Layer(LayerNorm::load(path, dim, eps)),
+            DownNorm::Batch => Self::Batch(BatchNorm::load(path, dim, BATCH_NORM_EPS)),
+        }
+    }
+
+    pub(crate) fn forward_inplace(&self, x: MatMut<'_>) -> Result<(), TensorError> {
+        match self {
+            Self::Layer(n) => n.forward_inplace(x),
+            Self::Batch(n) => n.forward_inplace(x),
+        }
+    }
 }
 
 /// A level made by pooling.
@@ -41,11 +68,18 @@ pub struct Pooled {
 }
 
 impl SerializedPooling {
-    /// Loads `path.proj (C_out, C_in)` and `path.norm.0 (C_out)`.
-    pub fn load(path: &WeightPath<'_>, in_channels: usize, out_channels: usize, eps: f32) -> Self {
+    /// Loads `path.proj (C_out, C_in)` and the `norm` kind at `path.norm.0 (C_out)`
+    /// (LayerNorm with `eps`).
+    pub fn load(
+        path: &WeightPath<'_>,
+        in_channels: usize,
+        out_channels: usize,
+        norm: DownNorm,
+        eps: f32,
+    ) -> Self {
         Self {
             proj: Linear::load(&path.at("proj"), in_channels, out_channels, true),
-            norm: LayerNorm::load(&path.at("norm").at(0), out_channels, eps),
+            norm: Norm::load(&path.at("norm").at(0), norm, out_channels, eps),
         }
     }
 

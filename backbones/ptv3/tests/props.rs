@@ -247,6 +247,7 @@ fn tiny_config() -> PtConfig {
         qkv_bias: true,
         shuffle_orders: true,
         strides: vec![2, 2],
+        down_norm: unicorrn_ptv3::DownNorm::Layer,
     }
 }
 
@@ -461,4 +462,117 @@ fn seeded_runs_repeat_bit_for_bit_and_bad_schedules_are_named() {
         )
         .is_err()
     );
+}
+
+/// `REPLACE_BN_NORM: False` (the stage-1 release config): the stem's and poolings' norms
+/// are `BatchNorm1d` in eval mode. The strict load takes their running statistics (and
+/// lets the int64 `num_batches_tracked` pass), a LayerNorm build refuses them as unused,
+/// and the stem computes `GELU((x − mean) / sqrt(var + 1e-3) · w + b)` of its convolution.
+#[test]
+fn the_batch_norm_build_loads_running_statistics_and_normalises_with_them() {
+    let mut c = tiny_config();
+    c.down_norm = unicorrn_ptv3::DownNorm::Batch;
+    let mut weights = MemoryWeights::random(&shapes(&c), 3);
+    let mut norms = vec![("pcd_encoder.embedding.stem.norm".to_owned(), c.channels[0])];
+    for st in 1..c.stages() {
+        norms.push((
+            format!("pcd_encoder.enc.enc{st}.down.norm.0"),
+            c.channels[st],
+        ));
+    }
+    for (i, (path, w)) in norms.iter().enumerate() {
+        let mean = values(*w, 20 + i as u64);
+        let var: Vec<f32> = values(*w, 40 + i as u64)
+            .iter()
+            .map(|v| 0.5 + v.abs())
+            .collect();
+        weights.insert(
+            format!("{path}.running_mean"),
+            Param::owned(vec![*w], mean).unwrap(),
+        );
+        weights.insert(
+            format!("{path}.running_var"),
+            Param::owned(vec![*w], var).unwrap(),
+        );
+    }
+    let loader = Loader::new(&weights);
+    let e = PtEncoder::load(&loader.root().at("pcd_encoder"), &c).expect("consistent config");
+    loader
+        .finish(&["pcd_encoder"])
+        .expect("the statistics are taken");
+
+    let mut layer = c.clone();
+    layer.down_norm = unicorrn_ptv3::DownNorm::Layer;
+    let loader = Loader::new(&weights);
+    let _ = PtEncoder::load(&loader.root().at("pcd_encoder"), &layer).expect("consistent config");
+    let refused = loader.finish(&["pcd_encoder"]).unwrap_err().to_string();
+    assert!(
+        refused.contains("pcd_encoder.embedding.stem.norm.running_mean")
+            && refused.contains("pcd_encoder.enc.enc1.down.norm.0.running_var"),
+        "{refused}"
+    );
+
+    struct Grab(Vec<(String, Vec<f32>)>);
+    impl unicorrn_nn::Probe for Grab {
+        fn record(&mut self, name: &str, tensor: unicorrn_tensor::MatRef<'_>) {
+            if name.starts_with("embedding") {
+                self.0.push((
+                    name.to_owned(),
+                    tensor.iter_rows().flatten().copied().collect(),
+                ));
+            }
+        }
+    }
+    let grid: Vec<[i32; 3]> = (0..60).map(|i| [i % 5, (i / 5) % 4, i / 20]).collect();
+    let batch = make_batch(&grid, 30);
+    let mut grab = Grab(Vec::new());
+    e.forward(
+        &batch,
+        &OrderSchedule::Seeded(1),
+        &mut PtScratch::new(),
+        Par::Seq,
+        &mut grab,
+    )
+    .unwrap();
+    let get = |name: &str| {
+        grab.0
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.clone())
+            .expect(name)
+    };
+    let (conv, out) = (get("embedding.conv"), get("embedding"));
+    let stat = |name: &str| {
+        weights
+            .get(&format!("pcd_encoder.embedding.stem.norm.{name}"))
+            .unwrap()
+            .data()
+            .to_vec()
+    };
+    let (w, b, mean, var) = (
+        stat("weight"),
+        stat("bias"),
+        stat("running_mean"),
+        stat("running_var"),
+    );
+    // The norm by its definition, in f64; then the encoder's own (exact) GELU.
+    let width = c.channels[0];
+    let mut want: Vec<f32> = conv
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| {
+            let ch = i % width;
+            let bn = (f64::from(x) - f64::from(mean[ch])) / (f64::from(var[ch]) + 1e-3).sqrt()
+                * f64::from(w[ch])
+                + f64::from(b[ch]);
+            bn as f32
+        })
+        .collect();
+    unicorrn_tensor::gelu_inplace(&mut want);
+    for (i, (&y, &want)) in out.iter().zip(&want).enumerate() {
+        assert!(
+            (y - want).abs() <= 1e-5 * want.abs().max(1.0),
+            "{i}: {y} vs {want}"
+        );
+    }
 }

@@ -20,7 +20,7 @@ use std::fmt;
 
 use serde::Deserialize;
 use serde_json::Value;
-use unicorrn_ptv3::PtConfig;
+use unicorrn_ptv3::{DownNorm, PtConfig};
 use unicorrn_vit::VitConfig;
 
 /// A config field is missing or has the wrong type or value.
@@ -89,9 +89,10 @@ pub mod bounds {
 /// Field `foo_bar` is the official `FOO_BAR`. Fields documented as *not read* are official
 /// fields the model does not use: training-only values (dropouts, drop path), kernel
 /// choices with the same result (flash attention), and switches this implementation builds
-/// one way only (that of the released stage-2 model: `NORM_MEM`, `PRE_NORM`,
-/// `REPLACE_BN_NORM`, …; a checkpoint built the other way fails the strict load by tensor
-/// name). `MODAL_NORM` is read (the stage-1 configs turn it off). Their types are the official ones; `check` refuses the values
+/// one way only (that of the released stage-2 model: `NORM_MEM`, `PRE_NORM`, …; a
+/// checkpoint built the other way fails the strict load by tensor name). `MODAL_NORM` is
+/// read (the stage-1 configs turn it off), and so is `REPLACE_BN_NORM` (the stage-1 release
+/// config turns it off: BatchNorm in the point encoder's stem and poolings). Their types are the official ones; `check` refuses the values
 /// this implementation cannot build (a module `NAME` other than the implemented one, a
 /// numeric `QK_SCALE`, a `PROJECT_DIM`).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -201,7 +202,9 @@ pub struct PointEncoder {
     pub enable_rpe: Option<bool>,
     /// Not read (a kernel choice, same result).
     pub enable_flash: Option<bool>,
-    /// Not read (built with the released stage-2 norms).
+    /// `false`: the stem's and poolings' norms are `BatchNorm1d` (eps 1e-3, running
+    /// statistics), as `unicorrn_large_stage1_release.yml` builds them; `true`, or absent:
+    /// LayerNorm, as the released stage-2 model.
     pub replace_bn_norm: Option<bool>,
 }
 
@@ -859,6 +862,11 @@ impl ModelConfig {
             qkv_bias: s.qkv_bias,
             shuffle_orders: s.shuffle_orders,
             strides: list_in(&p("STRIDE"), &s.stride, 0..=16, bounds::STRIDE)?,
+            down_norm: if s.replace_bn_norm == Some(false) {
+                DownNorm::Batch
+            } else {
+                DownNorm::Layer
+            },
         })
     }
 
@@ -1082,6 +1090,22 @@ mod tests {
             e.to_string().starts_with("config field `DECODER.NUM_HEAD`"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn replace_bn_norm_false_builds_batch_norms_and_absent_or_true_layer_norms() {
+        let down = |v| {
+            ModelConfig::from_value(with(large(), "BACKBONE.POINT_CLOUD.REPLACE_BN_NORM", v))
+                .unwrap()
+                .ptv3()
+                .unwrap()
+                .down_norm
+        };
+        assert_eq!(down(json!(false)), DownNorm::Batch);
+        assert_eq!(down(json!(true)), DownNorm::Layer);
+        let absent = without(large(), "BACKBONE.POINT_CLOUD.REPLACE_BN_NORM");
+        let absent = ModelConfig::from_value(absent).unwrap().ptv3().unwrap();
+        assert_eq!(absent.down_norm, DownNorm::Layer);
     }
 
     #[test]
