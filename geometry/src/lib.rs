@@ -15,7 +15,8 @@
 //!   Sampson error ([`sampson_distance`]), and [`homography_dlt`] / [`homography_ransac`]
 //!   for planar scenes.
 //! * Pre-processing: [`voxel_coords`] (the official `GridSample`), [`normalize_coord`] /
-//!   [`denormalize`] (unit-sphere normalisation).
+//!   [`denormalize`] (unit-sphere normalisation; [`normalize_coord_f64`] / [`denormalize_f64`]
+//!   for f64 clouds, kept f64 as the official code keeps a float64 array).
 //! * Metrics: [`metrics`] (IR, FMR, RR, RRE/RTE, pose AUC, the per-scene 2D-3D recall).
 //! * Building blocks: [`RigidTransform`], [`Similarity`], [`Intrinsics`], [`RansacOptions`]
 //!   / [`RansacEstimate`], [`SplitMix64`], [`GeometryError`], and the input traits
@@ -95,7 +96,8 @@ pub use homography::{apply_homography, homography_dlt, homography_ransac};
 pub use intrinsics::Intrinsics;
 pub use kabsch::{kabsch, umeyama};
 pub use normalize::{
-    MAX_COORDINATE, NORMALIZE_EPS, NormMeta, denormalize, first_too_large, normalize_coord,
+    MAX_COORDINATE, NORMALIZE_EPS, NormMeta, denormalize, denormalize_f64, first_too_large,
+    normalize_coord, normalize_coord_f64,
 };
 pub use p3p::p3p;
 pub use pnp::{PNP_MIN_CORRESPONDENCES, pnp_ransac, refine_pnp};

@@ -77,6 +77,70 @@ pub fn normalize_coord(points: &[[f32; 3]]) -> Result<(Vec<[f32; 3]>, NormMeta)>
     Ok((normalized, NormMeta { centroid, length }))
 }
 
+/// [`normalize_coord`] of an f64 cloud, as NumPy computes it on a float64 array: the
+/// centroid is still f32 (`np.mean(…, dtype=float32)`: the f32 casts of the points summed
+/// as for an f32 cloud), and so is the radius (`np.sqrt(…, dtype=float32)` of the f64 sums of
+/// squares); the centred points and their quotient by the f32 divisor stay f64, so the
+/// normalised cloud keeps what f32 would lose of a cloud far from the origin (georeferenced
+/// scans). Same `NormMeta` and errors as [`normalize_coord`].
+///
+/// # Errors
+/// As [`normalize_coord`].
+pub fn normalize_coord_f64(points: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, NormMeta)> {
+    if points.is_empty() {
+        return Err(GeometryError::TooFewCorrespondences { needed: 1, got: 0 });
+    }
+    if let Some(index) = points.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
+        return Err(GeometryError::NonFinite {
+            input: "points",
+            index,
+        });
+    }
+    if let Some((index, &value)) = points
+        .iter()
+        .enumerate()
+        .find_map(|(i, p)| p.iter().find(|v| v.abs() > MAX_COORDINATE).map(|v| (i, v)))
+    {
+        return Err(GeometryError::CoordinateTooLarge {
+            input: "points",
+            index,
+            value,
+            bound: MAX_COORDINATE,
+        });
+    }
+    let mut sum = [0f32; 3];
+    for p in points {
+        for axis in 0..3 {
+            sum[axis] += p[axis] as f32;
+        }
+    }
+    let n = points.len() as f32;
+    let centroid = sum.map(|s| s / n);
+    let c = centroid.map(f64::from);
+    let centred: Vec<[f64; 3]> = points
+        .iter()
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        .collect();
+    let length = centred
+        .iter()
+        .map(|d| math::sqrtf((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f32))
+        .fold(0f32, f32::max);
+    let divisor = f64::from((f64::from(length) + NORMALIZE_EPS) as f32);
+    let normalized = centred.iter().map(|d| d.map(|x| x / divisor)).collect();
+    Ok((normalized, NormMeta { centroid, length }))
+}
+
+/// [`denormalize`] in f64 arithmetic, for a cloud normalised by [`normalize_coord_f64`]:
+/// `f64(p_n)·length + centroid`, so that a match far from the origin is not rounded to the
+/// f32 spacing there (3 cm at 500 km).
+pub fn denormalize_f64(points: &[[f32; 3]], meta: &NormMeta) -> Vec<[f64; 3]> {
+    let (length, centroid) = (f64::from(meta.length), meta.centroid.map(f64::from));
+    points
+        .iter()
+        .map(|p| core::array::from_fn(|axis| f64::from(p[axis]) * length + centroid[axis]))
+        .collect()
+}
+
 /// The first point with a coordinate beyond ±[`MAX_COORDINATE`], and that coordinate.
 pub fn first_too_large(points: &[[f32; 3]]) -> Option<(usize, f32)> {
     points.iter().enumerate().find_map(|(i, p)| {
@@ -97,6 +161,69 @@ pub fn denormalize(points: &[[f32; 3]], meta: &NormMeta) -> Vec<[f32; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_f64_cloud_far_from_the_origin_keeps_its_shape() {
+        // A 10 m scan 500 km out: f32 spacing there is 3 cm, f64's far below a micron.
+        let base = [500_000.0, 4_000_000.0, 120.0];
+        let pts: Vec<[f64; 3]> = (0..50)
+            .map(|i| {
+                let t = f64::from(i) * 0.2;
+                [
+                    base[0] + t,
+                    base[1] + 0.013 * t * t,
+                    base[2] + 0.5 * t.sin(),
+                ]
+            })
+            .collect();
+        let (norm, meta) = normalize_coord_f64(&pts).unwrap();
+        let narrow: Vec<[f32; 3]> = norm.iter().map(|p| p.map(|v| v as f32)).collect();
+        let back = denormalize_f64(&narrow, &meta);
+        for (a, b) in back.iter().zip(&pts) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 1e-5, "{a:?} vs {b:?}");
+            }
+        }
+        // The f32 path loses the shape: points 0.2 m apart collapse onto the 3 cm lattice
+        // (x's ulp is 0.03125 m at 500 km, y's 0.25 m at 4000 km).
+        let (n32, meta32) =
+            normalize_coord(&pts.iter().map(|p| p.map(|v| v as f32)).collect::<Vec<_>>()).unwrap();
+        let worst32 = denormalize(&n32, &meta32)
+            .iter()
+            .zip(&pts)
+            .map(|(a, b)| {
+                (0..3)
+                    .map(|k| (f64::from(a[k]) - b[k]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(worst32 > 0.01, "{worst32}");
+        assert_eq!(meta.centroid, meta32.centroid);
+        // Still the official f32 centroid and radius.
+        assert!(meta.length > 4.9 && meta.length < 5.2, "{}", meta.length);
+    }
+
+    #[test]
+    fn an_f64_cloud_of_f32_values_normalises_as_the_f32_cloud_up_to_the_last_f32_bit() {
+        let pts = [
+            [1.0f32, 2.0, 3.0],
+            [3.5, 2.25, 3.0],
+            [2.0, 4.0, 3.125],
+            [2.0, 0.0, 3.0],
+        ];
+        let wide: Vec<[f64; 3]> = pts.iter().map(|p| p.map(f64::from)).collect();
+        let (n32, m32) = normalize_coord(&pts).unwrap();
+        let (n64, m64) = normalize_coord_f64(&wide).unwrap();
+        assert_eq!(m32, m64);
+        for (a, b) in n32.iter().zip(&n64) {
+            for k in 0..3 {
+                assert!((f64::from(a[k]) - b[k]).abs() <= 1e-7, "{a:?} vs {b:?}");
+            }
+        }
+        assert!(normalize_coord_f64(&[[f64::NAN, 0.0, 0.0]]).is_err());
+        assert!(normalize_coord_f64(&[[1e19, 0.0, 0.0]]).is_err());
+        assert!(normalize_coord_f64(&[]).is_err());
+    }
 
     #[test]
     fn maps_into_the_unit_ball_and_back() {

@@ -55,14 +55,24 @@ pub fn read_image(path: &Path) -> Result<RgbImage, CliError> {
     decode_image(&bytes).map_err(|e| CliError::new(format!("image {}: {e}", path.display())))
 }
 
-/// Reads a point cloud (`.ply`, `.pcd`, `.npy`, `.xyz`/`.txt`) as f32 points.
+/// Reads a point cloud (`.ply`, `.pcd`, `.npy`, `.xyz`/`.txt`) as f64 points (the values
+/// of an f32 file exactly; the pipeline keeps f64-only values f64).
 ///
 /// # Errors
 /// [`CliError`] naming the file and the problem.
-pub fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>, CliError> {
-    let points = unicorrn_model::read_cloud_file(path)
-        .map_err(|e| CliError::new(format!("point cloud {}: {e}", path.display())))?;
-    Ok(points.iter().map(|p| p.map(|v| v as f32)).collect())
+pub fn read_cloud(path: &Path) -> Result<Vec<[f64; 3]>, CliError> {
+    unicorrn_model::read_cloud_file(path)
+        .map_err(|e| CliError::new(format!("point cloud {}: {e}", path.display())))
+}
+
+/// f32 points as f64.
+pub fn widen(points: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    points.iter().map(|p| p.map(f64::from)).collect()
+}
+
+/// Points rounded to f32, as the shared-memory protocol carries them.
+pub fn narrow(points: &[[f64; 3]]) -> Vec<[f32; 3]> {
+    points.iter().map(|p| p.map(|v| v as f32)).collect()
 }
 
 /// A query file ([`parse_query_table`]): one query per row, `x,y` (pixels) or `x,y,z`
@@ -73,7 +83,7 @@ pub enum QueryFile {
     /// Two columns.
     Pixels(Queries2d),
     /// Three columns.
-    Points(Vec<[f32; 3]>),
+    Points(Vec<[f64; 3]>),
 }
 
 /// Reads a query file (see [`QueryFile`]).
@@ -108,9 +118,7 @@ pub fn read_queries(path: &Path) -> Result<QueryFile, CliError> {
             rows.chunks_exact(2).map(|r| [r[0], r[1]]).collect(),
         ))),
         3 => Ok(QueryFile::Points(
-            rows.chunks_exact(3)
-                .map(|r| [r[0] as f32, r[1] as f32, r[2] as f32])
-                .collect(),
+            rows.chunks_exact(3).map(|r| [r[0], r[1], r[2]]).collect(),
         )),
         c => Err(named(format!(
             "rows of {c} values; expected x,y (pixels) or x,y,z (points)"

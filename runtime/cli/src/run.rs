@@ -107,7 +107,7 @@ pub(crate) fn pixel_queries(path: &Path) -> Result<Queries2d, CliError> {
     }
 }
 
-pub(crate) fn point_queries(path: &Path) -> Result<Vec<[f32; 3]>, CliError> {
+pub(crate) fn point_queries(path: &Path) -> Result<Vec<[f64; 3]>, CliError> {
     match read_queries(path)? {
         QueryFile::Points(q) => Ok(q),
         QueryFile::Pixels(_) => Err(CliError::new(format!(
@@ -250,7 +250,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
             None => Queries::SourcePoints { max: a.max_queries },
         };
         let request = Request {
-            source: Side::Cloud(&points),
+            source: Side::CloudF64(&points),
             target: image_side(&image),
             queries,
             mode: Mode::Coarse,
@@ -268,7 +268,7 @@ fn run_locate(ctx: &Context, a: &LocateArgs) -> Result<(), CliError> {
         };
         let request = Request {
             source: image_side(&image),
-            target: Side::Cloud(&points),
+            target: Side::CloudF64(&points),
             queries,
             mode: Mode::Coarse,
             settings,
@@ -313,8 +313,8 @@ fn run_register(ctx: &Context, a: &RegisterArgs) -> Result<(), CliError> {
         }
     };
     let request = Request {
-        source: Side::Cloud(&src_points),
-        target: Side::Cloud(&tgt_points),
+        source: Side::CloudF64(&src_points),
+        target: Side::CloudF64(&tgt_points),
         queries,
         mode,
         settings,
@@ -506,7 +506,7 @@ pub(crate) fn finish_locate(
 pub(crate) fn finish_register(
     ctx: &Context,
     a: &RegisterArgs,
-    (src_points, tgt_points): (&[[f32; 3]], &[[f32; 3]]),
+    (src_points, tgt_points): (&[[f64; 3]], &[[f64; 3]]),
     (src, tgt): (Prepared, Prepared),
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
@@ -536,9 +536,7 @@ pub(crate) fn finish_register(
     header[origin.0] = origin.1;
     let doc = result_json(header, set)?;
     if let Some(path) = &a.out.viz {
-        let wide =
-            |p: &[[f32; 3]]| -> Vec<[f64; 3]> { p.iter().map(|q| q.map(f64::from)).collect() };
-        let ply = viz::coloured_ply(&wide(src_points), &wide(tgt_points), set)
+        let ply = viz::coloured_ply(src_points, tgt_points, set)
             .map_err(|e| CliError::new(format!("--viz: {e}")))?;
         std::fs::write(path, ply)
             .map_err(|e| CliError::new(format!("--viz: cannot write {}: {e}", path.display())))?;

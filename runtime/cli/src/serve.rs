@@ -18,7 +18,7 @@ use unicorrn_serve::{
 
 use crate::CliError;
 use crate::args::{LocateArgs, MatchArgs, MatchMode, RegisterArgs, at_least_one, timeout_seconds};
-use crate::inputs::{read_cloud, read_image};
+use crate::inputs::{narrow, read_cloud, read_image, widen};
 use crate::model::{ModelArgs, load};
 use crate::progress::Verbosity;
 use crate::run::{
@@ -324,7 +324,7 @@ fn request_locate(
     timeout: Duration,
 ) -> Result<(), CliError> {
     let image = read_image(&a.image)?;
-    let points = read_cloud(&a.cloud)?;
+    let points = narrow(&read_cloud(&a.cloud)?);
     // Only for the document's cloud fields; the server prepares its own copy.
     let what = if a.reverse {
         InputName::SourceCloud
@@ -342,7 +342,7 @@ fn request_locate(
     let started = Instant::now();
     let reply = if a.reverse {
         let queries = match &a.queries {
-            Some(p) => point_queries(p)?,
+            Some(p) => narrow(&point_queries(p)?),
             None => {
                 evenly_spaced(&points, a.max_queries).map_err(|e| CliError::new(e.to_string()))?
             }
@@ -386,8 +386,8 @@ fn request_register(
     a: &RegisterArgs,
     timeout: Duration,
 ) -> Result<(), CliError> {
-    let src_points = read_cloud(&a.source)?;
-    let tgt_points = read_cloud(&a.target)?;
+    let src_points = narrow(&read_cloud(&a.source)?);
+    let tgt_points = narrow(&read_cloud(&a.target)?);
     let prepared = |what: InputName, p: &[[f32; 3]], path: &std::path::Path| {
         prepare_cloud(what, p, CloudRole::Registration, a.voxel_size)
             .map_err(|e| CliError::new(format!("{}: {e}", path.display())))
@@ -395,7 +395,7 @@ fn request_register(
     let src = prepared(InputName::SourceCloud, &src_points, &a.source)?;
     let tgt = prepared(InputName::TargetCloud, &tgt_points, &a.target)?;
     let queries = match &a.queries {
-        Some(p) => point_queries(p)?,
+        Some(p) => narrow(&point_queries(p)?),
         None => {
             let max = a.max_queries.unwrap_or(usize::MAX);
             evenly_spaced(&src_points, max).map_err(|e| CliError::new(e.to_string()))?
@@ -423,7 +423,7 @@ fn request_register(
     finish_register(
         ctx,
         a,
-        (&src_points, &tgt_points),
+        (&widen(&src_points), &widen(&tgt_points)),
         (src.summary(), tgt.summary()),
         (
             ("served", served_json(client, &reply)),

@@ -985,6 +985,72 @@ fn twenty_src_points(tmp: &TempDir) -> (PathBuf, Vec<[f32; 3]>) {
     (path, picked)
 }
 
+/// A georeferenced scan in an f64 NPY (500 km out, where f32 spacing is 3 cm): `register`
+/// prepares it in f64 (the library's `Side::CloudF64`), and the queries it reports are the
+/// file's own coordinates, not their f32 roundings.
+#[test]
+fn register_keeps_f64_clouds_in_f64() {
+    let tmp = TempDir::new("register-f64");
+    let shift = [500_000.123_456_f64, 4_000_000.5, 0.25];
+    let far = |name: &str| -> Vec<[f64; 3]> {
+        read_cloud_file(&modelnet(name))
+            .unwrap()
+            .iter()
+            .map(|p| [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]])
+            .collect()
+    };
+    let (src, tgt) = (far("src.ply"), far("tgt.ply"));
+    let write = |name: &str, p: &[[f64; 3]]| {
+        let flat: Vec<f64> = p.iter().flatten().copied().collect();
+        let path = tmp.path(name);
+        std::fs::write(
+            &path,
+            unicorrn_model::write_npy_f64(p.len(), 3, &flat).unwrap(),
+        )
+        .unwrap();
+        path
+    };
+    let (src_path, tgt_path) = (write("src.npy", &src), write("tgt.npy", &tgt));
+    let w = weights();
+    let args = with(
+        &[
+            "--quiet",
+            "--threads",
+            "1",
+            "register",
+            s(&src_path),
+            s(&tgt_path),
+        ],
+        &with(&tiny(&w), &["--no-cycle", "--max-queries", "25"]),
+    );
+    let rows = check_doc(&ok_json(&args), 3, 3, 25);
+    assert_eq!(rows.len(), 25);
+    let picked = unicorrn_pipeline::evenly_spaced(&src, 25).unwrap();
+    // To a few f64 ulps (serde_json's parse may miss the last bit); f32 would be 3 cm off.
+    for (r, p) in rows.iter().zip(&picked) {
+        for (a, b) in r.query.iter().zip(p) {
+            assert!((a - b).abs() < 1e-8, "{a} vs the file's {b}");
+        }
+    }
+    let (model, _, options) = library_model();
+    let response = run_request(
+        &model,
+        &Request {
+            source: Side::CloudF64(&src),
+            target: Side::CloudF64(&tgt),
+            queries: Queries::SourcePoints { max: 25 },
+            mode: Mode::Coarse,
+            settings: Settings {
+                threads: 1,
+                query_chunk: options.query_chunk,
+                ..Settings::default()
+            },
+        },
+    )
+    .unwrap();
+    assert_same_as_library(&rows, &response.matches);
+}
+
 #[test]
 fn register_equals_the_library_call() {
     let tmp = TempDir::new("register");
@@ -1019,7 +1085,8 @@ fn register_equals_the_library_call() {
             &with(&with(&tiny(&w), &["--queries", s(&queries_file)]), flags),
         );
         let doc = ok_json(&args);
-        let set = register(&model, &src, &tgt, &queries, cycle, &options).unwrap();
+        let wide: Vec<[f64; 3]> = queries.iter().map(|p| p.map(f64::from)).collect();
+        let set = register(&model, &src, &tgt, &wide, cycle, &options).unwrap();
         let rows = check_doc(&doc, 3, 3, 20);
         if cycle.is_none() {
             assert_eq!(rows.len(), 20);

@@ -36,10 +36,10 @@ fn points_mat(p: &[[f32; 3]]) -> Result<Mat, PipelineError> {
 /// frame. A finite query far enough from a small cloud overflows there: refused by name.
 fn normalise_queries(
     cloud: &PreparedCloud,
-    queries: &[[f32; 3]],
+    queries: &[[f64; 3]],
 ) -> Result<Vec<[f32; 3]>, PipelineError> {
-    points_mat(queries)?;
-    let normalised = cloud.normalize(queries);
+    check_point_queries(queries)?;
+    let normalised = cloud.normalize_f64(queries);
     if let Some(i) = normalised
         .iter()
         .position(|q| q.iter().any(|v| !v.is_finite()))
@@ -56,6 +56,23 @@ fn normalise_queries(
     Ok(normalised)
 }
 
+/// The point queries' rule (`unicorrn_protocol::rules`: finite coordinates), on f64.
+fn check_point_queries(p: &[[f64; 3]]) -> Result<(), PipelineError> {
+    if p.is_empty() {
+        return Err(PipelineError::input(
+            InputName::Queries,
+            "no query points were given",
+        ));
+    }
+    match p.iter().position(|q| q.iter().any(|v| !v.is_finite())) {
+        Some(i) => Err(PipelineError::input(
+            InputName::Queries,
+            format!("query {i} is not finite: {:?}", p[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
 fn rows3(m: &Mat) -> Vec<[f32; 3]> {
     (0..m.rows())
         .map(|i| {
@@ -64,11 +81,6 @@ fn rows3(m: &Mat) -> Vec<[f32; 3]> {
         })
         .collect()
 }
-
-fn widen3(p: &[[f32; 3]]) -> Vec<[f64; 3]> {
-    p.iter().map(|q| q.map(f64::from)).collect()
-}
-
 /// Image pixels to cloud points (img2pcd): `queries` in the image's own pixels (scaled to
 /// the network as in [`match_coarse`](crate::match_coarse)); matches in the cloud's own
 /// frame (de-normalised).
@@ -91,10 +103,10 @@ pub fn locate(
         options,
     )?;
     let out = finite::model_output(out, "the model (image → cloud)")?;
-    let matches = cloud.denormalize(&rows3(&out.corr));
+    let matches = cloud.denormalize_f64(&rows3(&out.corr));
     MatchSet {
         queries: Coords::Pixels(queries.to_f64()),
-        matches: Coords::Points(widen3(&matches)),
+        matches: Coords::Points(matches),
         confidence: out.info,
         index: (0..queries.len()).collect(),
     }
@@ -110,7 +122,7 @@ pub fn locate_reverse(
     model: &UniCorrn,
     cloud: &PreparedCloud,
     image: &PreparedImage,
-    queries: &[[f32; 3]],
+    queries: &[[f64; 3]],
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
     let normalised = normalise_queries(cloud, queries)?;
@@ -124,7 +136,7 @@ pub fn locate_reverse(
     let out = finite::model_output(out, "the model (cloud → image)")?;
     let preds = to_image_pixels(&out.corr, image.network_size(), image.original_size());
     MatchSet {
-        queries: Coords::Points(widen3(queries)),
+        queries: Coords::Points(queries.to_vec()),
         matches: Coords::Pixels(preds.iter().map(|p| p.map(f64::from)).collect()),
         confidence: out.info,
         index: (0..queries.len()).collect(),
@@ -144,7 +156,7 @@ pub fn register(
     model: &UniCorrn,
     src: &PreparedCloud,
     tgt: &PreparedCloud,
-    queries: &[[f32; 3]],
+    queries: &[[f64; 3]],
     cycle_radius: Option<f64>,
     options: &ForwardOptions,
 ) -> Result<MatchSet, PipelineError> {
@@ -157,7 +169,7 @@ pub fn register(
         options,
     )?;
     let forward = finite::model_output(forward, "the model (source cloud → target cloud)")?;
-    let matches = tgt.denormalize(&rows3(&forward.corr));
+    let matches = tgt.denormalize_f64(&rows3(&forward.corr));
     let mut kept: Vec<usize> = (0..queries.len()).collect();
     if let Some(radius) = cycle_radius {
         let back_options = ForwardOptions {
@@ -174,20 +186,30 @@ pub fn register(
         )?;
         // A NaN returned point would silently fail the radius test: refused as well.
         let back = finite::model_output(back, "the model (back from target → source)")?;
-        let returned = src.denormalize(&rows3(&back.corr));
-        // The official filter compares against the de-normalised source points.
-        let origin = src.denormalize(&normalised);
+        let returned = src.denormalize_f64(&rows3(&back.corr));
+        // The official filter compares against the de-normalised source points: in f32 for
+        // an f32 cloud (its de-normalised points are f32 values), in f64 for an f64 one.
+        let origin = src.denormalize_f64(&normalised);
         kept.retain(|&i| {
-            let d: f32 = (0..3)
-                .map(|a| (returned[i][a] - origin[i][a]).powi(2))
-                .sum::<f32>()
-                .sqrt();
-            f64::from(d) <= radius
+            let d = if src.is_wide() {
+                (0..3)
+                    .map(|a| (returned[i][a] - origin[i][a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            } else {
+                f64::from(
+                    (0..3)
+                        .map(|a| (returned[i][a] as f32 - origin[i][a] as f32).powi(2))
+                        .sum::<f32>()
+                        .sqrt(),
+                )
+            };
+            d <= radius
         });
     }
     MatchSet {
-        queries: Coords::Points(kept.iter().map(|&i| queries[i].map(f64::from)).collect()),
-        matches: Coords::Points(kept.iter().map(|&i| matches[i].map(f64::from)).collect()),
+        queries: Coords::Points(kept.iter().map(|&i| queries[i]).collect()),
+        matches: Coords::Points(kept.iter().map(|&i| matches[i]).collect()),
         confidence: kept.iter().map(|&i| forward.info[i]).collect(),
         index: kept,
     }

@@ -4,7 +4,8 @@
 //! * Inputs: [`prepare_image`] (ImageNet normalisation, bilinear resize to the network
 //!   size; 2D-2D) or [`prepare_image_2d3d`] (antialiased uint8 resize, then normalisation;
 //!   2D-3D) into a [`PreparedImage`]; [`prepare_cloud`] (unit sphere and 2 cm grid, in the
-//!   order the [`CloudRole`] needs) into a [`PreparedCloud`].
+//!   order the [`CloudRole`] needs; [`prepare_cloud_f64`] keeps f64 coordinates f64) into a
+//!   [`PreparedCloud`].
 //! * 2D↔2D: [`match_coarse`], [`match_coarse_to_fine`] (crop refinement, [`fine`]; a
 //!   [`Refinement`] picks what it refines, [`Selection`], and the sub-pixel scale) and
 //!   [`match_cycle`] (bidirectional consistency); queries are [`Queries2d`], the official
@@ -53,8 +54,8 @@ pub use pairs::{
 };
 pub use pose::{camera_pose, relative_pose, rigid_pose};
 pub use prepare::{
-    CloudRole, PreparedCloud, PreparedImage, VOXEL_SIZE, prepare_cloud, prepare_image,
-    prepare_image_2d3d,
+    CloudRole, PreparedCloud, PreparedImage, VOXEL_SIZE, prepare_cloud, prepare_cloud_f64,
+    prepare_image, prepare_image_2d3d,
 };
 pub use request::{
     CYCLE_GRID_STEP, CYCLE_RADIUS_3D, CYCLE_RADIUS_PX, MAX_POINT_QUERIES, Mode, PIXEL_GRID_STEP,

@@ -4,7 +4,9 @@
 
 use std::sync::{Arc, OnceLock};
 
-use unicorrn_geometry::{MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, voxel_coords};
+use unicorrn_geometry::{
+    MAX_COORDINATE, NormMeta, first_too_large, normalize_coord, normalize_coord_f64, voxel_coords,
+};
 use unicorrn_model::{
     CloudInput, Encoding, ImageInput, OrderSchedule, Par, RgbImage, UniCorrn,
     normalize_resize_rgb8, prepare_2d3d_rgb8,
@@ -134,6 +136,8 @@ pub struct PreparedCloud {
     /// it was made with the serialization schedule they give the cloud's side, and run the
     /// encoder otherwise.
     encoding: OnceLock<Arc<Encoding>>,
+    /// Prepared from f64 points with f64-only values: normalised and de-normalised in f64.
+    wide: bool,
 }
 
 impl PreparedCloud {
@@ -155,9 +159,46 @@ impl PreparedCloud {
     }
 
     /// Points of the normalised frame back into the cloud's own frame
-    /// (`denormalize_points_meta`: `p · length + centroid`, without the epsilon).
+    /// (`denormalize_points_meta`: `p · length + centroid`, without the epsilon, in f32).
     pub fn denormalize(&self, points: &[[f32; 3]]) -> Vec<[f32; 3]> {
         unicorrn_geometry::denormalize(points, &self.meta)
+    }
+
+    /// Points given in the cloud's own frame, in f64, normalised as the cloud was: for a
+    /// cloud prepared in f64 ([`prepare_cloud_f64`]) `(p − centroid) / divisor` in f64 and then
+    /// rounded to f32 for the model, else [`normalize`](Self::normalize) of their f32 values.
+    pub fn normalize_f64(&self, points: &[[f64; 3]]) -> Vec<[f32; 3]> {
+        if !self.wide {
+            let narrow: Vec<[f32; 3]> = points.iter().map(|p| p.map(|v| v as f32)).collect();
+            return self.normalize(&narrow);
+        }
+        let divisor =
+            f64::from((f64::from(self.meta.length) + unicorrn_geometry::NORMALIZE_EPS) as f32);
+        let c = self.meta.centroid.map(f64::from);
+        points
+            .iter()
+            .map(|p| core::array::from_fn(|a| ((p[a] - c[a]) / divisor) as f32))
+            .collect()
+    }
+
+    /// [`denormalize`](Self::denormalize) into f64 coordinates: the f32 result widened, or
+    /// for a cloud prepared in f64 the product and sum in f64, so that matches far from the
+    /// origin are not rounded to the f32 spacing there.
+    pub fn denormalize_f64(&self, points: &[[f32; 3]]) -> Vec<[f64; 3]> {
+        if self.wide {
+            unicorrn_geometry::denormalize_f64(points, &self.meta)
+        } else {
+            self.denormalize(points)
+                .iter()
+                .map(|p| p.map(f64::from))
+                .collect()
+        }
+    }
+
+    /// `true` when the cloud was normalised in f64 ([`prepare_cloud_f64`] of points not all
+    /// f32 values).
+    pub fn is_wide(&self) -> bool {
+        self.wide
     }
 
     /// What it is, for reports: its point count and normalisation.
@@ -219,16 +260,7 @@ pub fn prepare_cloud(
     role: CloudRole,
     grid_size: f64,
 ) -> Result<PreparedCloud, PipelineError> {
-    match points.len() {
-        0 => return Err(PipelineError::input(what, "the cloud has no points")),
-        1 => {
-            return Err(PipelineError::input(
-                what,
-                "the cloud has one point; matching needs at least two",
-            ));
-        }
-        _ => {}
-    }
+    check_count(what, points.len())?;
     if let Some(index) = points.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
         return Err(PipelineError::input(
             what,
@@ -261,5 +293,85 @@ pub fn prepare_cloud(
         batch,
         meta,
         encoding: OnceLock::new(),
+        wide: false,
     })
+}
+
+/// [`prepare_cloud`] of f64 points, in the precision the official code would keep them in.
+/// A cloud whose coordinates are all f32 values (every cloud read from an f32 file) is
+/// prepared exactly as [`prepare_cloud`] prepares it, as the official code prepares the f32
+/// arrays of its datasets. Any other is normalised in f64 ([`normalize_coord_f64`]: the f32
+/// centroid and radius NumPy computes, the centred points and quotients in f64) and gridded
+/// from the f64 coordinates, raw or normalised as the role says; only the model's input is
+/// rounded to f32 (`astype(np.float32)`), so cells near a boundary and georeferenced
+/// coordinates are as the official code has them.
+///
+/// # Errors
+/// As [`prepare_cloud`].
+pub fn prepare_cloud_f64(
+    what: InputName,
+    points: &[[f64; 3]],
+    role: CloudRole,
+    grid_size: f64,
+) -> Result<PreparedCloud, PipelineError> {
+    let narrow: Vec<[f32; 3]> = points.iter().map(|p| p.map(|v| v as f32)).collect();
+    let exact = points
+        .iter()
+        .zip(&narrow)
+        .all(|(p, q)| (0..3).all(|a| f64::from(q[a]) == p[a]));
+    if exact {
+        return prepare_cloud(what, &narrow, role, grid_size);
+    }
+    check_count(what, points.len())?;
+    if let Some(index) = points.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+        return Err(PipelineError::input(
+            what,
+            format!("point {index} is not finite: {:?}", points[index]),
+        ));
+    }
+    if let Some((index, value)) = points
+        .iter()
+        .enumerate()
+        .find_map(|(i, p)| p.iter().find(|v| v.abs() > MAX_COORDINATE).map(|&v| (i, v)))
+    {
+        return Err(PipelineError::input(
+            what,
+            format!(
+                "point {index} has a coordinate {value:e}, beyond the bound ±{MAX_COORDINATE:e} \
+                 (normalising the cloud would overflow)"
+            ),
+        ));
+    }
+    let (normalised, meta) =
+        normalize_coord_f64(points).map_err(PipelineError::geometry("normalising the cloud"))?;
+    if meta.length.is_nan() || meta.length <= 0.0 {
+        return Err(PipelineError::input(what, "all points coincide"));
+    }
+    let grid = match role {
+        CloudRole::Registration => voxel_coords(&normalised, grid_size),
+        CloudRole::Localisation => voxel_coords(points, grid_size),
+    }
+    .map_err(PipelineError::geometry("gridding the cloud"))?;
+    let n = normalised.len();
+    let model_points = normalised.iter().map(|p| p.map(|v| v as f32)).collect();
+    let batch = CloudInput::from_points(model_points, grid, vec![n])
+        .map_err(|e| PipelineError::input(what, e.to_string()))?;
+    Ok(PreparedCloud {
+        batch,
+        meta,
+        encoding: OnceLock::new(),
+        wide: true,
+    })
+}
+
+/// Refuses a cloud of fewer than two points.
+fn check_count(what: InputName, n: usize) -> Result<(), PipelineError> {
+    match n {
+        0 => Err(PipelineError::input(what, "the cloud has no points")),
+        1 => Err(PipelineError::input(
+            what,
+            "the cloud has one point; matching needs at least two",
+        )),
+        _ => Ok(()),
+    }
 }

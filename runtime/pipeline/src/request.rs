@@ -14,7 +14,8 @@ use crate::select::Refinement;
 use crate::{
     CloudRole, InputName, MatchSet, PipelineError, PreparedCloud, PreparedImage, Queries2d,
     VOXEL_SIZE, grid_queries, locate, locate_reverse, match_coarse, match_coarse_to_fine,
-    match_cycle, prepare_cloud, prepare_image, prepare_image_2d3d, register, sample_keypoints,
+    match_cycle, prepare_cloud, prepare_cloud_f64, prepare_image, prepare_image_2d3d, register,
+    sample_keypoints,
 };
 
 /// The official grid step of pixel queries on the source image, in its own pixels.
@@ -61,6 +62,10 @@ pub enum Side<'a> {
     },
     /// Points in the cloud's own units (e.g. metres).
     Cloud(&'a [[f32; 3]]),
+    /// Points in the cloud's own units, in double precision (as a file stores them):
+    /// prepared by [`prepare_cloud_f64`](crate::prepare_cloud_f64), in f64 unless every
+    /// value is an f32 one.
+    CloudF64(&'a [[f64; 3]]),
 }
 
 /// Where the queries are.
@@ -80,7 +85,7 @@ pub enum Queries {
         step: usize,
     },
     /// Points in the source cloud's units.
-    Points(Vec<[f32; 3]>),
+    Points(Vec<[f64; 3]>),
     /// At most `max` source points, evenly spaced in file order.
     SourcePoints {
         /// The most points to query.
@@ -215,6 +220,7 @@ impl Request<'_> {
                 Some(grid_queries(width, height, *step)?.len())
             }
             (Queries::SourcePoints { max }, Side::Cloud(points)) => Some(points.len().min(*max)),
+            (Queries::SourcePoints { max }, Side::CloudF64(points)) => Some(points.len().min(*max)),
             _ => None,
         })
     }
@@ -266,13 +272,13 @@ fn ready(
         .map(Ready::Image)
         .map_err(|e| PipelineError::Image(Box::new(e))),
         Side::Cloud(points) => {
-            let role = if other_is_image {
-                CloudRole::Localisation
-            } else {
-                CloudRole::Registration
-            };
             // Named "cloud": the side is added in front ("source cloud: point 3 …").
-            prepare_cloud(InputName::Cloud, points, role, voxel_size).map(Ready::Cloud)
+            prepare_cloud(InputName::Cloud, points, role(other_is_image), voxel_size)
+                .map(Ready::Cloud)
+        }
+        Side::CloudF64(points) => {
+            prepare_cloud_f64(InputName::Cloud, points, role(other_is_image), voxel_size)
+                .map(Ready::Cloud)
         }
     };
     prepared.map_err(|error| PipelineError::Side {
@@ -281,11 +287,20 @@ fn ready(
     })
 }
 
+/// How the official pre-processing grids a cloud next to an image or not.
+fn role(other_is_image: bool) -> CloudRole {
+    if other_is_image {
+        CloudRole::Localisation
+    } else {
+        CloudRole::Registration
+    }
+}
+
 /// At most `max` of `points`, evenly spaced in order (all of them when there are fewer).
 ///
 /// # Errors
 /// [`PipelineError::Input`] for `max = 0`.
-pub fn evenly_spaced(points: &[[f32; 3]], max: usize) -> Result<Vec<[f32; 3]>, PipelineError> {
+pub fn evenly_spaced<T: Copy>(points: &[T], max: usize) -> Result<Vec<T>, PipelineError> {
     if max == 0 {
         return Err(PipelineError::input(
             InputName::Queries,
@@ -481,10 +496,14 @@ fn pixel_queries(queries: &Queries, image: &PreparedImage) -> Result<Queries2d, 
 }
 
 /// The queries of a cloud source as points of it.
-fn point_queries(queries: &Queries, source: &Side<'_>) -> Result<Vec<[f32; 3]>, PipelineError> {
+fn point_queries(queries: &Queries, source: &Side<'_>) -> Result<Vec<[f64; 3]>, PipelineError> {
     match (queries, source) {
         (Queries::Points(q), _) => Ok(q.clone()),
-        (Queries::SourcePoints { max }, Side::Cloud(points)) => evenly_spaced(points, *max),
+        (Queries::SourcePoints { max }, Side::Cloud(points)) => Ok(evenly_spaced(points, *max)?
+            .iter()
+            .map(|p| p.map(f64::from))
+            .collect()),
+        (Queries::SourcePoints { max }, Side::CloudF64(points)) => evenly_spaced(points, *max),
         _ => Err(PipelineError::input(
             InputName::Queries,
             "pixels were given, but the source is a cloud (expected points)",

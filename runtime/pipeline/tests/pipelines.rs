@@ -11,7 +11,7 @@ use unicorrn_model::{
 use unicorrn_nn::NoProbe;
 use unicorrn_pipeline::{
     CloudRole, Coords, InputName, PipelineError, Queries2d, VOXEL_SIZE, grid_queries, match_coarse,
-    match_cycle, prepare_cloud, prepare_image, register,
+    match_cycle, prepare_cloud, prepare_cloud_f64, prepare_image, register,
 };
 use unicorrn_tensor::Mat;
 
@@ -282,7 +282,10 @@ fn cycle_filters_keep_exactly_what_returns_within_the_radius() {
         VOXEL_SIZE,
     )
     .unwrap();
-    let queries = cloud("input.src_points")[..40].to_vec();
+    let queries: Vec<[f64; 3]> = cloud("input.src_points")[..40]
+        .iter()
+        .map(|p| p.map(f64::from))
+        .collect();
     let kept_all = register(&model, &src, &tgt, &queries, None, &opts).unwrap();
     assert_eq!(kept_all.len(), 40);
     let wide = register(&model, &src, &tgt, &queries, Some(f64::INFINITY), &opts).unwrap();
@@ -290,4 +293,80 @@ fn cycle_filters_keep_exactly_what_returns_within_the_radius() {
     let tight = register(&model, &src, &tgt, &queries, Some(0.0), &opts).unwrap();
     assert!(tight.index.iter().all(|&i| i < 40));
     assert!(tight.len() < 40, "a zero radius keeps only exact returns");
+}
+
+/// The official code keeps an f64 cloud f64 through normalisation and gridding: a cloud of
+/// f32 values is prepared exactly as the f32 path prepares it, and a georeferenced copy
+/// (500 km out, where f32's spacing is 3 cm) keeps its shape in the model's input and comes
+/// back to its own coordinates, where rounding to f32 first would move points by centimetres.
+#[test]
+fn f64_clouds_are_normalised_and_gridded_in_f64() {
+    let pts = read_ply_asset("modelnet_pair/src.ply");
+    let f32_values = narrow(&pts);
+    let exact: Vec<[f64; 3]> = f32_values.iter().map(|p| p.map(f64::from)).collect();
+    for role in [CloudRole::Registration, CloudRole::Localisation] {
+        let a = prepare_cloud(InputName::SourceCloud, &f32_values, role, VOXEL_SIZE).unwrap();
+        let b = prepare_cloud_f64(InputName::SourceCloud, &exact, role, VOXEL_SIZE).unwrap();
+        assert!(!b.is_wide());
+        assert_eq!(a.batch.coord(), b.batch.coord());
+        assert_eq!(a.batch.grid(), b.batch.grid());
+        assert_eq!(a.meta, b.meta);
+    }
+
+    let far: Vec<[f64; 3]> = exact
+        .iter()
+        .map(|p| [p[0] + 500_000.123_456, p[1] + 4_000_000.5, p[2] + 0.25])
+        .collect();
+    let wide = prepare_cloud_f64(
+        InputName::SourceCloud,
+        &far,
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .unwrap();
+    assert!(wide.is_wide());
+    let rounded = prepare_cloud(
+        InputName::SourceCloud,
+        &narrow(&far),
+        CloudRole::Registration,
+        VOXEL_SIZE,
+    )
+    .unwrap();
+    let divisor = f64::from(wide.meta.length) + 1e-8;
+    let shape_error = |cloud: &unicorrn_pipeline::PreparedCloud| {
+        let c = cloud.batch.coord();
+        (1..c.len())
+            .map(|i| {
+                (0..3)
+                    .map(|a| {
+                        let want = (far[i][a] - far[0][a]) / divisor;
+                        (f64::from(c[i][a] - c[0][a]) - want).abs()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max)
+    };
+    // f32 rounding of normalised values (≤ 1) against a quantised cloud.
+    assert!(shape_error(&wide) < 1e-6, "{}", shape_error(&wide));
+    assert!(shape_error(&rounded) > 1e-3, "{}", shape_error(&rounded));
+    // The grid is the normalised f64 points' cells.
+    let (normalised, _) = unicorrn_geometry::normalize_coord_f64(&far).unwrap();
+    assert_eq!(
+        wide.batch.grid(),
+        voxel_coords(&normalised, VOXEL_SIZE).unwrap()
+    );
+    // Back to the cloud's own frame in f64: within a micron of the file's coordinates.
+    let back = wide.denormalize_f64(wide.batch.coord());
+    let worst = back
+        .iter()
+        .zip(&far)
+        .map(|(b, p)| (0..3).map(|a| (b[a] - p[a]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "{worst}");
+    // Queries given in f64 normalise to exactly the cloud's own model input.
+    assert_eq!(wide.normalize_f64(&far), wide.batch.coord());
+}
+
+fn read_ply_asset(name: &str) -> Vec<[f64; 3]> {
+    read_ply(&asset(name)).expect("sample cloud")
 }

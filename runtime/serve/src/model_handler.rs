@@ -332,7 +332,7 @@ fn queries(request: &ValidRequest<'_>, mode: Mode) -> Result<Queries, HandlerErr
                 (0..request.row_count)
                     .filter_map(|i| {
                         request.query(i, &mut q)?;
-                        Some(q)
+                        Some(q.map(f64::from))
                     })
                     .collect(),
             )

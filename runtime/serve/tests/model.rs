@@ -348,7 +348,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
             timeout,
         )
         .expect("pcd2img");
-    let local_set = locate_reverse(model, ca, lb, &point_q, o).expect("local");
+    let local_set = locate_reverse(model, ca, lb, &wide3(&point_q), o).expect("local");
     assert_same(&reply, &local_set, "pcd2img");
 
     // pcd2pcd with the cycle filter, queries every 25th source point.
@@ -360,7 +360,7 @@ fn served_answers_equal_local_pipelines_in_every_direction() {
     let reply = client
         .register(cloud_a, cloud_b, QuerySpec::Grid(25), timeout)
         .expect("pcd2pcd");
-    let local_set = register(model, ra, rb, &point_q, Some(0.5), o).expect("local");
+    let local_set = register(model, ra, rb, &wide3(&point_q), Some(0.5), o).expect("local");
     assert_same(&reply, &local_set, "pcd2pcd cycle");
 
     // img2img cycle mode with explicit queries.
@@ -526,7 +526,7 @@ fn a_served_bf16_model_equals_the_local_bf16_model() {
         .expect("pcd2pcd");
     assert_same(
         &reply,
-        &register(model, ra, rb, &point_q, None, o).expect("local"),
+        &register(model, ra, rb, &wide3(&point_q), None, o).expect("local"),
         "bf16 pcd2pcd",
     );
 }
@@ -824,4 +824,9 @@ fn the_feature_cache_drops_the_least_recently_used_within_its_budget() {
     assert_eq!(ask(b, 2, c, 3), (Miss, Hit));
     // B took A's place (A was the least recently used of A and C).
     assert_eq!(ask(b, 2, a, 1).1, Miss);
+}
+
+/// Point queries as the local pipeline takes them (f64), from the f32 the wire carries.
+fn wide3(p: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    p.iter().map(|q| q.map(f64::from)).collect()
 }
