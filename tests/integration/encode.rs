@@ -235,3 +235,81 @@ fn an_encoding_is_shareable() {
     fn shareable<T: Send + Sync + Clone>() {}
     shareable::<Encoding>();
 }
+
+/// The official batch dimension: every direction's fixture pair in one `forward_batch`,
+/// plus a cloud pair handed over as one official offset batch per side (taken apart by
+/// `PointBatch::clouds`), equal the pairs' own forwards bit for bit; a failing pair is named.
+#[test]
+fn a_batch_of_pairs_is_each_pair_alone_bit_for_bit() {
+    use unicorrn_model::BatchPair;
+    let dir = FixtureDir::from_env();
+    let fixtures = dir.directions(&DIRECTIONS);
+    let (_, model) = models().swap_remove(0);
+    let options = options(Par::threads(2));
+    let sides: Vec<(Side, Side, Mat)> = fixtures
+        .iter()
+        .map(|fx| (fx.side("src"), fx.side("tgt"), fx.mat("input.query_pos")))
+        .collect();
+    // The pcd2pcd pair's two clouds as one offset batch, then taken apart again.
+    let pcd = fixtures
+        .iter()
+        .position(|fx| fx.name() == "pcd2pcd")
+        .expect("a pcd2pcd fixture");
+    let (Side::Cloud(src_cloud), Side::Cloud(tgt_cloud)) = (&sides[pcd].0, &sides[pcd].1) else {
+        panic!("pcd2pcd has clouds on both sides")
+    };
+    let joined = {
+        let (a, b) = (src_cloud, tgt_cloud);
+        let coord = [a.coord(), b.coord()].concat();
+        let grid = [a.grid(), b.grid()].concat();
+        unicorrn_ptv3::PointBatch::from_points(coord, grid, vec![a.len(), a.len() + b.len()])
+            .expect("two valid clouds")
+    };
+    let apart = joined.clouds();
+    assert_eq!(apart.len(), 2);
+    assert_eq!((&apart[0], &apart[1]), (src_cloud, tgt_cloud));
+
+    let mut pairs: Vec<BatchPair<'_>> = sides
+        .iter()
+        .map(|(s, t, q)| BatchPair {
+            src: s.input(),
+            tgt: t.input(),
+            queries: q.as_ref(),
+        })
+        .collect();
+    pairs.push(BatchPair {
+        src: unicorrn_model::Input::Cloud(&apart[1]),
+        tgt: unicorrn_model::Input::Cloud(&apart[0]),
+        queries: sides[pcd].2.as_ref(),
+    });
+    let got = model.forward_batch(&pairs, &options).expect("batch");
+    assert_eq!(got.len(), pairs.len());
+    for (i, (p, g)) in pairs.iter().zip(&got).enumerate() {
+        let want = model
+            .forward(p.src, p.tgt, p.queries, &options, &mut NoProbe)
+            .expect("alone");
+        same(g, &want, &format!("pair {i}"));
+    }
+
+    // A joined offset batch is still refused by the one-pair forward, and a pair with
+    // queries of the wrong width is named by its index.
+    let err = model
+        .forward(
+            unicorrn_model::Input::Cloud(&joined),
+            unicorrn_model::Input::Cloud(tgt_cloud),
+            sides[pcd].2.as_ref(),
+            &options,
+            &mut NoProbe,
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("batch of 2"), "{err}");
+    let wrong = Mat::zeros(3, 4);
+    pairs[1].queries = wrong.as_ref();
+    match model.forward_batch(&pairs, &options) {
+        Err(ModelError::Pair { pair, error }) => {
+            assert_eq!(pair, 1, "{error}");
+        }
+        Err(other) => panic!("expected pair 1 to fail, got {other}"),
+        Ok(_) => panic!("expected pair 1 to fail"),
+    }
+}

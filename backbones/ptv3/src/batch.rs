@@ -205,6 +205,35 @@ impl PointBatch {
         })
     }
 
+    /// The batch's clouds, each a batch of its own (the official offset format of a
+    /// batch of `B` clouds, taken apart: the rows of cloud `b` are
+    /// `offsets[b − 1]..offsets[b]`, its grid as given, computed per cloud as the official
+    /// datasets do).
+    pub fn clouds(&self) -> Vec<PointBatch> {
+        let mut start = 0;
+        self.offsets
+            .iter()
+            .map(|&end| {
+                let rows = start..end;
+                start = end;
+                let n = rows.len();
+                let feat_cols = self.feat.cols();
+                let feat: Vec<f32> = rows
+                    .clone()
+                    .flat_map(|r| self.feat.row(r).to_vec())
+                    .collect();
+                // A valid batch's clouds are valid batches: non-empty, finite, in range.
+                PointBatch {
+                    coord: self.coord[rows.clone()].to_vec(),
+                    grid: self.grid[rows].to_vec(),
+                    offsets: alloc::vec![n],
+                    feat: Mat::from_vec(feat, n, feat_cols)
+                        .unwrap_or_else(|_| Mat::zeros(n, feat_cols)),
+                }
+            })
+            .collect()
+    }
+
     /// The model's input: the coordinates are also the features (`IN_CHANNELS = 3`).
     ///
     /// # Errors

@@ -33,6 +33,13 @@ pub enum ModelError {
         /// What is wrong with it.
         problem: String,
     },
+    /// One pair of a batch failed ([`UniCorrn::forward_batch`](crate::UniCorrn::forward_batch)).
+    Pair {
+        /// The pair's index in the batch.
+        pair: usize,
+        /// Its error.
+        error: Box<ModelError>,
+    },
 }
 
 /// The error of a module that refused its inputs, as the module returned it.
@@ -99,6 +106,7 @@ impl fmt::Display for ModelError {
             Self::Bf16(e) => write!(f, "bf16: {e}"),
             Self::Forward { module, error } => write!(f, "`{module}` forward: {error}"),
             Self::Input { input, problem } => write!(f, "input `{input}`: {problem}"),
+            Self::Pair { pair, error } => write!(f, "pair {pair} of the batch: {error}"),
         }
     }
 }
@@ -109,6 +117,7 @@ impl std::error::Error for ModelError {
             Self::Config(e) => Some(e),
             Self::Load(e) => Some(e),
             Self::Forward { error, .. } => Some(error),
+            Self::Pair { error, .. } => Some(error.as_ref()),
             Self::Bf16(_) | Self::Input { .. } => None,
         }
     }

@@ -12,7 +12,9 @@
 //!   layers ([`Precision`]); `forward` matches queries of one side ([`Input`]: an image or
 //!   a cloud) into the other for all four directions, returning [`Correspondences`] (corr
 //!   and raw confidence) and, through a probe and [`Trace`], every intermediate the
-//!   fixtures record.
+//!   fixtures record. `encode` once and `correspond` many times ([`Encoding`]);
+//!   `forward_batch` takes `B` pairs ([`BatchPair`]), the official batch dimension, each
+//!   answered as its own `forward`.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
 //! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
@@ -75,7 +77,7 @@ pub use io::{
 pub use load::{
     LoadFileError, Loaded, load_checkpoint, open_checkpoint, parameter_count, read_config,
 };
-pub use model::{Encoding, UniCorrn};
+pub use model::{BatchPair, Encoding, UniCorrn};
 pub use preprocess::{
     CLOUD_EXTENSIONS, CsvValue, NpyArray, NpyDtype, QueryTable, parse_csv_rows, parse_npy,
     parse_query_table, read_cloud_file, read_pcd, write_coloured_ply, write_csv, write_npy_f64,

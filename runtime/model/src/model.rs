@@ -22,6 +22,18 @@ use crate::timing::{Stage, StageClock, StageTimes};
 use crate::workspace::SideScratch;
 use crate::{ConfigError, ModelConfig, ModelError, Workspace};
 
+/// One pair of [`UniCorrn::forward_batch`]: the two sides and the source's queries, as
+/// [`UniCorrn::forward`] takes them.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchPair<'a> {
+    /// The side the queries are on.
+    pub src: Input<'a>,
+    /// The side they are matched into.
+    pub tgt: Input<'a>,
+    /// `(Q, 2)` network pixels or `(Q, 3)` normalised points of `src`.
+    pub queries: MatRef<'a>,
+}
+
 /// UniCorrn: one set of weights for img2img, img2pcd, pcd2img and pcd2pcd.
 ///
 /// Immutable after loading and `Sync`: one model serves many requests at once.
@@ -281,6 +293,39 @@ impl UniCorrn {
         probe: &mut dyn Probe,
     ) -> Result<(Correspondences, Trace), ModelError> {
         self.forward_observed(workspace, src, tgt, queries, options, probe, None)
+    }
+
+    /// `B` pairs in one call, the official model's batch dimension: pair `b` matches
+    /// `pairs[b].queries` of `pairs[b].src` into `pairs[b].tgt`. Each answer equals a
+    /// [`forward`](Self::forward) of its pair alone, bit for bit (queries are decoded
+    /// independently, and so are the clouds of an official offset batch, which
+    /// [`PointBatch::clouds`] takes apart). The pairs run one after another on all of
+    /// `options`' threads, in the model's kept workspace; a side met again in a later pair
+    /// of the same input is encoded again (use [`encode`](Self::encode) and
+    /// [`correspond`](Self::correspond) to keep it).
+    ///
+    /// # Errors
+    /// [`ModelError::Pair`] naming the first pair that failed, with its error; no answer is
+    /// returned then.
+    pub fn forward_batch(
+        &self,
+        pairs: &[BatchPair<'_>],
+        options: &ForwardOptions,
+    ) -> Result<Vec<Correspondences>, ModelError> {
+        self.in_kept_workspace(|ws| {
+            pairs
+                .iter()
+                .enumerate()
+                .map(|(pair, p)| {
+                    self.forward_in(ws, p.src, p.tgt, p.queries, options, &mut NoProbe)
+                        .map(|(c, _)| c)
+                        .map_err(|error| ModelError::Pair {
+                            pair,
+                            error: Box::new(error),
+                        })
+                })
+                .collect()
+        })
     }
 
     /// Frees the working memory the model keeps from its last forward (see [`Workspace`]);
@@ -924,7 +969,10 @@ fn one_cloud(cloud: &PointBatch, side: &'static str) -> Result<(), ModelError> {
         1 => Ok(()),
         n => Err(ModelError::Input {
             input: side,
-            problem: format!("expected one point cloud, found a batch of {n}"),
+            problem: format!(
+                "expected one point cloud, found a batch of {n} (take it apart with \
+                 `PointBatch::clouds` and pass the pairs to `UniCorrn::forward_batch`)"
+            ),
         }),
     }
 }
