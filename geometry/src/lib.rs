@@ -9,6 +9,14 @@
 //!   optional scale) and [`rigid_ransac`].
 //! * Camera pose (2-D ↔ 3-D): [`p3p`] (Lambda Twist), [`pnp_ransac`] with Gauss-Newton
 //!   refinement ([`refine_pnp`]), for a pinhole [`Intrinsics`].
+//! * The official benchmarks' RANSACs, to reproduce their numbers: [`rigid_ransac_open3d`]
+//!   (Open3D's `registration_ransac_based_on_correspondence`: samples with replacement,
+//!   nearest-neighbour fitness between the clouds, ties broken by RMSE, no refit;
+//!   [`evaluate_registration_open3d`] is its score) and [`pnp_ransac_opencv`] (OpenCV's
+//!   `solvePnPRansac` with `SOLVEPNP_P3P`: 4-point samples, inlier count, the adaptive
+//!   [`opencv_ransac_update_num_iters`], a refit on the inliers), plus the pcd2img benchmark's
+//!   pixel clamping ([`pcd2img_pixel`]). They differ from our own estimators above, which are
+//!   LO-RANSAC with MSAC scoring and order-invariant.
 //! * Two views (2-D ↔ 2-D): [`fundamental_eight_point`] / [`fundamental_ransac`]
 //!   (normalised 8-point), [`essential_five_point`] (Stewénius–Nistér) inside
 //!   [`essential_ransac`], [`recover_pose`] by cheirality, [`refine_relative_pose`] on the
@@ -69,10 +77,13 @@ mod grid;
 mod homography;
 mod intrinsics;
 mod kabsch;
+mod kdtree;
 mod linalg;
 mod math;
 pub mod metrics;
 mod normalize;
+mod open3d_ransac;
+mod opencv_pnp;
 mod p3p;
 mod pnp;
 mod point;
@@ -96,6 +107,14 @@ pub use intrinsics::Intrinsics;
 pub use kabsch::{kabsch, umeyama};
 pub use normalize::{
     MAX_COORDINATE, NORMALIZE_EPS, NormMeta, denormalize, first_too_large, normalize_coord,
+};
+pub use open3d_ransac::{
+    Open3dRansacEstimate, Open3dRansacOptions, Open3dScore, evaluate_registration_open3d,
+    rigid_ransac_open3d,
+};
+pub use opencv_pnp::{
+    OPENCV_P3P_MODEL_POINTS, OpencvPnpEstimate, OpencvPnpOptions, opencv_ransac_update_num_iters,
+    pcd2img_pixel, pcd2img_pixel_index, pnp_ransac_opencv,
 };
 pub use p3p::p3p;
 pub use pnp::{PNP_MIN_CORRESPONDENCES, pnp_ransac, refine_pnp};

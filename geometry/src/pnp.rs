@@ -1,7 +1,7 @@
 //! Camera pose from 2-D ↔ 3-D correspondences: P3P inside RANSAC with a pixel threshold,
-//! then Gauss-Newton on the reprojection error of all inliers (the OpenCV
-//! `solvePnPRansac(SOLVEPNP_P3P)` pipeline of the official 2D-3D benchmarks, plus the
-//! refinement).
+//! then Gauss-Newton on the reprojection error of all inliers. The same model as OpenCV's
+//! `solvePnPRansac(SOLVEPNP_P3P)` of the official 2D-3D benchmarks, but our own search
+//! (LO-RANSAC, MSAC, cheirality); [`crate::pnp_ransac_opencv`] reproduces OpenCV's.
 
 use alloc::vec::Vec;
 use glam::{DVec2, DVec3};
@@ -26,8 +26,10 @@ const REFINE_ITERATIONS: usize = 20;
 /// The camera pose (world → camera, `x_cam = R·X + t`) that projects the most `world[i]`
 /// within `options.threshold` pixels of `pixels[i]`, refined on all of them.
 ///
-/// The official 2D-3D protocol is `RansacOptions { threshold: 8.0, confidence: 1.0,
-/// max_iterations: 50_000, .. }` ([`crate::metrics::TWO_D_THREE_D`]).
+/// [`crate::metrics::TWO_D_THREE_D`] runs it at the official 8 px for all 50 000 iterations
+/// (confidence 1). The official scripts' OpenCV call leaves the confidence at its default
+/// 0.99 and so stops adaptively: [`crate::pnp_ransac_opencv`] with
+/// [`crate::OpencvPnpOptions::OFFICIAL`] reproduces it.
 ///
 /// # Errors
 /// Length mismatch, fewer than [`PNP_MIN_CORRESPONDENCES`], NaN, invalid intrinsics or
@@ -111,7 +113,7 @@ fn cost(px: &[DVec2], w: &[DVec3], idx: &[usize], k: &Intrinsics, pose: &RigidTr
         .sum()
 }
 
-fn gauss_newton(
+pub(crate) fn gauss_newton(
     px: &[DVec2],
     w: &[DVec3],
     idx: &[usize],

@@ -1,6 +1,8 @@
 //! Robust rigid registration of 3-D ↔ 3-D correspondences: RANSAC over 3-point Kabsch fits,
-//! inliers by Euclidean distance (Open3D's `registration_ransac_based_on_correspondence` with
-//! point-to-point estimation), then a least-squares polish on all inliers.
+//! inliers by the Euclidean distance of each correspondence, then a least-squares polish on
+//! all inliers. The same model as Open3D's `registration_ransac_based_on_correspondence` with
+//! point-to-point estimation, but not its search: [`crate::rigid_ransac_open3d`] reproduces
+//! that one (the official benchmarks') and lists the differences.
 
 use alloc::vec::Vec;
 use glam::DVec3;
@@ -15,9 +17,10 @@ use crate::transform::RigidTransform;
 /// Finds the rigid transform mapping `source[i]` onto `target[i]` for as many `i` as possible:
 /// inliers are pairs with `‖R·source[i] + t − target[i]‖ ≤ options.threshold` (metres).
 ///
-/// The official 3DMatch protocol is `RansacOptions { threshold: 0.05, confidence: 1.0,
+/// The official 3DMatch settings are `RansacOptions { threshold: 0.05, confidence: 1.0,
 /// max_iterations: 50_000, .. }` with `source` = predicted target-cloud points and
-/// `target` = the source-cloud queries (it estimates `tgt2src`).
+/// `target` = the source-cloud queries (it estimates `tgt2src`); to reproduce the official
+/// estimator itself use [`crate::rigid_ransac_open3d`].
 ///
 /// # Errors
 /// Length, count (< 3) and NaN errors as [`crate::kabsch`]; `CoincidentPoints` /
