@@ -24,7 +24,8 @@
 //!   for planar scenes.
 //! * Pre-processing: [`voxel_coords`] (the official `GridSample`), [`normalize_coord`] /
 //!   [`denormalize`] (unit-sphere normalisation).
-//! * Metrics: [`metrics`] (IR, FMR, RR, RRE/RTE, pose AUC, the per-scene 2D-3D recall).
+//! * Metrics: [`metrics`] (IR, FMR, RR, RRE/RTE, pose AUC, the per-scene 2D-3D recall, the
+//!   ModelNet chamfer distance).
 //! * Building blocks: [`RigidTransform`], [`Similarity`], [`Intrinsics`], [`RansacOptions`]
 //!   / [`RansacEstimate`], [`SplitMix64`], [`GeometryError`], and the input traits
 //!   [`Point2`] / [`Point3`] (f32 or f64 arrays, glam vectors).

@@ -1,6 +1,11 @@
 //! The benchmark metrics exactly as the official UniCorrn evaluation scripts define them
-//! (`benchmarks/evaluate_3d3d.py`, `evaluate_2d3d_{7Scenes,rgbdscenes}.py`,
-//! `{megadepth,scannet}_benchmark.py`, `benchmarks/utils.py`), with one documented fix.
+//! (`benchmarks/evaluate_3d3d.py`, `evaluate_3d3d_modelnet.py`,
+//! `evaluate_2d3d_{7Scenes,rgbdscenes}.py`, `{megadepth,scannet}_benchmark.py`,
+//! `benchmarks/utils.py`), with one documented fix.
+//!
+//! ModelNet ([`modelnet_chamfer_distance`], [`ModelNetErrors`], [`summarize_modelnet`]) uses
+//! the same RRE/RTE formulas as 3DMatch, against `tgt2src`, but averages them over every
+//! registered pair, with no registration recall and no success filter.
 //!
 //! # The RRE/RTE difference
 //! The official 3DMatch script reports `mean(relative_re[bool(success_registration)])`, where
@@ -203,7 +208,9 @@ pub struct RegistrationProtocol {
 }
 
 /// 3DMatch / 3DLoMatch (`evaluate_3d3d.py`): IR at 10 cm, FMR at IR ≥ 5 %, Open3D RANSAC at
-/// 5 cm running all 50 000 iterations, RR at RMSE < 0.2 m.
+/// 5 cm running all 50 000 iterations, RR at RMSE < 0.2 m. `ransac` holds those settings for
+/// our [`crate::rigid_ransac`]; Open3D's estimator itself is [`crate::rigid_ransac_open3d`]
+/// with [`crate::Open3dRansacOptions::OFFICIAL`] (also the ModelNet benchmark's).
 pub const THREEDMATCH: RegistrationProtocol = RegistrationProtocol {
     inlier_radius: 0.10,
     min_inlier_ratio: 0.05,
@@ -217,7 +224,10 @@ pub const THREEDMATCH: RegistrationProtocol = RegistrationProtocol {
 };
 
 /// 7-Scenes and RGB-D Scenes v2 (`evaluate_2d3d_*.py`): IR at 5 cm, FMR at IR ≥ 10 %, P3P
-/// RANSAC at 8 px with 50 000 iterations, RR at RMSE < 0.1 m.
+/// RANSAC at 8 px with at most 50 000 iterations, RR at RMSE < 0.1 m. `ransac` runs our
+/// [`crate::pnp_ransac`] for all 50 000 (confidence 1); the official OpenCV call keeps its
+/// default confidence 0.99 and stops adaptively, as [`crate::pnp_ransac_opencv`] with
+/// [`crate::OpencvPnpOptions::OFFICIAL`] does.
 pub const TWO_D_THREE_D: RegistrationProtocol = RegistrationProtocol {
     inlier_radius: 0.05,
     min_inlier_ratio: 0.10,
@@ -381,6 +391,122 @@ pub fn summarize_2d3d<K: Ord>(
     }
 }
 
+/// The official ModelNet chamfer distance (`chamfer_distance` in
+/// `benchmarks/evaluate_3d3d_modelnet.py`) of an estimated `tgt2src` transform.
+///
+/// `raw` is the complete model cloud, in the source frame (the source cloud is a crop of it;
+/// the target a crop moved by the inverse of `tgt2src_gt`). Both crops are mapped into that
+/// frame by the estimate — the source by `pred ∘ tgt2src_gt⁻¹`, the target by `pred` — and
+///
+/// `CD = mean_{s ∈ source} min_{r ∈ raw} ‖s′ − r‖² + mean_{t ∈ target} min_{r ∈ raw} ‖t′ − r‖²`:
+///
+/// *squared* distances, one direction each (crop → raw, never raw → crop), each averaged
+/// over its crop, the two means summed. A perfect estimate leaves only the sampling distance
+/// between the crops and the raw cloud (0 when they are subsets of it, as in ModelNet).
+///
+/// Nearest neighbours are found by brute force in f64: the ModelNet clouds have ~700–1 000
+/// points, so a pair costs ~2·10⁶ distances.
+///
+/// # Errors
+/// [`GeometryError::TooFewCorrespondences`] for an empty cloud; [`GeometryError::NonFinite`].
+pub fn modelnet_chamfer_distance<P: Point3>(
+    source: &[P],
+    target: &[P],
+    raw: &[P],
+    tgt2src_gt: &RigidTransform,
+    pred: &RigidTransform,
+) -> Result<f64> {
+    for len in [source.len(), target.len(), raw.len()] {
+        if len == 0 {
+            return Err(GeometryError::TooFewCorrespondences { needed: 1, got: 0 });
+        }
+    }
+    let src = finite3(source, "source")?;
+    let tgt = finite3(target, "target")?;
+    let raw = finite3(raw, "raw")?;
+    let src_to_raw = pred.compose(&tgt2src_gt.inverse());
+    let mean_nearest_sq = |cloud: &[DVec3], t: &RigidTransform| {
+        let sum: f64 = cloud
+            .iter()
+            .map(|p| {
+                let q = t.apply(*p);
+                raw.iter()
+                    .map(|r| (q - *r).length_squared())
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum();
+        sum / cloud.len() as f64
+    };
+    Ok(mean_nearest_sq(&src, &src_to_raw) + mean_nearest_sq(&tgt, pred))
+}
+
+/// One ModelNet / ModelLoNet pair's errors, as `evaluate_3d3d_modelnet.py` records them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelNetErrors {
+    /// Relative rotation error against `tgt2src`, degrees (the same formula as 3DMatch).
+    pub rre_deg: f64,
+    /// Relative translation error against `tgt2src`, in the clouds' units.
+    pub rte: f64,
+    /// [`modelnet_chamfer_distance`].
+    pub chamfer: f64,
+}
+
+impl ModelNetErrors {
+    /// The errors of the estimated `tgt2src` transform `pred`.
+    ///
+    /// # Errors
+    /// As [`modelnet_chamfer_distance`].
+    pub fn new<P: Point3>(
+        source: &[P],
+        target: &[P],
+        raw: &[P],
+        tgt2src_gt: &RigidTransform,
+        pred: &RigidTransform,
+    ) -> Result<Self> {
+        Ok(Self {
+            rre_deg: rotation_error_deg(&tgt2src_gt.rotation, &pred.rotation),
+            rte: translation_error(tgt2src_gt.translation, pred.translation),
+            chamfer: modelnet_chamfer_distance(source, target, raw, tgt2src_gt, pred)?,
+        })
+    }
+}
+
+/// Benchmark-level ModelNet numbers: plain means over the registered pairs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SummaryModelNet {
+    /// Mean RRE, degrees.
+    pub rre_deg: f64,
+    /// Mean RTE.
+    pub rte: f64,
+    /// Mean chamfer distance.
+    pub chamfer: f64,
+}
+
+/// Aggregates as `evaluate_3d3d_modelnet.py`: the unweighted means of RRE, RTE and CD over
+/// every pair that was registered; NaN for no pairs.
+///
+/// Unlike 3DMatch ([`summarize_3d3d`]) there is no registration recall and no success filter:
+/// failed registrations count with their full error. The script's gate
+/// (`num_correspondences >= queries_raw.shape[0] * 0.2`) compares the number of cycle-matched
+/// correspondences with itself (`queries_raw` holds only the matched queries), so it always
+/// passes and every pair is registered — with fewer than 3 correspondences Open3D returns the
+/// identity, which is then scored.
+pub fn summarize_modelnet(pairs: &[ModelNetErrors]) -> SummaryModelNet {
+    let n = pairs.len() as f64;
+    let mean = |f: fn(&ModelNetErrors) -> f64| {
+        if pairs.is_empty() {
+            f64::NAN
+        } else {
+            pairs.iter().map(f).sum::<f64>() / n
+        }
+    };
+    SummaryModelNet {
+        rre_deg: mean(|p| p.rre_deg),
+        rte: mean(|p| p.rte),
+        chamfer: mean(|p| p.chamfer),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -494,5 +620,63 @@ mod tests {
         assert!((s.inlier_ratio - 0.3).abs() < 1e-12); // (0.1 + 0.5) / 2
         assert!((s.feature_matching_recall - 0.75).abs() < 1e-12); // (0.5 + 1) / 2
         assert!((s.registration_recall - 0.25).abs() < 1e-12); // (0.5 + 0) / 2
+    }
+    #[test]
+    fn modelnet_chamfer_matches_a_hand_computed_case() {
+        // gt tgt2src: a quarter turn about z; the target crop is the raw crop turned back.
+        let gt = RigidTransform::new(
+            DMat3::from_rotation_z(core::f64::consts::FRAC_PI_2),
+            DVec3::ZERO,
+        );
+        let raw = [
+            [0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.1, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [5.0, 5.0, 5.0], // in no crop: raw → crop distances are not part of the CD
+        ];
+        let source = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let target = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]; // gt⁻¹ of (0,0,0), (0,1,0)
+        let cd = |pred: &RigidTransform| {
+            modelnet_chamfer_distance(&source, &target, &raw, &gt, pred).expect("cd")
+        };
+        assert!(cd(&gt).abs() < 1e-24);
+        // pred = shift by d = (0.1, 0, 0) after gt. Source: s + d lands on raw points (0).
+        // Target: (0.1, 0, 0) on raw, (0.1, 1, 0) at squared distance 0.01 from (0, 1, 0):
+        // mean 0.005. CD = 0 + 0.005 (squared: unsquared distances would give 0.05).
+        let shift = RigidTransform::new(DMat3::IDENTITY, DVec3::new(0.1, 0.0, 0.0));
+        let pred = shift.compose(&gt);
+        assert!((cd(&pred) - 0.005).abs() < 1e-12, "{}", cd(&pred));
+        // Composing gt⁻¹ on the other side would move the source by R⁻¹·d = (0, −0.1, 0)
+        // and give 0.015: the order is pred ∘ gt⁻¹.
+        let e = ModelNetErrors::new(&source, &target, &raw, &gt, &pred).expect("errors");
+        assert!(e.rre_deg.abs() < 1e-6 && (e.rte - 0.1).abs() < 1e-12);
+        assert!(matches!(
+            modelnet_chamfer_distance(&source, &target, &raw[..0], &gt, &pred),
+            Err(GeometryError::TooFewCorrespondences { .. })
+        ));
+        let mut nan = raw;
+        nan[2][1] = f64::NAN;
+        assert_eq!(
+            modelnet_chamfer_distance(&source, &target, &nan, &gt, &pred),
+            Err(GeometryError::NonFinite {
+                input: "raw",
+                index: 2
+            })
+        );
+    }
+
+    #[test]
+    fn modelnet_summary_is_a_plain_mean() {
+        let e = |rre_deg, rte, chamfer| ModelNetErrors {
+            rre_deg,
+            rte,
+            chamfer,
+        };
+        let s = summarize_modelnet(&[e(1.0, 0.1, 0.01), e(179.0, 2.0, 0.5)]);
+        assert_eq!(s.rre_deg, 90.0);
+        assert!((s.rte - 1.05).abs() < 1e-15 && (s.chamfer - 0.255).abs() < 1e-15);
+        assert!(summarize_modelnet(&[]).chamfer.is_nan());
     }
 }
