@@ -188,6 +188,21 @@ pub enum MatchMode {
     Cycle,
 }
 
+/// Which RANSAC turns the matches into a pose.
+#[derive(ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RansacKind {
+    /// Ours: LO-RANSAC with MSAC scoring and a least-squares refit on the inliers, seeded and
+    /// independent of the matches' order.
+    #[default]
+    Ours,
+    /// As the official benchmarks run it, to reproduce the paper's numbers: Open3D's
+    /// correspondence RANSAC for `register` (3 per sample, all 50 000 hypotheses, ranked by
+    /// fitness then RMSE, no refit), OpenCV's `solvePnPRansac` for `locate` (P3P samples,
+    /// confidence 0.99, 50 000 iterations at most, a refit on the inliers; `--reverse` clamps
+    /// the predicted pixels to the image first, as the pcd2img benchmark does).
+    Official,
+}
+
 /// The official coarse-to-fine variants' knobs, and keypoint selection (shared by
 /// `match` and `match-pairs`).
 #[derive(Args, Debug, Clone)]
@@ -321,6 +336,9 @@ pub struct LocateArgs {
     /// RANSAC inlier threshold in pixels for the camera pose.
     #[arg(long, value_name = "PX", default_value_t = 8.0, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
+    /// The camera pose's RANSAC: ours, or the official benchmarks' OpenCV one.
+    #[arg(long, value_enum, default_value_t = RansacKind::Ours)]
+    pub ransac: RansacKind,
     /// Model and run options.
     #[command(flatten)]
     pub run: RunArgs,
@@ -364,6 +382,9 @@ pub struct RegisterArgs {
     /// RANSAC inlier threshold for the transform, in the clouds' units.
     #[arg(long, value_name = "D", default_value_t = 0.05, value_parser = positive_f64, allow_hyphen_values = true)]
     pub threshold: f64,
+    /// The transform's RANSAC: ours, or the official benchmarks' Open3D one.
+    #[arg(long, value_enum, default_value_t = RansacKind::Ours)]
+    pub ransac: RansacKind,
     /// Model and run options.
     #[command(flatten)]
     pub run: RunArgs,

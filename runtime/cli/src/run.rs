@@ -3,7 +3,10 @@
 use std::path::Path;
 
 use serde_json::{Value, json};
-use unicorrn_geometry::RansacOptions;
+use unicorrn_geometry::{
+    Open3dRansacOptions, OpencvPnpOptions, RansacEstimate, RansacOptions, pnp_ransac_opencv,
+    rigid_ransac_open3d,
+};
 use unicorrn_model::RgbImage;
 use unicorrn_pipeline::{
     CYCLE_GRID_STEP, Coords, MatchSet, Mode, PIXEL_GRID_STEP, PipelineError, Prepared, Queries,
@@ -12,7 +15,7 @@ use unicorrn_pipeline::{
 };
 
 use crate::args::{
-    Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, OutputArgs,
+    Cli, Command, DownloadArgs, InfoArgs, LocateArgs, MatchArgs, MatchMode, OutputArgs, RansacKind,
     RegisterArgs, RunArgs,
 };
 use crate::inputs::{QueryFile, read_cloud, read_image, read_queries};
@@ -400,8 +403,8 @@ fn check_finite(set: &MatchSet, origin: &str) -> Result<(), CliError> {
 }
 
 /// A pose estimate as JSON, or `{"error": …}` when it failed or is not finite.
-fn pose_or_error<T>(
-    estimate: Result<T, PipelineError>,
+fn pose_or_error<T, E: std::fmt::Display>(
+    estimate: Result<T, E>,
     finite: impl Fn(&T) -> bool,
     json_of: impl Fn(&T) -> Value,
 ) -> Value {
@@ -490,15 +493,69 @@ pub(crate) fn finish_locate(
     });
     header[origin.0] = origin.1;
     if let Some(k) = &a.intrinsics {
-        let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
-        header["pose"] = pose_or_error(
-            camera_pose(set, k, &ransac),
-            |e| finite_transform(&e.model),
-            |e| pose_json("camera from cloud: x_cam = R X + t", e),
-        );
+        let meaning = "camera from cloud: x_cam = R X + t";
+        header["pose"] = match a.ransac {
+            RansacKind::Ours => {
+                let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+                pose_or_error(
+                    camera_pose(set, k, &ransac),
+                    |e| finite_transform(&e.model),
+                    |e| pose_json(meaning, e),
+                )
+            }
+            RansacKind::Official => pose_or_error(
+                official_camera_pose(set, k, (image.width, image.height), a),
+                |e| finite_transform(&e.model),
+                |e| official_json(pose_json(meaning, e), OFFICIAL_PNP),
+            ),
+        };
     }
     finish_picture(ctx, &a.out, header, set, || {
         viz::matches_on_image(image, set)
+    })
+}
+
+/// What `--ransac official` ran, said in the pose's JSON.
+const OFFICIAL_PNP: &str = "official: OpenCV solvePnPRansac as the 2D-3D benchmarks call it \
+    (P3P samples, 8 px default, confidence 0.99, 50000 iterations at most, refit on the inliers)";
+const OFFICIAL_RIGID: &str = "official: Open3D registration_ransac_based_on_correspondence as \
+    the 3D-3D benchmarks call it (3 per sample, 50000 hypotheses, fitness then RMSE, no refit)";
+
+/// A pose's JSON with the `ransac` it came from.
+fn official_json(mut pose: Value, what: &str) -> Value {
+    pose["ransac"] = what.into();
+    pose
+}
+
+/// `locate --ransac official`: OpenCV's `solvePnPRansac` on the matches, pixels of a
+/// cloud → image match clamped to the image first (`[0, W − 1] × [0, H − 1]`, the pcd2img
+/// benchmark's clamp).
+fn official_camera_pose(
+    set: &MatchSet,
+    k: &unicorrn_geometry::Intrinsics,
+    (width, height): (usize, usize),
+    a: &LocateArgs,
+) -> Result<RansacEstimate<unicorrn_geometry::RigidTransform>, String> {
+    let options = OpencvPnpOptions::OFFICIAL
+        .with_reprojection_error(a.threshold)
+        .with_seed(a.run.seed);
+    let (pixels, world): (Vec<[f64; 2]>, &[[f64; 3]]) = match (&set.queries, &set.matches) {
+        (Coords::Pixels(p), Coords::Points(w)) => (p.clone(), w),
+        (Coords::Points(w), Coords::Pixels(p)) => {
+            let (w_max, h_max) = (width as f64 - 1.0, height as f64 - 1.0);
+            let clamped = p
+                .iter()
+                .map(|&[x, y]| [x.clamp(0.0, w_max), y.clamp(0.0, h_max)])
+                .collect();
+            (clamped, w)
+        }
+        _ => return Err("a camera pose needs pixels on one side and points on the other".into()),
+    };
+    let e = pnp_ransac_opencv(&pixels, world, k, &options).map_err(|e| e.to_string())?;
+    Ok(RansacEstimate {
+        model: e.pose,
+        inliers: e.inliers,
+        iterations: e.iterations,
     })
 }
 
@@ -511,13 +568,50 @@ pub(crate) fn finish_register(
     (origin, seconds): (Origin, f64),
     set: &MatchSet,
 ) -> Result<(), CliError> {
-    let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
     check_finite(set, origin.0)?;
-    let pose = pose_or_error(
-        rigid_pose(set, &ransac),
-        |e| finite_transform(&e.model),
-        |e| pose_json("target from source: x_tgt = R x_src + t", e),
-    );
+    let meaning = "target from source: x_tgt = R x_src + t";
+    let pose = match a.ransac {
+        RansacKind::Ours => {
+            let ransac = RansacOptions::new(a.threshold).with_seed(a.run.seed);
+            pose_or_error(
+                rigid_pose(set, &ransac),
+                |e| finite_transform(&e.model),
+                |e| pose_json(meaning, e),
+            )
+        }
+        RansacKind::Official => {
+            let options = Open3dRansacOptions::new(a.threshold)
+                .with_ransac_n(3)
+                .with_max_iteration(50_000)
+                .with_confidence(1.0)
+                .with_seed(a.run.seed);
+            let estimate = match (&set.queries, &set.matches) {
+                (Coords::Points(src), Coords::Points(tgt)) => {
+                    rigid_ransac_open3d(src, tgt, &options).map_err(|e| e.to_string())
+                }
+                _ => Err("register's matches are not points".to_owned()),
+            };
+            pose_or_error(
+                estimate.map(|e| {
+                    (
+                        RansacEstimate {
+                            model: e.transform,
+                            inliers: e.inliers,
+                            iterations: e.iterations,
+                        },
+                        e.score,
+                    )
+                }),
+                |(e, _)| finite_transform(&e.model),
+                |(e, score)| {
+                    let mut v = official_json(pose_json(meaning, e), OFFICIAL_RIGID);
+                    v["fitness"] = score.fitness.into();
+                    v["inlier_rmse"] = score.inlier_rmse.into();
+                    v
+                },
+            )
+        }
+    };
     if let Some(n) = pose.get("num_inliers") {
         ctx.say(format!(
             "transform with {n} inliers of {} matches",

@@ -879,6 +879,126 @@ fn locate_and_register_write_well_formed_results() {
     assert!(reg["pose"].is_object(), "{}", reg["pose"]);
 }
 
+/// `--ransac official`: `register` runs Open3D's correspondence RANSAC (all 50 000
+/// hypotheses, no refit) and `locate` OpenCV's `solvePnPRansac` (with `--reverse`, on the
+/// predicted pixels clamped to the image), each giving what the library's function gives on
+/// the document's own matches with the run's seed.
+#[test]
+fn the_official_ransacs_pose_the_matches_as_the_library_does() {
+    use unicorrn_geometry::{
+        Intrinsics, Open3dRansacOptions, OpencvPnpOptions, pnp_ransac_opencv, rigid_ransac_open3d,
+    };
+    let (a, _) = photos();
+    let w = weights();
+    let (src, tgt) = (modelnet("src.ply"), modelnet("tgt.ply"));
+    let run = ["--quiet", "--threads", "1"];
+    let reg = ok_json(&with(
+        &run,
+        &with(
+            &[
+                "register",
+                s(&src),
+                s(&tgt),
+                "--max-queries",
+                "200",
+                "--no-cycle",
+            ],
+            &with(&tiny(&w), &["--ransac", "official", "--seed", "5"]),
+        ),
+    ));
+    let rows = check_doc(&reg, 3, 3, 200);
+    let pose = &reg["pose"];
+    assert!(
+        pose["ransac"].as_str().unwrap().starts_with("official"),
+        "{pose}"
+    );
+    assert_eq!(pose["iterations"], 50_000, "no early stop");
+    let src_pts: Vec<[f64; 3]> = rows
+        .iter()
+        .map(|r| [r.query[0], r.query[1], r.query[2]])
+        .collect();
+    let tgt_pts: Vec<[f64; 3]> = rows
+        .iter()
+        .map(|r| [r.matched[0], r.matched[1], r.matched[2]])
+        .collect();
+    let options = Open3dRansacOptions::new(0.05)
+        .with_ransac_n(3)
+        .with_max_iteration(50_000)
+        .with_confidence(1.0)
+        .with_seed(5);
+    // The document's coordinates went through JSON text: equal to a few ulps.
+    let same_rotation = |got: &Value, want: [[f64; 3]; 3]| {
+        let got = json_m3(got);
+        for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
+            assert!(close(*g, *w, 1e-9), "rotation {got:?} vs {want:?}");
+        }
+    };
+    let want = rigid_ransac_open3d(&src_pts, &tgt_pts, &options).unwrap();
+    same_rotation(&pose["rotation"], want.transform.rotation_rows());
+    assert!(close(
+        pose["fitness"].as_f64().unwrap(),
+        want.score.fitness,
+        1e-12
+    ));
+    assert_eq!(pose["num_inliers"], want.inliers.len());
+
+    let k = Intrinsics::new(500.0, 500.0, 320.0, 236.0).unwrap();
+    let rev = ok_json(&with(
+        &run,
+        &with(
+            &[
+                "locate",
+                "--reverse",
+                s(&a),
+                s(&src),
+                "--max-queries",
+                "200",
+            ],
+            &with(
+                &tiny(&w),
+                &[
+                    "--intrinsics",
+                    "500,500,320,236",
+                    "--ransac",
+                    "official",
+                    "--seed",
+                    "5",
+                ],
+            ),
+        ),
+    ));
+    let rows = check_doc(&rev, 3, 2, 200);
+    let pose = &rev["pose"];
+    let world: Vec<[f64; 3]> = rows
+        .iter()
+        .map(|r| [r.query[0], r.query[1], r.query[2]])
+        .collect();
+    let pixels: Vec<[f64; 2]> = rows
+        .iter()
+        .map(|r| {
+            [
+                r.matched[0].clamp(0.0, 639.0),
+                r.matched[1].clamp(0.0, 471.0),
+            ]
+        })
+        .collect();
+    let options = OpencvPnpOptions::OFFICIAL
+        .with_reprojection_error(8.0)
+        .with_seed(5);
+    match pnp_ransac_opencv(&pixels, &world, &k, &options) {
+        Ok(want) => {
+            assert!(
+                pose["ransac"].as_str().unwrap().starts_with("official"),
+                "{pose}"
+            );
+            same_rotation(&pose["rotation"], want.pose.rotation_rows());
+            assert_eq!(pose["iterations"], want.iterations);
+        }
+        // The tiny model's random matches may admit no pose: then the document says why.
+        Err(e) => assert_eq!(pose["error"], e.to_string(), "{pose}"),
+    }
+}
+
 /// `doc`, a coarse `match` of the images `a` and `b` on the 64-pixel grid, holds what
 /// `match_coarse` of the library's `model` gives.
 fn assert_grid_match_as_library(
