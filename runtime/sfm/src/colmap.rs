@@ -290,13 +290,7 @@ impl ColmapDatabase {
             return Err(SfmError::AlreadyExists { path });
         }
         let conn = Connection::open(&path).map_err(|e| sql(&path, "creating the database", e))?;
-        let db = Self {
-            conn,
-            path,
-            cameras: HashSet::new(),
-            images: HashMap::new(),
-            names: HashMap::new(),
-        };
+        let db = Self::over(conn, path);
         // The schema and its version are part of the one transaction: a run that stops
         // before `finish` leaves an empty file.
         db.conn
@@ -307,7 +301,9 @@ impl ColmapDatabase {
         Ok(db)
     }
 
-    /// An existing database (one this crate or COLMAP wrote), to add to: a resumed run.
+    /// An existing database (one this crate or COLMAP wrote), to add to: a resumed run. The
+    /// empty file a run stopped before [`finish`](Self::finish) leaves gets the schema, as
+    /// [`create`](Self::create) would have written it.
     ///
     /// # Errors
     /// [`SfmError::Malformed`] when a table COLMAP needs is missing;
@@ -321,16 +317,24 @@ impl ColmapDatabase {
             });
         }
         let conn = Connection::open(&path).map_err(|e| sql(&path, "opening the database", e))?;
-        let mut db = Self {
-            conn,
-            path,
-            cameras: HashSet::new(),
-            images: HashMap::new(),
-            names: HashMap::new(),
-        };
+        let mut db = Self::over(conn, path);
         db.conn
             .execute_batch("BEGIN")
             .map_err(|e| db.sql("starting a transaction", e))?;
+        // A file with no schema at all is what a run stopped before `finish` leaves (the
+        // schema is part of its one transaction): it is taken as the new database it was.
+        let objects: i64 = db
+            .conn
+            .query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))
+            .map_err(|e| db.sql("reading the schema", e))?;
+        if objects == 0 {
+            db.conn
+                .execute_batch(&format!(
+                    "{SCHEMA}PRAGMA user_version = {COLMAP_SCHEMA_VERSION};"
+                ))
+                .map_err(|e| db.sql("creating the tables", e))?;
+            return Ok(db);
+        }
         for table in [
             "cameras",
             "images",
@@ -356,6 +360,17 @@ impl ColmapDatabase {
         }
         db.load()?;
         Ok(db)
+    }
+
+    /// A database over an open connection, knowing nothing of its rows yet.
+    fn over(conn: Connection, path: PathBuf) -> Self {
+        Self {
+            conn,
+            path,
+            cameras: HashSet::new(),
+            images: HashMap::new(),
+            names: HashMap::new(),
+        }
     }
 
     fn load(&mut self) -> Result<(), SfmError> {

@@ -379,7 +379,7 @@ fn refusals_name_what_was_refused() {
 }
 
 #[test]
-fn dropping_without_finish_rolls_back() {
+fn dropping_without_finish_rolls_back_and_the_empty_file_resumes() {
     let dir = scratch_dir("colmap-drop");
     let path = dir.join("db.db");
     {
@@ -387,6 +387,34 @@ fn dropping_without_finish_rolls_back() {
         db.add_camera(&Camera::simple_radial_default(10, 10))
             .unwrap();
     }
-    let e = ColmapDatabase::open_existing(&path).err().unwrap();
+    // Nothing of the run is kept, not even the schema: the file is empty.
+    let conn = Connection::open(&path).unwrap();
+    let objects: i64 = conn
+        .query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(objects, 0);
+    drop(conn);
+    // A resumed run takes it as the new database it was: the schema, then what it adds.
+    let mut db = ColmapDatabase::open_existing(&path).unwrap();
+    let camera = db
+        .add_camera(&Camera::simple_radial_default(10, 10))
+        .unwrap();
+    db.finish().unwrap();
+    let conn = Connection::open(&path).unwrap();
+    let version: i32 = conn
+        .query_row("PRAGMA user_version", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(version, COLMAP_SCHEMA_VERSION);
+    let cameras: i64 = conn
+        .query_row("SELECT count(*) FROM cameras", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!((cameras, camera), (1, 1));
+    // A database of something else is still refused.
+    let other = dir.join("other.db");
+    Connection::open(&other)
+        .unwrap()
+        .execute_batch("CREATE TABLE notes (x INTEGER);")
+        .unwrap();
+    let e = ColmapDatabase::open_existing(&other).err().unwrap();
     assert!(e.to_string().contains("not a COLMAP database"), "{e}");
 }
