@@ -44,11 +44,12 @@ const RUNTIME_ORDER: &[&str] = &[
     "unicorrn-pipeline",
     "unicorrn-serve",
     "unicorrn-cli",
+    "unicorrn-python",
 ];
 
 /// The front ends: they reach the network only through `unicorrn-model` and
 /// `unicorrn-pipeline` (one request path), never through the kernels, backbones or decoder.
-const FRONT_ENDS: &[&str] = &["unicorrn-serve", "unicorrn-cli"];
+const FRONT_ENDS: &[&str] = &["unicorrn-serve", "unicorrn-cli", "unicorrn-python"];
 
 /// A dependency as `cargo metadata` lists it.
 struct Dep {

@@ -17,6 +17,8 @@
 //!   answered as its own `forward`.
 //!   [`ForwardOptions`]: threads, query chunk, serialization schedules, kNN distance form.
 //!   [`ModelError`] names what was refused.
+//! * [`cache`]: where the downloaded weights live ([`cache::default_cache_dir`],
+//!   [`cache::cached_weights`]) and what to say when there are none.
 //! * [`bench`](mod@bench): the reference timing setup (the LARGE model with random weights, inputs of
 //!   the reference sizes), for `unicorrn bench`. `forward_timed` also returns [`StageTimes`].
 //! * One loader of files: [`read_config`] (the official JSON or YAML, [`yaml`]) and
@@ -46,6 +48,7 @@
 )]
 
 pub mod bench;
+pub mod cache;
 mod config;
 mod error;
 mod files;

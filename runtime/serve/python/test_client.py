@@ -15,7 +15,7 @@ import math
 import struct
 import sys
 
-from unicorrn_client import (
+from unicorrn.client import (
     Cloud, Image, Refused, RequestHeader, Section, ServerGone, UnicorrnClient, MAGIC,
     PROTOCOL_VERSION, content_hash,
 )

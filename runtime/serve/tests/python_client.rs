@@ -1,5 +1,5 @@
-//! The Python client (`python/unicorrn_client.py`, on the PyPI `iceoryx2` package) against a
-//! real server: `python/test_client.py` checks every row of its answers and the error codes
+//! The Python client (`unicorrn.client`, `runtime/python/python/unicorrn/client.py`, on the
+//! PyPI `iceoryx2` package) against a real server: `python/test_client.py` checks every row of its answers and the error codes
 //! of hostile requests, and that a server killed mid-request is reported as gone.
 //!
 //! The interpreter is `$UNICORRN_PYTHON` (`.ci/run` points it at the virtual environment it
@@ -46,6 +46,21 @@ fn script() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("python/test_client.py")
 }
 
+/// `python test_client.py`, importing `unicorrn.client` from the package's sources (the
+/// `unicorrn` package imports its native module only when a model class is first used, so
+/// the client imports without a built wheel).
+fn client_script(python: &str) -> Command {
+    let package = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python/python");
+    let mut path = std::ffi::OsString::from(package);
+    if let Some(outer) = std::env::var_os("PYTHONPATH").filter(|p| !p.is_empty()) {
+        path.push(":");
+        path.push(outer);
+    }
+    let mut command = Command::new(python);
+    command.env("PYTHONPATH", path).arg(script());
+    command
+}
+
 #[test]
 fn the_python_client_gets_checked_answers_and_error_codes() {
     let Some(python) = python() else {
@@ -54,8 +69,7 @@ fn the_python_client_gets_checked_answers_and_error_codes() {
     let service = unique_service("python");
     let dir = scratch(&service);
     let mut server = ServerProcess::start(&service, &dir, &[]);
-    let out = Command::new(&python)
-        .arg(script())
+    let out = client_script(&python)
         .args(["--service", &service])
         .output()
         .expect("python runs");
@@ -84,8 +98,7 @@ fn the_python_client_reports_a_killed_server() {
     std::fs::create_dir_all(&gate).expect("gate dir");
     let gate_arg = gate.to_str().expect("a UTF-8 temp path");
     let mut server = ServerProcess::start(&service, &dir, &["--gate", gate_arg]);
-    let client = Command::new(&python)
-        .arg(script())
+    let client = client_script(&python)
         .args(["--service", &service, "--expect-server-gone"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -132,8 +145,7 @@ fn the_python_client_tags_frames_for_the_feature_cache() {
     )
     .expect("ready");
     assert_eq!(line.trim(), "ready", "{}", common::read(&log));
-    let out = Command::new(&python)
-        .arg(script())
+    let out = client_script(&python)
         .args(["--service", &service, "--model"])
         .output()
         .expect("python runs");

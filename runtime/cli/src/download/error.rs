@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use unicorrn_model::PthError;
 
-use super::CACHE_DIR_ENV;
+use unicorrn_model::cache::NoCacheDir;
 
 /// What went wrong with a download, phrased so that the user knows what to do next.
 #[derive(Debug)]
@@ -80,11 +80,7 @@ pub enum DownloadError {
 impl fmt::Display for DownloadError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::NoCacheDir => write!(
-                f,
-                "no cache directory: none of {CACHE_DIR_ENV}, XDG_CACHE_HOME and HOME is set; \
-                 set {CACHE_DIR_ENV} to a writable directory"
-            ),
+            Self::NoCacheDir => fmt::Display::fmt(&NoCacheDir, f),
             Self::BadFileName { name } => write!(
                 f,
                 "`{name}` is not a plain file name (the cache file must have no directory part)"

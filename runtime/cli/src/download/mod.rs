@@ -10,7 +10,6 @@
 mod error;
 mod http;
 
-use std::ffi::OsString;
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
@@ -24,58 +23,19 @@ use http::fetch;
 pub const RELEASED_URL: &str =
     "https://huggingface.co/prajnan/unicorrn/resolve/main/UniCorrn_Large_Stage2.pth";
 
-/// The downloaded checkpoint's file name in the cache.
-pub const PTH_FILE_NAME: &str = "UniCorrn_Large_Stage2.pth";
-
-/// The converted checkpoint's file name in the cache: what commands load.
-pub const WEIGHTS_FILE_NAME: &str = "UniCorrn_Large_Stage2.safetensors";
-
-/// Environment variable that overrides the cache directory.
-pub const CACHE_DIR_ENV: &str = "UNICORRN_CACHE_DIR";
+/// The cache's file names and lookup live in the model crate, shared with the Python package.
+pub use unicorrn_model::cache::{
+    CACHE_DIR_ENV, PTH_FILE_NAME, WEIGHTS_FILE_NAME, cached_weights, missing_weights_hint,
+};
+use unicorrn_model::cache::{NoCacheDir, part_path};
 
 /// The cache directory: `$UNICORRN_CACHE_DIR`, else `$XDG_CACHE_HOME/unicorrn`, else
-/// `$HOME/.cache/unicorrn`. It need not exist yet.
+/// `$HOME/.cache/unicorrn` ([`unicorrn_model::cache::default_cache_dir`]). It need not exist yet.
 ///
 /// # Errors
 /// [`DownloadError::NoCacheDir`] when none of the three is set.
 pub fn default_cache_dir() -> Result<PathBuf, DownloadError> {
-    cache_dir_from(|name| std::env::var_os(name))
-}
-
-/// [`default_cache_dir`] over any environment, so that tests need not change the real one.
-/// Empty values count as unset, and a relative `XDG_CACHE_HOME` is ignored (XDG spec).
-fn cache_dir_from(var: impl Fn(&str) -> Option<OsString>) -> Result<PathBuf, DownloadError> {
-    let set = |name| var(name).filter(|v| !v.is_empty()).map(PathBuf::from);
-    if let Some(dir) = set(CACHE_DIR_ENV) {
-        return Ok(dir);
-    }
-    if let Some(xdg) = set("XDG_CACHE_HOME").filter(|p| p.is_absolute()) {
-        return Ok(xdg.join("unicorrn"));
-    }
-    if let Some(home) = set("HOME") {
-        return Ok(home.join(".cache").join("unicorrn"));
-    }
-    Err(DownloadError::NoCacheDir)
-}
-
-/// The converted checkpoint in `cache_dir`, if a download has completed there.
-pub fn cached_weights(cache_dir: &Path) -> Option<PathBuf> {
-    let path = cache_dir.join(WEIGHTS_FILE_NAME);
-    path.is_file().then_some(path)
-}
-
-/// What a command that needs weights says when none are given and none are cached.
-pub fn missing_weights_hint(cache_dir: &Path) -> String {
-    let resume = if part_path(&cache_dir.join(PTH_FILE_NAME)).is_file() {
-        " (a partial download is there; it resumes)"
-    } else {
-        ""
-    };
-    format!(
-        "no weights given and none cached in `{}`: run `unicorrn download`{resume} \
-         (600 M parameters, at least 2.4 GB; CC BY-NC-SA 4.0) or pass --weights FILE",
-        cache_dir.display()
-    )
+    unicorrn_model::cache::default_cache_dir().map_err(|NoCacheDir| DownloadError::NoCacheDir)
 }
 
 /// What to fetch, where to, and how.
@@ -241,13 +201,6 @@ fn check_expected(path: &Path, expected: Option<u64>, actual: u64) -> Result<(),
         }),
         _ => Ok(()),
     }
-}
-
-/// `<pth>.part`: the download in progress.
-fn part_path(pth: &Path) -> PathBuf {
-    let mut name = pth.as_os_str().to_owned();
-    name.push(".part");
-    PathBuf::from(name)
 }
 
 fn io_error(path: &Path, error: io::Error) -> DownloadError {

@@ -1,5 +1,6 @@
 //! The downloader against a local HTTP server that serves the tiny fixture checkpoint.
 
+use std::ffi::OsString;
 use std::io::{BufRead as _, BufReader, Write as _};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -11,6 +12,7 @@ use unicorrn_model::WeightSource as _;
 
 use super::http::{BAR_TEMPLATE, ContentRange, parse_content_range};
 use super::*;
+use unicorrn_model::cache::cache_dir_from;
 
 /// The tiny fixture directory: `UNICORRN_FIXTURE_DIR`, else `shared/fixtures/tiny` next to
 /// the repository. Panics (never skips) when the checkpoint is not there.
@@ -417,8 +419,8 @@ fn cache_dir_follows_the_environment_in_order() {
         "empty and relative values are skipped"
     );
     let err = cache_dir_from(env(&[])).expect_err("nothing set");
-    assert!(matches!(err, DownloadError::NoCacheDir));
     assert!(err.to_string().contains(CACHE_DIR_ENV));
+    assert_eq!(DownloadError::NoCacheDir.to_string(), err.to_string());
 }
 
 #[test]

@@ -1,9 +1,11 @@
-"""A Python client for `unicorrn serve`, on the `iceoryx2` package from PyPI (0.10).
+"""A Python client for `unicorrn serve`, on the `iceoryx2` package from PyPI (0.10):
+`pip install "unicorrn[client]"` (or `pip install iceoryx2==0.10.0`).
 
 Everything here follows `runtime/protocol/PROTOCOL.md`: the ctypes structures mirror the
 `#[repr(C)]` headers field by field, the payload is written straight into the loaned request
 (one `memmove` per section) and the answer is read straight out of the loaned response.
 
+    from unicorrn.client import UnicorrnClient, Image, Cloud
     client = UnicorrnClient("unicorrn")
     rows = client.locate(Image(640, 480, rgb_bytes), Cloud(xyz_float32_bytes),
                          queries=[320.0, 240.0, 10.0, 20.0], timeout=5.0)
@@ -18,7 +20,13 @@ import time
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple, Union
 
-import iceoryx2 as iox2
+try:
+    import iceoryx2 as iox2
+except ImportError as error:  # pragma: no cover - depends on the environment
+    raise ImportError(
+        "unicorrn.client needs the iceoryx2 package from PyPI: "
+        "pip install iceoryx2==0.10.0 (or pip install \"unicorrn[client]\")"
+    ) from error
 
 MAGIC = int.from_bytes(b"UCRN", "little")
 PROTOCOL_VERSION = 2
