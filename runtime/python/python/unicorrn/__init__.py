@@ -24,17 +24,22 @@ Apache-2.0.
 __all__ = ["Model", "Matches", "read_image", "read_cloud", "__version__"]
 
 _NATIVE = frozenset(__all__)
+_SUBMODULES = frozenset(["geometry", "client"])
 
 
 def __getattr__(name):
     # The native module is imported on first use, so that `unicorrn.client` (pure Python)
-    # imports without it, e.g. from a source checkout.
+    # imports without it, e.g. from a source checkout; submodules load on first access.
     if name in _NATIVE:
         from . import _native
 
         return getattr(_native, name)
+    if name in _SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'unicorrn' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | _NATIVE)
+    return sorted(set(globals()) | _NATIVE | _SUBMODULES)
