@@ -1,7 +1,10 @@
 """The package's answers equal the CLI's JSON, match for match and pose for pose, with the
 tiny fixture weights."""
 
+import subprocess
+
 import numpy as np
+import pytest
 
 from conftest import ASSETS, assert_equal_to_json
 
@@ -77,3 +80,17 @@ def test_repr_says_what_it_holds(model, images):
     result = model.match(*images, grid_step=128)
     assert repr(result).startswith(f"Matches(img2img, {len(result)} matches, queries: pixels")
     assert "tiny" in repr(model)
+
+
+def test_coarse_to_fine_refuses_as_the_cli_does(model, unicorrn_bin, weights, images):
+    # The tiny model's random coarse matches leave no crop pair to refine: both refuse, with
+    # the same message.
+    done = subprocess.run(
+        [unicorrn_bin, "--threads", "1", "--quiet", "match", str(A), str(B), "--mode",
+         "coarse-to-fine", "--grid-step", "64", "--preset", "tiny", "--weights", str(weights)],
+        capture_output=True, text=True, timeout=600)
+    assert done.returncode == 1, done.stderr
+    with pytest.raises(RuntimeError) as error:
+        model.match(*images, mode="coarse-to-fine", grid_step=64)
+    assert str(error.value) in done.stderr, (str(error.value), done.stderr)
+    assert "no crop pair" in str(error.value)

@@ -1,7 +1,6 @@
 """Bad inputs raise the right exceptions, with messages naming the argument."""
 
-import os
-import pathlib
+import subprocess
 
 import numpy as np
 import pytest
@@ -99,27 +98,11 @@ def test_missing_files_and_an_empty_cache(tmp_path, monkeypatch):
         unicorrn.Model.load(weights=__file__, preset="tiny", precision="f16")
 
 
-def test_the_empty_cache_message_equals_the_cli_s(cli_empty_cache):
-    python_message, cli_message = cli_empty_cache
-    assert python_message in cli_message
-
-
-@pytest.fixture()
-def cli_empty_cache(unicorrn_bin, tmp_path):
-    import subprocess
-
-    env = dict(os.environ, UNICORRN_CACHE_DIR=str(tmp_path))
-    done = subprocess.run([unicorrn_bin, "info", "--preset", "tiny"], env=env,
+def test_the_empty_cache_message_equals_the_cli_s(unicorrn_bin, tmp_path, monkeypatch):
+    monkeypatch.setenv("UNICORRN_CACHE_DIR", str(tmp_path))
+    done = subprocess.run([unicorrn_bin, "info", "--preset", "tiny"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1, done.stderr
-    old = os.environ.get("UNICORRN_CACHE_DIR")
-    os.environ["UNICORRN_CACHE_DIR"] = str(tmp_path)
-    try:
-        with pytest.raises(FileNotFoundError) as error:
-            unicorrn.Model.load(preset="tiny")
-    finally:
-        if old is None:
-            del os.environ["UNICORRN_CACHE_DIR"]
-        else:
-            os.environ["UNICORRN_CACHE_DIR"] = old
-    return str(error.value), done.stderr
+    with pytest.raises(FileNotFoundError) as error:
+        unicorrn.Model.load(preset="tiny")
+    assert str(error.value) in done.stderr, (str(error.value), done.stderr)
