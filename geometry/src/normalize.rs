@@ -39,23 +39,7 @@ pub struct NormMeta {
 /// [`GeometryError::CoordinateTooLarge`] for a coordinate beyond ±[`MAX_COORDINATE`].
 /// A cloud whose points all coincide is valid (it maps to the origin, `length = 0`).
 pub fn normalize_coord(points: &[[f32; 3]]) -> Result<(Vec<[f32; 3]>, NormMeta)> {
-    if points.is_empty() {
-        return Err(GeometryError::TooFewCorrespondences { needed: 1, got: 0 });
-    }
-    if let Some(index) = points.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-        return Err(GeometryError::NonFinite {
-            input: "points",
-            index,
-        });
-    }
-    if let Some((index, value)) = first_too_large(points) {
-        return Err(GeometryError::CoordinateTooLarge {
-            input: "points",
-            index,
-            value: f64::from(value),
-            bound: MAX_COORDINATE,
-        });
-    }
+    check_cloud(points.iter().map(|p| p.map(f64::from)))?;
     let mut sum = [0f32; 3];
     for p in points {
         for axis in 0..3 {
@@ -87,27 +71,7 @@ pub fn normalize_coord(points: &[[f32; 3]]) -> Result<(Vec<[f32; 3]>, NormMeta)>
 /// # Errors
 /// As [`normalize_coord`].
 pub fn normalize_coord_f64(points: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, NormMeta)> {
-    if points.is_empty() {
-        return Err(GeometryError::TooFewCorrespondences { needed: 1, got: 0 });
-    }
-    if let Some(index) = points.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-        return Err(GeometryError::NonFinite {
-            input: "points",
-            index,
-        });
-    }
-    if let Some((index, &value)) = points
-        .iter()
-        .enumerate()
-        .find_map(|(i, p)| p.iter().find(|v| v.abs() > MAX_COORDINATE).map(|v| (i, v)))
-    {
-        return Err(GeometryError::CoordinateTooLarge {
-            input: "points",
-            index,
-            value,
-            bound: MAX_COORDINATE,
-        });
-    }
+    check_cloud(points.iter().copied())?;
     let mut sum = [0f32; 3];
     for p in points {
         for axis in 0..3 {
@@ -139,6 +103,38 @@ pub fn denormalize_f64(points: &[[f32; 3]], meta: &NormMeta) -> Vec<[f64; 3]> {
         .iter()
         .map(|p| core::array::from_fn(|axis| f64::from(p[axis]) * length + centroid[axis]))
         .collect()
+}
+
+/// The input rules of both normalisations: at least one point, every coordinate finite and
+/// within ±[`MAX_COORDINATE`] (the first offender named).
+fn check_cloud(points: impl Iterator<Item = [f64; 3]> + Clone) -> Result<()> {
+    let mut n = 0;
+    for (index, p) in points.clone().enumerate() {
+        n += 1;
+        if p.iter().any(|x| !x.is_finite()) {
+            return Err(GeometryError::NonFinite {
+                input: "points",
+                index,
+            });
+        }
+    }
+    if n == 0 {
+        return Err(GeometryError::TooFewCorrespondences { needed: 1, got: 0 });
+    }
+    let too_large = points.enumerate().find_map(|(i, p)| {
+        p.into_iter()
+            .find(|v| v.abs() > MAX_COORDINATE)
+            .map(|v| (i, v))
+    });
+    match too_large {
+        Some((index, value)) => Err(GeometryError::CoordinateTooLarge {
+            input: "points",
+            index,
+            value,
+            bound: MAX_COORDINATE,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// The first point with a coordinate beyond ±[`MAX_COORDINATE`], and that coordinate.
